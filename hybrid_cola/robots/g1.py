@@ -1,0 +1,218 @@
+"""Unitree G1 29-DoF: the one source of truth for joint order and robot constants.
+
+Everything (MuJoCo model, Pinocchio/PlaCo model, controllers, observations) takes the joint
+order, limits and frame offsets from here. The numbers are parsed from example-robot-data's URDF;
+only what the URDF does not hold (rotor armature, the extra frames PlaCo needs, the nominal
+posture) is written below.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import site
+import sys
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+URDF_RELATIVE = "robots/g1_description/urdf/g1_29dof_rev_1_0.urdf"
+MESH_PACKAGE_PREFIX = "package://example-robot-data/robots/g1_description/meshes/"
+ENV_URDF = "HYBRID_COLA_G1_URDF"
+
+
+class RobotDescriptionError(RuntimeError):
+    """The robot description (URDF, meshes) cannot be found or is malformed."""
+
+
+# Rotor inertia (kg m^2) per actuator class, as in MuJoCo Menagerie's G1 (reflected through the gears).
+_ARMATURE_BY_EFFORT_NM = {88.0: 0.010177520, 139.0: 0.025101925, 35.0: 0.00721945, 25.0: 0.003609725, 5.0: 0.00425}
+
+# Extra fixed frames: name -> (parent link, xyz offset in the parent frame, metres).
+# Sole centre: the URDF's 4 contact spheres (r 0.005 at z -0.03, x -0.05..0.12) give a sole plane
+# at z -0.035 and a centre at x 0.035.
+EXTRA_FRAMES: dict[str, tuple[str, tuple[float, float, float]]] = {
+    "trunk": ("torso_link", (0.0, 0.0, 0.0)),
+    "left_foot": ("left_ankle_roll_link", (0.035, 0.0, -0.035)),
+    "right_foot": ("right_ankle_roll_link", (0.035, 0.0, -0.035)),
+    "left_hand": ("left_wrist_yaw_link", (0.10, 0.0, 0.0)),
+    "right_hand": ("right_wrist_yaw_link", (0.10, 0.0, 0.0)),
+}
+
+FOOT_CONTACT_SPHERES_XYZ = (  # in *_ankle_roll_link, from the URDF
+    (-0.05, 0.025, -0.03),
+    (-0.05, -0.025, -0.03),
+    (0.12, 0.03, -0.03),
+    (0.12, -0.03, -0.03),
+)
+FOOT_SPHERE_RADIUS_M = 0.005
+
+# Nominal carrying posture (rad): bent knees (PlaCo needs them bent before reach_initial_pose),
+# forearms forward so that both hands hold an object in front of the pelvis.
+NOMINAL_JOINT_POS_RAD: dict[str, float] = {
+    "left_hip_pitch_joint": -0.35, "right_hip_pitch_joint": -0.35,
+    "left_knee_joint": 0.7, "right_knee_joint": 0.7,
+    "left_ankle_pitch_joint": -0.35, "right_ankle_pitch_joint": -0.35,
+    "left_shoulder_pitch_joint": 0.2, "right_shoulder_pitch_joint": 0.2,
+    "left_shoulder_roll_joint": 0.25, "right_shoulder_roll_joint": -0.25,
+    "left_elbow_joint": 0.9, "right_elbow_joint": 0.9,
+}
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """One actuated revolute joint of the URDF."""
+
+    name: str
+    lower_rad: float
+    upper_rad: float
+    effort_Nm: float
+    velocity_radps: float
+    armature_kgm2: float
+
+
+@dataclass(frozen=True)
+class G1Description:
+    """Parsed G1 constants. `joints` is THE joint order (URDF order = MuJoCo = Pinocchio)."""
+
+    urdf_path: Path
+    mesh_dir: Path
+    joints: tuple[JointSpec, ...]
+    total_mass_kg: float
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.joints)
+
+    @property
+    def effort_limits_Nm(self) -> np.ndarray:
+        return np.array([j.effort_Nm for j in self.joints])
+
+    @property
+    def lower_limits_rad(self) -> np.ndarray:
+        return np.array([j.lower_rad for j in self.joints])
+
+    @property
+    def upper_limits_rad(self) -> np.ndarray:
+        return np.array([j.upper_rad for j in self.joints])
+
+    @property
+    def armature_kgm2(self) -> np.ndarray:
+        return np.array([j.armature_kgm2 for j in self.joints])
+
+    def nominal_joint_pos_rad(self) -> np.ndarray:
+        """Nominal carrying posture, shape (29,), in joint order."""
+        return np.array([NOMINAL_JOINT_POS_RAD.get(n, 0.0) for n in self.joint_names])
+
+    def joint_index(self, name: str) -> int:
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            raise KeyError(f"unknown G1 joint {name!r}") from None
+
+
+def _candidate_prefixes() -> list[Path]:
+    dirs = []
+    for p in list(site.getsitepackages()) + [site.getusersitepackages()] + sys.path:
+        if p:
+            dirs.append(Path(p) / "cmeel.prefix" / "share" / "example-robot-data")
+    dirs.append(Path(sys.prefix) / "share" / "example-robot-data")
+    dirs.append(Path("/opt/openrobots/share/example-robot-data"))
+    return dirs
+
+
+def find_g1_urdf() -> Path:
+    """Locate the G1 29-DoF URDF (env var HYBRID_COLA_G1_URDF overrides).
+
+    Raises:
+        RobotDescriptionError: naming the paths searched when it is missing.
+    """
+    override = os.environ.get(ENV_URDF)
+    if override:
+        path = Path(override)
+        if not path.is_file():
+            raise RobotDescriptionError(f"robot description not found: {ENV_URDF}={override} is not a file")
+        return path
+    tried = []
+    for prefix in _candidate_prefixes():
+        path = prefix / URDF_RELATIVE
+        tried.append(str(path))
+        if path.is_file():
+            return path
+    raise RobotDescriptionError(
+        "robot description not found: G1 URDF missing (install example-robot-data==6.0.0 "
+        f"or set {ENV_URDF}); searched {tried[0]} and {len(tried) - 1} other places"
+    )
+
+
+@functools.lru_cache(maxsize=4)
+def load_g1(urdf_path: str | None = None) -> G1Description:
+    """Parse the G1 URDF into a `G1Description` (cached)."""
+    path = Path(urdf_path) if urdf_path else find_g1_urdf()
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise RobotDescriptionError(f"robot description unreadable: {path}: {exc}") from None
+    joints = []
+    for j in root.findall("joint"):
+        if j.get("type") not in ("revolute", "continuous"):
+            continue
+        lim = j.find("limit")
+        if lim is None:
+            raise RobotDescriptionError(f"joint {j.get('name')} has no <limit> in {path}")
+        effort = float(lim.get("effort"))
+        joints.append(
+            JointSpec(
+                name=j.get("name"),
+                lower_rad=float(lim.get("lower")),
+                upper_rad=float(lim.get("upper")),
+                effort_Nm=effort,
+                velocity_radps=float(lim.get("velocity")),
+                armature_kgm2=_ARMATURE_BY_EFFORT_NM.get(effort, 0.005),
+            )
+        )
+    if len(joints) != 29:
+        raise RobotDescriptionError(f"expected 29 actuated joints in {path}, found {len(joints)}")
+    mass = sum(float(l.find("inertial/mass").get("value")) for l in root.findall("link") if l.find("inertial/mass") is not None)
+    mesh_dir = path.parent.parent / "meshes"
+    if not mesh_dir.is_dir():
+        raise RobotDescriptionError(f"robot description incomplete: mesh folder {mesh_dir} missing")
+    return G1Description(urdf_path=path, mesh_dir=mesh_dir, joints=tuple(joints), total_mass_kg=mass)
+
+
+def generated_urdf_text(desc: G1Description) -> str:
+    """URDF text with absolute mesh paths and the extra fixed frames of `EXTRA_FRAMES`.
+
+    PlaCo's `HumanoidRobot` needs `trunk`, `left_foot`, `right_foot`; the hands are WBC targets.
+    """
+    text = desc.urdf_path.read_text()
+    text = text.replace(MESH_PACKAGE_PREFIX, str(desc.mesh_dir) + "/")
+    extra = []
+    for name, (parent, xyz) in EXTRA_FRAMES.items():
+        extra.append(
+            f'  <link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="0"/>'
+            f'<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>\n'
+            f'  <joint name="{name}_frame_joint" type="fixed"><parent link="{parent}"/><child link="{name}"/>'
+            f'<origin xyz="{xyz[0]} {xyz[1]} {xyz[2]}" rpy="0 0 0"/></joint>\n'
+        )
+    return text.replace("</robot>", "".join(extra) + "</robot>")
+
+
+def write_generated_urdf(desc: G1Description, out_dir: Path | None = None) -> Path:
+    """Write `generated_urdf_text` to a cache folder and return its path."""
+    out_dir = Path(out_dir or os.environ.get("HYBRID_COLA_CACHE", Path.home() / ".cache" / "hybrid_cola"))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    text = generated_urdf_text(desc)
+    path = out_dir / f"g1_29dof_placo_{hashlib.sha1(text.encode()).hexdigest()[:10]}.urdf"
+    if not path.exists():
+        tmp = path.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(text)
+        tmp.replace(path)
+    return path

@@ -1,0 +1,44 @@
+"""Small value types shared by the scene, the scenarios, the controllers and the benchmark.
+
+Frames: `world` is z-up; the object's frame has x along its long axis, pointing from the robot's
+end to the partner's end (the robot faces the partner, so "forward" for both is +x of the object);
+the robot's heading frame is the pelvis yaw frame (x forward, z up).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PartnerReference:
+    """What the scenario asks the partner to do at one instant.
+
+    vel_xy_object_mps: horizontal velocity of the partner end, in the object's heading (yaw) frame.
+    yaw_rate_radps: yaw rate of the object about world z.
+    end_height_m: height of the partner's end of the object above the ground below it.
+    """
+
+    vel_xy_object_mps: np.ndarray
+    yaw_rate_radps: float
+    end_height_m: float
+
+
+@dataclass(frozen=True)
+class RobotCommand:
+    """WBC command: velocity in the robot's heading frame, yaw rate, pelvis (root) height."""
+
+    vx_mps: float = 0.0
+    vy_mps: float = 0.0
+    wz_radps: float = 0.0
+    root_height_m: float = 0.72
+
+    def as_array(self) -> np.ndarray:
+        """[vx, vy, wz, root height], shape (4,)."""
+        return np.array([self.vx_mps, self.vy_mps, self.wz_radps, self.root_height_m])
+
+    @staticmethod
+    def from_array(a: np.ndarray) -> "RobotCommand":
+        return RobotCommand(float(a[0]), float(a[1]), float(a[2]), float(a[3]))

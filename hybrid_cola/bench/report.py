@@ -1,0 +1,321 @@
+"""Benchmark aggregation and reporting: episode records -> rows -> `table.md` and plots.
+
+An *episode record* is the JSON-safe dict that `hybrid_cola.bench.runner` appends to
+`episodes.jsonl` for every finished episode::
+
+    {"index": int, "controller": str, "scenario": str, "object": str | None, "seed": int,
+     "fell": bool, "failure_reason": str | None, "error": str | None,
+     "sim_time_s": float, "wall_time_s": float, "metrics": {name: float | None}, ...}
+
+`error` is set (and `fell` is True) when the episode function raised instead of returning.
+
+Averaging rule: a metric's mean is over ALL episodes of a row that report a value for it,
+fallen ones included -- the episode loop computes the metrics of a fallen episode on the part
+before the fall. `None` values (e.g. partner force without an object, every metric of an
+episode that raised) are left out; a metric no episode reports stays `None` (JSON null).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# Episode metrics aggregated per row, in table order: (key, table header, decimals).
+METRIC_COLUMNS: tuple[tuple[str, str, int], ...] = (
+    ("lin_vel_err_mps", "Lin. vel. err. (m/s)", 3),
+    ("yaw_rate_err_radps", "Yaw rate err. (rad/s)", 3),
+    ("height_err_m", "Height err. (m)", 3),
+    ("partner_force_N", "Partner force (N)", 2),
+    ("root_height_drift_m", "Root height drift (m)", 4),
+)
+METRIC_KEYS: tuple[str, ...] = tuple(key for key, _, _ in METRIC_COLUMNS)
+CI_SUFFIX = "_ci95"
+MISSING = "–"
+
+RowKey = tuple[str, str, "str | None"]
+
+
+def _mean_ci95(samples: Iterable[float | None]) -> tuple[float | None, float | None]:
+    """Mean and 95 % confidence half-width (Student t, n - 1 dof) of the finite values.
+
+    Args:
+        samples: per-episode values; None and non-finite values are ignored.
+
+    Returns:
+        (mean, half_width): (None, None) with no value; half_width None with a single value.
+    """
+    values = [float(v) for v in samples if v is not None and math.isfinite(float(v))]
+    n = len(values)
+    if n == 0:
+        return None, None
+    mean = math.fsum(values) / n
+    if n == 1:
+        return mean, None
+    from scipy.special import stdtrit  # scipy comes with qpsolvers/osqp
+
+    std = math.sqrt(math.fsum((v - mean) ** 2 for v in values) / (n - 1))
+    return mean, float(stdtrit(n - 1, 0.975)) * std / math.sqrt(n)
+
+
+def row_key(record: Mapping[str, Any]) -> RowKey:
+    """The (controller, scenario, object) cell an episode record belongs to."""
+    return (record["controller"], record["scenario"], record["object"])
+
+
+def realtime_factor(record: Mapping[str, Any]) -> float | None:
+    """Simulated seconds per wall-clock second of one episode (None if it did not run)."""
+    wall_s = record.get("wall_time_s") or 0.0
+    if record.get("error") is not None or wall_s <= 0.0:
+        return None
+    return float(record["sim_time_s"]) / float(wall_s)
+
+
+def _aggregate(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Counts, success rate, metric means with CI and mean realtime factor of some records."""
+    n = len(records)
+    errors = sum(1 for r in records if r.get("error") is not None)
+    falls = sum(1 for r in records if r["fell"] and r.get("error") is None)
+    out: dict[str, Any] = {
+        "episodes": n,
+        "falls": falls,
+        "errors": errors,
+        "success_rate": (n - falls - errors) / n if n else None,
+    }
+    for key in METRIC_KEYS:
+        mean, ci = _mean_ci95(r["metrics"].get(key) for r in records)
+        out[key] = mean
+        out[key + CI_SUFFIX] = ci
+    out["realtime_factor"], _ = _mean_ci95(realtime_factor(r) for r in records)
+    return out
+
+
+def aggregate_rows(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (controller, scenario, object), ordered by the suite order (lowest index).
+
+    Row fields: controller, scenario, object, episodes, falls, errors, success_rate
+    (episodes neither fallen nor raised / episodes), each metric of `METRIC_KEYS` (mean) and
+    its `_ci95` half-width, realtime_factor (mean of sim time / wall time), seeds (sorted).
+    """
+    groups: dict[RowKey, list[Mapping[str, Any]]] = {}
+    for record in sorted(records, key=lambda r: r["index"]):
+        groups.setdefault(row_key(record), []).append(record)
+    rows = []
+    for (controller, scenario, obj), group in groups.items():
+        row = {"controller": controller, "scenario": scenario, "object": obj}
+        row.update(_aggregate(group))
+        row["seeds"] = sorted(r["seed"] for r in group)
+        rows.append(row)
+    return rows
+
+
+def summarize_controllers(records: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per controller, the row fields over all its episodes pooled.
+
+    Pooling the episodes makes every mean the episodes-weighted mean of the row means.
+    """
+    groups: dict[str, list[Mapping[str, Any]]] = {}
+    for record in sorted(records, key=lambda r: r["index"]):
+        groups.setdefault(record["controller"], []).append(record)
+    return {controller: _aggregate(group) for controller, group in groups.items()}
+
+
+def build_metrics(
+    suite: str, records: Sequence[Mapping[str, Any]], config: Mapping[str, Any], episodes_total: int
+) -> dict[str, Any]:
+    """The `metrics.json` document: {"suite", "rows", "summary", "config", "progress"}."""
+    return {
+        "suite": suite,
+        "rows": aggregate_rows(records),
+        "summary": summarize_controllers(records),
+        "config": dict(config),
+        "progress": {"episodes_done": len(records), "episodes_total": int(episodes_total)},
+    }
+
+
+def format_value(mean: float | None, ci: float | None, decimals: int) -> str:
+    """'0.123 ± 0.010', '0.123' without a CI, '–' without a value."""
+    if mean is None:
+        return MISSING
+    text = f"{mean:.{decimals}f}"
+    return text if ci is None else f"{text} ± {ci:.{decimals}f}"
+
+
+def _metric_columns(rows: Sequence[Mapping[str, Any]]) -> list[tuple[str, str, int]]:
+    """The always-shown Table III metrics, plus the drift column when some row has it."""
+    always = METRIC_KEYS[:4]
+    return [c for c in METRIC_COLUMNS if c[0] in always or any(r.get(c[0]) is not None for r in rows)]
+
+
+def _markdown_table(header: list[str], body: list[list[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(cells) + " |" for cells in body]
+    return lines
+
+
+def _stat_cells(stats: Mapping[str, Any], columns: list[tuple[str, str, int]]) -> list[str]:
+    success = f"{stats['episodes'] - stats['falls'] - stats['errors']}/{stats['episodes']}"
+    if stats.get("success_rate") is not None:
+        success += f" ({100.0 * stats['success_rate']:.0f} %)"
+    cells = [success]
+    cells += [format_value(stats[key], stats[key + CI_SUFFIX], dec) for key, _, dec in columns]
+    cells.append(format_value(stats.get("realtime_factor"), None, 2))
+    return cells
+
+
+def format_table_md(metrics: Mapping[str, Any]) -> str:
+    """Markdown like the paper's Table III: one line per row, then one per controller.
+
+    Values are 'mean ± 95 % CI half-width' over episodes; success counts episodes that neither
+    fell nor raised; RTF is the mean realtime factor.
+    """
+    rows = metrics["rows"]
+    columns = _metric_columns(rows)
+    stat_header = ["Success"] + [header for _, header, _ in columns] + ["RTF"]
+    lines = [f"# hybrid-cola benchmark: {metrics['suite']} suite", ""]
+    progress = metrics.get("progress")
+    if progress and progress["episodes_done"] != progress["episodes_total"]:
+        lines += [f"Partial: {progress['episodes_done']} of {progress['episodes_total']} episodes finished.", ""]
+    body = [
+        [r["controller"], r["scenario"], r["object"] or "none"] + _stat_cells(r, columns) for r in rows
+    ]
+    lines += _markdown_table(["Controller", "Scenario", "Object"] + stat_header, body)
+    summary = metrics.get("summary") or {}
+    if summary:
+        lines += ["", "## Per controller (all episodes pooled)", ""]
+        body = [[name] + _stat_cells(stats, columns) for name, stats in summary.items()]
+        lines += _markdown_table(["Controller"] + stat_header, body)
+    lines += ["", "Values: mean ± 95 % CI half-width (Student t) over episodes, fallen episodes "
+              "included up to the fall; – = not applicable."]
+    return "\n".join(lines) + "\n"
+
+
+def write_table_md(metrics: Mapping[str, Any], path: str | Path) -> Path:
+    """Write `format_table_md(metrics)` to `path` and return the path."""
+    path = Path(path)
+    path.write_text(format_table_md(metrics), encoding="utf-8")
+    return path
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _plot_metric_bars(plt, rows: Sequence[Mapping[str, Any]], path: Path) -> Path | None:
+    """Grouped bars: one panel per metric, x = (scenario, object) cell, one bar per controller."""
+    keys = [key for key in METRIC_KEYS if any(r.get(key) is not None for r in rows)]
+    if not keys:
+        return None
+    cells = list(dict.fromkeys((r["scenario"], r["object"]) for r in rows))
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    by_key = {row_key(r): r for r in rows}
+    width = 0.8 / len(controllers)
+    fig, axes = plt.subplots(len(keys), 1, figsize=(max(6.0, 1.2 * len(cells) + 2.0), 2.6 * len(keys)), squeeze=False)
+    x = np.arange(len(cells))
+    for ax, key in zip(axes[:, 0], keys):
+        for i, controller in enumerate(controllers):
+            rs = [by_key.get((controller, s, o)) for s, o in cells]
+            means = [np.nan if r is None or r[key] is None else r[key] for r in rs]
+            cis = [0.0 if r is None or r[key + CI_SUFFIX] is None else r[key + CI_SUFFIX] for r in rs]
+            ax.bar(x + (i - (len(controllers) - 1) / 2) * width, means, width, yerr=cis, capsize=3, label=controller)
+        ax.set_ylabel(key)
+        ax.set_xticks(x, [f"{s}\n{o or 'none'}" for s, o in cells])
+        ax.grid(axis="y", alpha=0.3)
+    axes[0, 0].legend(loc="best")
+    axes[0, 0].set_title("mean ± 95 % CI over episodes")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _find_key(log: Mapping[str, Any], preferred: Sequence[str], prefix: str) -> str | None:
+    """The first of `preferred` in `log`, else the first key starting with `prefix`."""
+    for key in preferred:
+        if key in log:
+            return key
+    return next((key for key in sorted(log) if key.startswith(prefix)), None)
+
+
+def _first_column(values: Any) -> np.ndarray:
+    a = np.asarray(values, dtype=float)
+    return a[:, 0] if a.ndim == 2 else a
+
+
+def _plot_velocity_tracking(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path) -> Path | None:
+    """Commanded vs measured forward velocity over time, one panel per logged cell."""
+    panels = []
+    for key, log in logs.items():
+        cmd = _find_key(log, ("vel_cmd_heading_mps", "cmd_vel_heading_mps"), "vel_cmd")
+        meas = _find_key(log, ("vel_robot_heading_mps", "vel_measured_heading_mps", "vel_robot_xy_world_mps"), "vel_robot")
+        if "t_s" in log and cmd and meas:
+            panels.append((key, log, cmd, meas))
+    if not panels:
+        return None
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8.0, 2.6 * len(panels)), squeeze=False)
+    for ax, ((controller, scenario, obj), log, cmd, meas) in zip(axes[:, 0], panels):
+        t_s = np.asarray(log["t_s"], dtype=float)
+        ax.plot(t_s, _first_column(log[cmd]), label=f"commanded ({cmd}[:, 0])")
+        ax.plot(t_s, _first_column(log[meas]), label=f"measured ({meas}[:, 0])", alpha=0.8)
+        ax.set_title(f"{controller} / {scenario} / {obj or 'none'}: forward velocity")
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("vx (m/s)")
+        ax.legend(loc="best")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _plot_root_height(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path) -> Path | None:
+    """Root (pelvis) height over time of the `stand` episodes (the desk-holding drift check)."""
+    panels = [(k, log) for k, log in logs.items() if k[1] == "stand" and "t_s" in log and "root_height_m" in log]
+    if not panels:
+        return None
+    fig, ax = plt.subplots(figsize=(8.0, 3.0))
+    for (controller, scenario, obj), log in panels:
+        ax.plot(np.asarray(log["t_s"], dtype=float), _first_column(log["root_height_m"]), label=f"{controller} / {obj or 'none'}")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("root height (m)")
+    ax.set_title("stand: root height drift")
+    ax.legend(loc="best")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def write_plots(
+    metrics: Mapping[str, Any], episode_logs: Mapping[RowKey, Mapping[str, Any]], out_dir: str | Path
+) -> list[Path]:
+    """Write the benchmark figures (PNG, matplotlib Agg) into `out_dir`; return the written paths.
+
+    - `metrics_bars.png`: per metric, bars per controller and cell with 95 % CI error bars.
+    - `velocity_tracking.png` (walk suite): commanded vs measured vx over time from the logs
+      that have `t_s`, a `vel_cmd*` and a `vel_robot*` key (first column = x); skipped otherwise.
+    - `root_height.png`: root height over time of `stand` episodes whose log has `root_height_m`.
+
+    Args:
+        metrics: the `metrics.json` document (`build_metrics`).
+        episode_logs: (controller, scenario, object) -> one episode's log (name -> array, time
+            along axis 0), typically the first episode of each cell.
+        out_dir: existing or new folder.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plt = _pyplot()
+    written = [_plot_metric_bars(plt, metrics["rows"], out_dir / "metrics_bars.png")]
+    if metrics.get("suite") == "walk":
+        written.append(_plot_velocity_tracking(plt, episode_logs, out_dir / "velocity_tracking.png"))
+    written.append(_plot_root_height(plt, episode_logs, out_dir / "root_height.png"))
+    return [p for p in written if p is not None]

@@ -1,0 +1,265 @@
+"""`hybrid-cola` command line: `run` one episode, `bench` a suite.
+
+Exit codes: 0 success (`run`: the robot did not fall), 1 the `run` episode fell, 2 bad input
+(unknown name, bad number, unwritable output, missing robot description), 3 unexpected error,
+130 interrupted. Errors are ONE line on stderr, `hybrid-cola: error: ...`; set
+HYBRID_COLA_DEBUG=1 to get the traceback of an unexpected error instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+PROG = "hybrid-cola"
+DEBUG_ENV = "HYBRID_COLA_DEBUG"
+EXIT_OK, EXIT_FELL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+NO_OBJECT = "none"
+EPISODE_METRICS = (  # (key, unit) printed by `run`, in this order; other metrics follow
+    ("lin_vel_err_mps", "m/s"),
+    ("yaw_rate_err_radps", "rad/s"),
+    ("height_err_m", "m"),
+    ("partner_force_N", "N"),
+)
+
+
+class UsageError(Exception):
+    """Bad command-line input; the message says what is wrong."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and that never exits by itself."""
+
+    def error(self, message: str):  # noqa: D102 - argparse hook
+        raise UsageError(f"{message} (see `{self.prog} --help`)")
+
+    def exit(self, status: int = 0, message: str | None = None):  # noqa: D102 - argparse hook (--help)
+        if message:
+            sys.stderr.write(message)
+        raise _ParserExit(status)
+
+
+class _ParserExit(Exception):
+    def __init__(self, status: int):
+        super().__init__(status)
+        self.status = status
+
+
+def _int_arg(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def _nonnegative_int(text: str) -> int:
+    value = _int_arg(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    value = _int_arg(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text}")
+    return value
+
+
+def _name_list(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected comma-separated names, got {text!r}")
+    return names
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The `hybrid-cola` argument parser (subcommands `run`, `bench`)."""
+    parser = _Parser(prog=PROG, description="Human-humanoid collaborative carrying with the Unitree G1 (MuJoCo).")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,bench}")
+
+    run = sub.add_parser("run", help="run one episode and print its metrics")
+    run.add_argument("--controller", default="wbc", help="controller name (default wbc)")
+    run.add_argument("--scenario", default="straight", help="scenario name (default straight)")
+    run.add_argument("--object", default="box", help=f"carried object, or {NO_OBJECT!r} (default box)")
+    run.add_argument("--seed", type=_nonnegative_int, default=0, help="random seed (default 0)")
+    run.add_argument("--duration", type=_positive_seconds, default=20.0, help="episode length in s (default 20)")
+    run.add_argument("--viz", action="store_true", help="show the episode live in meshcat")
+    run.add_argument("--record", type=Path, default=None, metavar="OUT.html", help="record a meshcat HTML replay")
+    run.set_defaults(handler=_cmd_run)
+
+    bench = sub.add_parser("bench", help="run a benchmark suite and write metrics, table.md and plots")
+    bench.add_argument("--suite", default="carry", help="walk or carry (default carry)")
+    bench.add_argument("--controllers", type=_name_list, default=("wbc",), help="comma-separated controllers (default wbc)")
+    bench.add_argument("--episodes", type=_positive_int, default=1, help="seeds per controller (walk) or per cell (carry)")
+    bench.add_argument("--seed", type=_nonnegative_int, default=0, help="first seed (default 0)")
+    bench.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    bench.add_argument("--duration", type=_positive_seconds, default=20.0, help="episode length in s (default 20)")
+    bench.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: CPU count)")
+    bench.add_argument("--no-progress", action="store_true", help="no progress bar")
+    bench.set_defaults(handler=_cmd_bench)
+    return parser
+
+
+def _check_name(kind: str, name: str, known: Sequence[str]) -> None:
+    if name not in known:
+        raise UsageError(f"unknown {kind} {name!r}; choose from {', '.join(known)}")
+
+
+def known_controllers() -> tuple[str, ...]:
+    """Controller names of the episode loop."""
+    from hybrid_cola.sim.episode import CONTROLLERS
+
+    return tuple(CONTROLLERS)
+
+
+def known_scenarios() -> tuple[str, ...]:
+    """Scenario names."""
+    from hybrid_cola.sim.scenarios import SCENARIOS
+
+    return tuple(SCENARIOS)
+
+
+def known_objects() -> tuple[str, ...]:
+    """Carried object names (without 'none')."""
+    from hybrid_cola.sim.objects import OBJECTS
+
+    return tuple(OBJECTS)
+
+
+def _parse_object(text: str) -> str | None:
+    if text.lower() == NO_OBJECT:
+        return None
+    _check_name("object", text, known_objects() + (NO_OBJECT,))
+    return text
+
+
+def ensure_writable_dir(path: Path, what: str) -> Path:
+    """Create folder `path` and write and delete a probe file there; UsageError if impossible."""
+    probe = path / f".{PROG}-write-probe-{os.getpid()}"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(f"{what} {str(path)!r} is not writable: {exc.strerror or exc}") from None
+    return path
+
+
+def format_episode(result: Any) -> str:
+    """Aligned text: the episode, its metrics, fell / reason, sim and wall time, realtime factor."""
+    cfg = result.config
+    lines = [f"episode   {cfg.controller} / {cfg.scenario} / {cfg.object or NO_OBJECT}, seed {cfg.seed}, {cfg.duration_s:g} s"]
+    units = dict(EPISODE_METRICS)
+    names = [k for k, _ in EPISODE_METRICS] + sorted(k for k in result.metrics if k not in units)
+    width = max(len(n) for n in names)
+    for name in names:
+        value = result.metrics.get(name)
+        text = "-" if value is None or not math.isfinite(value) else f"{value:10.4f} {units.get(name, '')}".rstrip()
+        lines.append(f"  {name:<{width}}  {text}")
+    lines.append(f"fell      {'yes: ' + (result.failure_reason or 'no reason given') if result.fell else 'no'}")
+    rtf = result.sim_time_s / result.wall_time_s if result.wall_time_s > 0 else float("nan")
+    lines.append(f"time      {result.sim_time_s:.2f} s simulated in {result.wall_time_s:.2f} s wall (realtime factor {rtf:.2f})")
+    return "\n".join(lines)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    episode = _import_episode()
+    _check_name("controller", args.controller, tuple(episode.CONTROLLERS))
+    _check_name("scenario", args.scenario, known_scenarios())
+    obj = _parse_object(args.object)
+    if args.record is not None:
+        ensure_writable_dir(args.record.parent, "--record folder")
+    try:
+        cfg = episode.EpisodeConfig(controller=args.controller, scenario=args.scenario, object=obj, seed=args.seed,
+                                    duration_s=args.duration, suite="walk" if obj is None else "carry")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    viewer = recorder = None
+    if args.viz:
+        from hybrid_cola.viz.meshcat_viewer import MeshcatViewer
+
+        viewer = MeshcatViewer()
+    if args.record is not None:
+        from hybrid_cola.viz.meshcat_viewer import Recorder
+
+        recorder = Recorder(args.record)
+    result = episode.run_episode(cfg, viewer=viewer, recorder=recorder)
+    print(format_episode(result))
+    if args.record is not None:
+        print(f"recording {args.record}")
+    return EXIT_FELL if result.fell else EXIT_OK
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from hybrid_cola.bench import report, runner
+
+    _check_name("suite", args.suite, runner.SUITES)
+    controllers = known_controllers()
+    for name in args.controllers:
+        _check_name("controller", name, controllers)
+    ensure_writable_dir(args.out, "--out")
+    try:
+        spec = runner.SuiteSpec(args.suite, args.controllers, args.episodes, args.seed, args.duration)
+        configs = spec.episode_configs()
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    metrics = runner.run_suite(configs, args.out, args.workers, spec=spec, progress=not args.no_progress)
+    print(report.format_table_md(metrics), end="")
+    print(f"results in {args.out}/ (metrics.json, episodes.jsonl, table.md, plots)")
+    return EXIT_OK
+
+
+def _import_episode():
+    import hybrid_cola.sim.episode as episode
+
+    return episode
+
+
+def _error(message: str) -> None:
+    one_line = " ".join(str(message).split())
+    sys.stderr.write(f"{PROG}: error: {one_line}\n")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of `hybrid-cola`; returns the exit code (see the module docstring)."""
+    from hybrid_cola.robots.g1 import RobotDescriptionError
+
+    try:
+        args = build_parser().parse_args(argv)
+        return args.handler(args)
+    except _ParserExit as exc:
+        return exc.status
+    except UsageError as exc:
+        _error(str(exc))
+        return EXIT_USAGE
+    except RobotDescriptionError as exc:
+        _error(str(exc))
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        _error("interrupted (a bench keeps the episodes that finished in --out)")
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # noqa: BLE001 - top level: one line, not a traceback
+        if os.environ.get(DEBUG_ENV, "") not in ("", "0"):
+            raise
+        _error(f"{type(exc).__name__}: {exc} (set {DEBUG_ENV}=1 for the traceback)")
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,89 @@
+"""Typed configuration of the QP whole-body controller."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class WalkConfig:
+    """PlaCo walk pattern generator parameters (values that walk the G1; see feasibility.md)."""
+
+    single_support_duration_s: float = 0.4
+    single_support_timesteps: int = 10
+    double_support_ratio: float = 0.2
+    startend_double_support_ratio: float = 2.0
+    planned_timesteps: int = 48
+    com_height_m: float = 0.66
+    foot_height_m: float = 0.06
+    foot_length_m: float = 0.18
+    foot_width_m: float = 0.07
+    feet_spacing_m: float = 0.24
+    zmp_margin_m: float = 0.02
+    trunk_pitch_rad: float = 0.0
+    max_dx_forward_m: float = 0.22
+    max_dx_backward_m: float = 0.15
+    max_dy_m: float = 0.08
+    max_dtheta_rad: float = 0.3
+    planned_steps: int = 6
+
+
+@dataclass(frozen=True)
+class QPGains:
+    """Task gains and weights of the torque-level QP (PlaCo DynamicsSolver)."""
+
+    com_kp: float = 100.0
+    com_kd: float = 20.0
+    trunk_kp: float = 100.0
+    trunk_kd: float = 20.0
+    trunk_weight: float = 1.0
+    swing_kp: float = 300.0
+    swing_kd: float = 35.0
+    swing_weight: float = 10.0
+    stance_kp: float = 0.0
+    posture_kp: float = 100.0
+    posture_kd: float = 20.0
+    posture_weight: float = 1e-2
+    hand_kp: float = 100.0
+    hand_kd: float = 20.0
+    hand_position_weight: float = 1.0
+    hand_orientation_weight: float = 0.1
+    contact_mu: float = 0.7
+    contact_length_m: float = 0.15
+    contact_width_m: float = 0.045
+    contact_weight_moments: float = 1e-3
+    contact_force_threshold_N: float = 20.0
+    torque_cost: float = 0.0
+
+
+@dataclass(frozen=True)
+class WBCConfig:
+    """QP WBC: rates, walk parameters, gains, command limits and the residual channel.
+
+    The residual (a learned joint-target correction `dq_residual_rad`, shape (29,)) enters as
+    `tau += residual_kp_Nm_per_rad * dq_residual_rad`: a zero residual leaves the WBC unchanged.
+    """
+
+    control_dt_s: float = 0.004  # 250 Hz QP
+    walk: WalkConfig = field(default_factory=WalkConfig)
+    gains: QPGains = field(default_factory=QPGains)
+    max_vx_mps: float = 0.45
+    min_vx_mps: float = -0.35
+    max_vy_mps: float = 0.2
+    max_wz_radps: float = 0.6
+    root_height_range_m: tuple[float, float] = (0.55, 0.78)
+    root_height_rate_mps: float = 0.15
+    hand_load_lean: bool = True
+    lean_filter_s: float = 0.3
+    lean_max_m: float = 0.06
+    residual_kp_Nm_per_rad: tuple[float, ...] = ()  # empty = default per-joint stiffness (see residual_stiffness)
+    nominal_root_height_m: float = 0.72
+
+    def __post_init__(self) -> None:
+        if not 0.0005 <= self.control_dt_s <= 0.02:
+            raise ValueError(f"wbc.control_dt_s must be in [0.0005, 0.02] s, got {self.control_dt_s}")
+        lo, hi = self.root_height_range_m
+        if not 0.3 < lo < hi < 1.0:
+            raise ValueError(f"wbc.root_height_range_m must satisfy 0.3 < lo < hi < 1.0, got {self.root_height_range_m}")
+        if self.residual_kp_Nm_per_rad and len(self.residual_kp_Nm_per_rad) != 29:
+            raise ValueError("wbc.residual_kp_Nm_per_rad must have 29 entries (or be empty)")

@@ -1,0 +1,185 @@
+"""The QP whole-body controller: command [vx, vy, wz, root height] + hand targets -> joint torques.
+
+Per control tick (250 Hz by default):
+1. rate-limit the command; advance the kinematic walk reference (footsteps, CoM, posture);
+2. load the measured state into the torque QP, switch foot contacts from plan + measured force;
+3. hands: targets in the robot's heading frame, the measured hand wrench as a known external load,
+   and a static CoM lean that balances the moment of that load;
+4. solve; add the learned residual as `tau += K_residual * dq_residual` (zero residual: unchanged).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import placo
+
+from hybrid_cola.controllers.wbc.config import WBCConfig
+from hybrid_cola.controllers.wbc.dynamics_qp import SIDES, DynamicsQP, HandTargets, QPFailure
+from hybrid_cola.controllers.wbc.walk_reference import LEFT, RIGHT, WalkReference, WalkTargets
+from hybrid_cola.robots import g1 as g1_mod
+from hybrid_cola.robots.models import placo_robot
+from hybrid_cola.sim.types import RobotCommand
+
+GRAVITY_MPS2 = 9.81
+
+__all__ = ["MeasuredState", "QPWholeBodyController", "QPFailure", "residual_stiffness"]
+
+
+@dataclass
+class MeasuredState:
+    """What the WBC reads each tick (Pinocchio conventions, world frame).
+
+    q_pin (36,): base position, base quaternion (x, y, z, w), 29 joint angles (rad).
+    v_pin (35,): base linear + angular velocity in the base frame, 29 joint velocities (rad/s).
+    foot_force_N: side -> measured normal contact force of that foot.
+    hand_wrench_world: side -> (6,) external wrench on the hand (force N, torque N m), world frame.
+    """
+
+    q_pin: np.ndarray
+    v_pin: np.ndarray
+    foot_force_N: dict[str, float]
+    hand_wrench_world: dict[str, np.ndarray] = field(default_factory=lambda: {s: np.zeros(6) for s in SIDES})
+
+
+def residual_stiffness(desc: g1_mod.G1Description | None = None) -> np.ndarray:
+    """Default stiffness (N m / rad, shape (29,)) that turns a joint-target correction into torque.
+
+    Proportional to each joint's effort limit (legs stiff, wrists soft): 2 x effort limit per rad.
+    """
+    desc = desc or g1_mod.load_g1()
+    return 2.0 * desc.effort_limits_Nm
+
+
+def _yaw_frame(x: float, y: float, yaw: float) -> np.ndarray:
+    T = np.eye(4)
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[0, 3], T[1, 3] = x, y
+    return T
+
+
+def _quat_xyzw_to_R(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+class QPWholeBodyController:
+    """Step 1 of hybrid-cola: the classical QP WBC that every other controller drives."""
+
+    def __init__(self, cfg: WBCConfig = WBCConfig()):
+        self.cfg = cfg
+        self.desc = g1_mod.load_g1()
+        self.joint_names = self.desc.joint_names
+        q_init = self.desc.nominal_joint_pos_rad()
+        self.walk = WalkReference(cfg, q_init)
+        self.robot = placo_robot(self.desc)
+        self.qp = DynamicsQP(self.robot, cfg.gains, cfg.control_dt_s, self.joint_names)
+        self.K_residual = np.asarray(cfg.residual_kp_Nm_per_rad, dtype=float) if cfg.residual_kp_Nm_per_rad else residual_stiffness(self.desc)
+        # initial configuration = the kinematic walk's initial pose (feet on the ground at z = 0)
+        self.q_init_pin = np.array(self.walk.robot.state.q, dtype=float)
+        self.total_mass_kg = float(self.robot.total_mass())
+        T_world_pelvis0 = np.array(self.walk.robot.get_T_world_fbase())
+        self.root_height0_m = float(T_world_pelvis0[2, 3])
+        T_world_trunk0 = np.array(self.walk.robot.get_T_world_frame("trunk"))
+        self.T_trunk_hand0 = {
+            s: np.linalg.inv(T_world_trunk0) @ np.array(self.walk.robot.get_T_world_frame(f"{s}_hand")) for s in SIDES
+        }
+        self.com_minus_root_m = float(self.walk.robot.com_world()[2]) - self.root_height0_m
+        self.reset()
+
+    # -- public API -------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self._cmd = np.array([0.0, 0.0, 0.0, self.root_height0_m])
+        self._lean_xy_m = np.zeros(2)
+        self.last_targets: WalkTargets | None = None
+        self.last_tau_Nm = np.zeros(len(self.joint_names))
+
+    def initial_joint_positions_rad(self) -> np.ndarray:
+        """Joint angles (29,) of the initial standing pose, for the scene's reset."""
+        return self.q_init_pin[7:].copy()
+
+    def clamp_command(self, command: RobotCommand) -> np.ndarray:
+        """Clamp a command to the WBC's limits: [vx, vy, wz, root height], shape (4,)."""
+        c = self.cfg
+        lo, hi = c.root_height_range_m
+        return np.array([
+            np.clip(command.vx_mps, c.min_vx_mps, c.max_vx_mps),
+            np.clip(command.vy_mps, -c.max_vy_mps, c.max_vy_mps),
+            np.clip(command.wz_radps, -c.max_wz_radps, c.max_wz_radps),
+            np.clip(command.root_height_m, lo, hi),
+        ])
+
+    def hand_targets_trunk(self, hand_offset_trunk_m: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Hand pose targets (4, 4) in the trunk frame: the initial grasp pose, optionally shifted."""
+        out = {}
+        for s in SIDES:
+            T = self.T_trunk_hand0[s].copy()
+            if hand_offset_trunk_m is not None:
+                T[:3, 3] += np.asarray(hand_offset_trunk_m, dtype=float)
+            out[s] = T
+        return out
+
+    def static_lean_m(self, com_m: np.ndarray, ground_z_m: float, hands_T: dict[str, np.ndarray], wrench: dict[str, np.ndarray]) -> np.ndarray:
+        """CoM shift (2,) that keeps the ZMP in place under the hand forces.
+
+        c_xy = sum_hands[(p_xy - c_xy) F_z - (p_z - z_ground) F_xy] / (m g)  (moment balance about the ground).
+        """
+        lean = np.zeros(2)
+        for s in SIDES:
+            p = hands_T[s][:3, 3]
+            F = wrench[s][:3]
+            lean += (p[:2] - com_m[:2]) * F[2] - (p[2] - ground_z_m) * F[:2]
+        return lean / (self.total_mass_kg * GRAVITY_MPS2)
+
+    def step(self, state: MeasuredState, command: RobotCommand, hand_offset_trunk_m: np.ndarray | None = None,
+             dq_residual_rad: np.ndarray | None = None) -> np.ndarray:
+        """One control tick: returns joint torques (29,) in N m (before the simulator's clamp).
+
+        Raises:
+            QPFailure: no QP solution (the episode should end as a failure).
+        """
+        c = self.cfg
+        dt = c.control_dt_s
+        target = self.clamp_command(command)
+        # rate limits: velocity changes go through the step planner anyway; the height is smoothed here
+        self._cmd[:3] = target[:3]
+        dh = np.clip(target[3] - self._cmd[3], -c.root_height_rate_mps * dt, c.root_height_rate_mps * dt)
+        self._cmd[3] += dh
+
+        self.qp.set_state(state.q_pin, state.v_pin)
+        stance = None
+        if self.qp.stance["left"] or self.qp.stance["right"]:
+            side = "left" if self.qp.stance["left"] and (not self.qp.stance["right"] or state.foot_force_N["left"] >= state.foot_force_N["right"]) else "right"
+            stance = (LEFT if side == "left" else RIGHT, np.array(self.robot.get_T_world_frame(f"{side}_foot")))
+        hands_T = self.hand_targets_trunk(hand_offset_trunk_m)
+        hands_world = {s: np.array(self.robot.get_T_world_frame(f"{s}_hand")) for s in SIDES}
+        ground_z = float(np.mean([self.qp.T_world_stance[s][2, 3] for s in SIDES]))
+        if c.hand_load_lean:
+            lean = self.static_lean_m(np.array(self.robot.com_world()), ground_z, hands_world, state.hand_wrench_world)
+            alpha = dt / (c.lean_filter_s + dt)
+            self._lean_xy_m += alpha * (lean - self._lean_xy_m)
+            n = np.linalg.norm(self._lean_xy_m)
+            if n > c.lean_max_m:
+                self._lean_xy_m *= c.lean_max_m / n
+        com_dz = self._cmd[3] - self.root_height0_m
+        targets = self.walk.advance(dt, self._cmd[0], self._cmd[1], self._cmd[2], com_z_offset_m=com_dz,
+                                    com_xy_offset_m=self._lean_xy_m, stance_measured=stance)
+        self.last_targets = targets
+        self.qp.update_contacts(targets, state.foot_force_N)
+        tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=state.hand_wrench_world))
+        if dq_residual_rad is not None:
+            tau = tau + self.K_residual * np.asarray(dq_residual_rad, dtype=float)
+        self.last_tau_Nm = tau
+        return tau
+
+    def joint_targets_rad(self) -> np.ndarray:
+        """The WBC's joint-target view (29,): the kinematic posture reference the QP tracks."""
+        if self.last_targets is None:
+            return self.initial_joint_positions_rad()
+        return np.array([self.last_targets.q_posture[n] for n in self.joint_names])

@@ -1,0 +1,158 @@
+"""Torque-level QP on the measured state (PlaCo `DynamicsSolver`).
+
+Decision variables: joint accelerations, contact wrenches and torques. Tasks: CoM (with reference
+velocity and acceleration), trunk orientation, swing foot (soft), stance feet (hard, held where
+they touched down, with planar unilateral contacts), hands (soft), posture (weak). A known hand
+load enters as an external wrench contact per hand, so the QP balances it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import placo
+
+from hybrid_cola.controllers.wbc.config import QPGains
+from hybrid_cola.controllers.wbc.walk_reference import WalkTargets
+
+SIDES = ("left", "right")
+
+
+class QPFailure(RuntimeError):
+    """The QP had no solution at this tick."""
+
+
+@dataclass
+class HandTargets:
+    """Hand targets relative to the trunk and the measured external wrench on each hand.
+
+    T_trunk_hand: side -> (4, 4) pose target in the trunk (torso) frame, so that holding the
+    object never fights the balance tasks. wrench_ext_world: side -> (6,) [force N, torque N m]
+    applied BY the environment ON the hand, expressed in the world frame.
+    """
+
+    T_trunk_hand: dict[str, np.ndarray]
+    wrench_ext_world: dict[str, np.ndarray]
+
+
+class DynamicsQP:
+    """The torque QP; `solve` is called once per control tick after `set_state`."""
+
+    def __init__(self, robot: "placo.HumanoidRobot", gains: QPGains, dt_s: float, joint_names: tuple[str, ...]):
+        self.robot = robot
+        self.gains = gains
+        self.joint_names = joint_names
+        s = placo.DynamicsSolver(robot)
+        s.dt = dt_s
+        s.mask_fbase(False)
+        s.enable_torque_limits(True)
+        if gains.torque_cost > 0:
+            s.torque_cost = gains.torque_cost
+        self.solver = s
+        g = gains
+        robot.update_kinematics()
+
+        self.com_task = s.add_com_task(robot.com_world())
+        self.com_task.configure("com", "soft", 1.0)
+        self.com_task.kp, self.com_task.kd = g.com_kp, g.com_kd
+
+        self.trunk_task = s.add_orientation_task("trunk", np.eye(3))
+        self.trunk_task.configure("trunk", "soft", g.trunk_weight)
+        self.trunk_task.kp, self.trunk_task.kd = g.trunk_kp, g.trunk_kd
+
+        self.foot_tasks, self.contacts = {}, {}
+        for side in SIDES:
+            frame = f"{side}_foot"
+            task = s.add_frame_task(frame, robot.get_T_world_frame(frame))
+            task.configure(frame, "soft", g.swing_weight, g.swing_weight)
+            contact = s.add_planar_contact(task)
+            contact.length, contact.width = g.contact_length_m, g.contact_width_m
+            contact.mu = g.contact_mu
+            contact.weight_moments = g.contact_weight_moments
+            self.foot_tasks[side], self.contacts[side] = task, contact
+        self.stance = {side: True for side in SIDES}
+        self.T_world_stance = {side: robot.get_T_world_frame(f"{side}_foot") for side in SIDES}
+        for side in SIDES:
+            self._set_stance(side, True)
+
+        self.hand_tasks, self.hand_loads = {}, {}
+        for side in SIDES:
+            frame = f"{side}_hand"
+            T_trunk_hand = np.linalg.inv(robot.get_T_world_frame("trunk")) @ robot.get_T_world_frame(frame)
+            task = s.add_relative_frame_task("trunk", frame, T_trunk_hand)
+            task.configure(frame, "soft", g.hand_position_weight, g.hand_orientation_weight)
+            task.position().kp, task.position().kd = g.hand_kp, g.hand_kd
+            task.orientation().kp, task.orientation().kd = g.hand_kp, g.hand_kd
+            self.hand_tasks[side] = task
+            load = s.add_external_wrench_contact(frame, "world")
+            load.w_ext = np.zeros(6)
+            self.hand_loads[side] = load
+
+        self.posture_task = s.add_joints_task()
+        self.posture_task.configure("posture", "soft", g.posture_weight)
+        self.posture_task.kp, self.posture_task.kd = g.posture_kp, g.posture_kd
+
+    def _set_stance(self, side: str, stance: bool) -> None:
+        g = self.gains
+        task = self.foot_tasks[side]
+        if stance:
+            task.configure(f"{side}_foot", "hard", 1.0, 1.0)
+            task.position().kp, task.position().kd = g.stance_kp, 2.0 * np.sqrt(max(g.stance_kp, 0.0)) + 10.0
+            task.orientation().kp, task.orientation().kd = g.stance_kp, 2.0 * np.sqrt(max(g.stance_kp, 0.0)) + 10.0
+        else:
+            task.configure(f"{side}_foot", "soft", g.swing_weight, g.swing_weight)
+            task.position().kp, task.position().kd = g.swing_kp, g.swing_kd
+            task.orientation().kp, task.orientation().kd = g.swing_kp, g.swing_kd
+        self.contacts[side].active = stance
+        self.stance[side] = stance
+
+    def set_state(self, q_pin: np.ndarray, v_pin: np.ndarray) -> None:
+        """Load the measured Pinocchio state (q (36,), v (35,)) into the QP's robot."""
+        self.robot.state.q = q_pin
+        self.robot.state.qd = v_pin
+        self.robot.update_kinematics()
+
+    def update_contacts(self, targets: WalkTargets, foot_force_N: dict[str, float]) -> None:
+        """Switch a foot to stance when the plan says support AND it measurably touches the ground."""
+        planned = {"left": targets.support_left, "right": targets.support_right}
+        for side in SIDES:
+            other = "right" if side == "left" else "left"
+            touching = foot_force_N[side] > self.gains.contact_force_threshold_N
+            if self.stance[side] and not planned[side] and self.stance[other]:
+                self._set_stance(side, False)
+            elif not self.stance[side] and planned[side] and touching:
+                # hold the foot where it touched down (measured, flattened to the ground)
+                T = np.array(self.robot.get_T_world_frame(f"{side}_foot"))
+                T_flat = np.array(placo.flatten_on_floor(T))
+                T_flat[2, 3] = T[2, 3]
+                self.T_world_stance[side] = T_flat
+                self._set_stance(side, True)
+
+    def solve(self, targets: WalkTargets, hands: HandTargets) -> np.ndarray:
+        """Return joint torques (29,) in joint order. Raises QPFailure."""
+        self.com_task.target_world = targets.com_pos_m
+        self.com_task.dtarget_world = targets.com_vel_mps
+        self.com_task.ddtarget_world = targets.com_acc_mps2
+        self.trunk_task.R_world_frame = targets.R_world_trunk
+        planned_T = {"left": targets.T_world_left, "right": targets.T_world_right}
+        planned_v = {"left": targets.v_world_left, "right": targets.v_world_right}
+        for side in SIDES:
+            task = self.foot_tasks[side]
+            if self.stance[side]:
+                task.T_world_frame = self.T_world_stance[side]
+                task.position().dtarget_world = np.zeros(3)
+            else:
+                task.T_world_frame = planned_T[side]
+                task.position().dtarget_world = planned_v[side]
+        for side in SIDES:
+            self.hand_tasks[side].T_a_b = hands.T_trunk_hand[side]
+            self.hand_loads[side].w_ext = hands.wrench_ext_world[side]
+        self.posture_task.set_joints(targets.q_posture)
+        result = self.solver.solve(True)
+        if not result.success:
+            raise QPFailure("QP failed (PlaCo DynamicsSolver returned no solution)")
+        tau = np.asarray(result.tau, dtype=float)[6:]
+        if not np.all(np.isfinite(tau)):
+            raise QPFailure("QP returned non-finite torques")
+        return tau

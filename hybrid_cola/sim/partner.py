@@ -1,0 +1,221 @@
+"""The simulated human partner: a wrench applied at the partner's end of the carried object.
+
+Following the COLA release (cola-method.md §2), the partner is three independent controllers
+running at the physics rate:
+
+- height: PD on the end height towards a rate-limited target, plus gravity feed-forward for the
+  share of the object's weight the partner supports, |F_z| <= 300 N;
+- horizontal velocity: PID on the velocity error of the partner end (world frame), integral term
+  clamped per axis, output norm clamped to 100 N;
+- yaw: PD on the object's yaw towards a target integrated from the reference yaw rate, |tau| <= 10 N m.
+
+Sign convention: every force and torque returned here is applied BY the partner ON the object, at
+the partner's end of the object, expressed in the world frame (z up). A positive `force_world_N[2]`
+lifts the object; a positive `yaw_torque_Nm` turns it counter-clockwise seen from above.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybrid_cola.sim.types import PartnerReference
+
+GRAVITY_MPS2 = 9.81
+
+
+def wrap_angle_rad(angle_rad: float) -> float:
+    """Wrap an angle to [-pi, pi)."""
+    return float((angle_rad + np.pi) % (2.0 * np.pi) - np.pi)
+
+
+def yaw_rotation_2d(yaw_rad: float) -> np.ndarray:
+    """2x2 rotation matrix R_world_heading about z by `yaw_rad`."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, -s], [s, c]])
+
+
+@dataclass(frozen=True)
+class PartnerGains:
+    """Partner controller gains and limits (defaults: COLA release, cola-method.md §2).
+
+    The integral state is kept as a force: `vel_integral_max_N` clamps ki * integral(error) per axis.
+    """
+
+    height_kp_Npm: float = 800.0
+    height_kd_Nspm: float = 35.0
+    height_force_max_N: float = 300.0
+    height_target_rate_max_mps: float = 0.2
+    vel_kp_Nspm: float = 30.0
+    vel_ki_Npm: float = 60.0
+    vel_kd_Ns2pm: float = 0.1
+    vel_force_max_N: float = 100.0
+    vel_integral_max_N: float = 15.0
+    yaw_kp_Nmprad: float = 40.0
+    yaw_kd_Nmsprad: float = 4.0
+    yaw_torque_max_Nm: float = 10.0
+
+    _GAIN_FIELDS = (
+        "height_kp_Npm", "height_kd_Nspm", "vel_kp_Nspm", "vel_ki_Npm", "vel_kd_Ns2pm",
+        "yaw_kp_Nmprad", "yaw_kd_Nmsprad",
+    )
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not np.isfinite(value):
+                raise ValueError(f"PartnerGains.{f.name} must be finite, got {value}")
+            if f.name in self._GAIN_FIELDS:
+                if value < 0.0:
+                    raise ValueError(f"PartnerGains.{f.name} must be >= 0, got {value}")
+            elif value <= 0.0:
+                raise ValueError(f"PartnerGains.{f.name} must be > 0, got {value}")
+
+    def scaled(self, factor: float) -> "PartnerGains":
+        """Copy with every P/I/D gain multiplied by `factor` (episode randomisation, x0.8-1.2).
+
+        The clamps and the height-target rate limit are limits of the partner, not gains: unchanged.
+        """
+        if not (np.isfinite(factor) and factor > 0.0):
+            raise ValueError(f"gain scale factor must be finite and > 0, got {factor}")
+        return dataclasses.replace(self, **{name: getattr(self, name) * factor for name in self._GAIN_FIELDS})
+
+
+@dataclass(frozen=True)
+class PartnerState:
+    """Measured state of the partner's end of the object.
+
+    pos_end_world_m: (3,) partner end position, world frame (m).
+    vel_end_world_mps: (3,) partner end linear velocity, world frame (m/s).
+    yaw_object_rad: object yaw about world z (rad).
+    yaw_rate_object_radps: object yaw rate about world z (rad/s).
+    ground_height_m: terrain height below the partner end (m); the controlled end height is
+        pos_end_world_m[2] - ground_height_m (0 on flat ground).
+    """
+
+    pos_end_world_m: np.ndarray
+    vel_end_world_mps: np.ndarray
+    yaw_object_rad: float
+    yaw_rate_object_radps: float
+    ground_height_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("pos_end_world_m", "vel_end_world_mps"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                raise ValueError(f"PartnerState.{name} must be a finite (3,) array, got {value!r}")
+            object.__setattr__(self, name, value)
+        for name in ("yaw_object_rad", "yaw_rate_object_radps", "ground_height_m"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"PartnerState.{name} must be finite, got {getattr(self, name)}")
+
+    @property
+    def end_height_m(self) -> float:
+        """Partner end height above the ground below it (m)."""
+        return float(self.pos_end_world_m[2] - self.ground_height_m)
+
+
+@dataclass(frozen=True)
+class PartnerWrench:
+    """Wrench applied BY the partner ON the object at the partner end, world frame.
+
+    force_world_N: (3,) force (N); yaw_torque_Nm: torque about world z (N m).
+    """
+
+    force_world_N: np.ndarray
+    yaw_torque_Nm: float
+
+    @property
+    def force_xy_world_N(self) -> np.ndarray:
+        """(2,) horizontal part of the force (N), the quantity the 'partner force' metric averages."""
+        return self.force_world_N[:2].copy()
+
+
+def _clip_norm(vec: np.ndarray, max_norm: float) -> np.ndarray:
+    norm = float(np.linalg.norm(vec))
+    return vec if norm <= max_norm else vec * (max_norm / norm)
+
+
+class PartnerController:
+    """Height PD + horizontal velocity PID + yaw PD partner (see module docstring).
+
+    Args:
+        gains: controller gains and limits.
+        dt_s: control period (s), the physics step in the release (400 Hz).
+        supported_mass_kg: mass whose weight the partner carries (gravity feed-forward, kg),
+            typically the partner's share of the object mass.
+
+    Internal state (cleared by `reset`, initialised from the measured state on the first step):
+    the rate-limited height target, the yaw target, the velocity integral and the previous error.
+    """
+
+    def __init__(self, gains: PartnerGains, dt_s: float, supported_mass_kg: float) -> None:
+        if not (np.isfinite(dt_s) and dt_s > 0.0):
+            raise ValueError(f"dt_s must be finite and > 0, got {dt_s}")
+        if not (np.isfinite(supported_mass_kg) and supported_mass_kg >= 0.0):
+            raise ValueError(f"supported_mass_kg must be finite and >= 0, got {supported_mass_kg}")
+        self.gains = gains
+        self.dt_s = float(dt_s)
+        self.supported_mass_kg = float(supported_mass_kg)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all internal state (start of an episode)."""
+        self._height_target_m: float | None = None
+        self._yaw_target_rad: float | None = None
+        self._vel_integral_N = np.zeros(2)
+        self._vel_err_prev_mps: np.ndarray | None = None
+
+    @property
+    def height_target_m(self) -> float | None:
+        """Current rate-limited end-height target (m); None before the first step."""
+        return self._height_target_m
+
+    @property
+    def yaw_target_rad(self) -> float | None:
+        """Current yaw target (rad, wrapped to [-pi, pi)); None before the first step."""
+        return self._yaw_target_rad
+
+    def step(self, ref: PartnerReference, state: PartnerState) -> PartnerWrench:
+        """Advance the controller by one period and return the wrench on the object."""
+        force_z_N = self._height_force_N(ref.end_height_m, state)
+        force_xy_N = self._horizontal_force_N(ref.vel_xy_object_mps, state)
+        torque_Nm = self._yaw_torque_Nm(ref.yaw_rate_radps, state)
+        return PartnerWrench(np.array([force_xy_N[0], force_xy_N[1], force_z_N]), torque_Nm)
+
+    def _height_force_N(self, end_height_ref_m: float, state: PartnerState) -> float:
+        g = self.gains
+        height_m = state.end_height_m
+        previous_m = height_m if self._height_target_m is None else self._height_target_m
+        max_step_m = g.height_target_rate_max_mps * self.dt_s
+        target_m = previous_m + float(np.clip(end_height_ref_m - previous_m, -max_step_m, max_step_m))
+        target_rate_mps = (target_m - previous_m) / self.dt_s
+        self._height_target_m = target_m
+        force_N = (g.height_kp_Npm * (target_m - height_m)
+                   + g.height_kd_Nspm * (target_rate_mps - state.vel_end_world_mps[2])
+                   + self.supported_mass_kg * GRAVITY_MPS2)
+        return float(np.clip(force_N, -g.height_force_max_N, g.height_force_max_N))
+
+    def _horizontal_force_N(self, vel_xy_object_mps: np.ndarray, state: PartnerState) -> np.ndarray:
+        g = self.gains
+        vel_ref_world_mps = yaw_rotation_2d(state.yaw_object_rad) @ np.asarray(vel_xy_object_mps, dtype=float)
+        err_mps = vel_ref_world_mps - state.vel_end_world_mps[:2]
+        self._vel_integral_N = np.clip(self._vel_integral_N + g.vel_ki_Npm * err_mps * self.dt_s,
+                                       -g.vel_integral_max_N, g.vel_integral_max_N)
+        if self._vel_err_prev_mps is None:
+            err_rate_mps2 = np.zeros(2)
+        else:
+            err_rate_mps2 = (err_mps - self._vel_err_prev_mps) / self.dt_s
+        self._vel_err_prev_mps = err_mps
+        force_N = g.vel_kp_Nspm * err_mps + self._vel_integral_N + g.vel_kd_Ns2pm * err_rate_mps2
+        return _clip_norm(force_N, g.vel_force_max_N)
+
+    def _yaw_torque_Nm(self, yaw_rate_ref_radps: float, state: PartnerState) -> float:
+        g = self.gains
+        previous_rad = state.yaw_object_rad if self._yaw_target_rad is None else self._yaw_target_rad
+        self._yaw_target_rad = wrap_angle_rad(previous_rad + yaw_rate_ref_radps * self.dt_s)
+        err_rad = wrap_angle_rad(self._yaw_target_rad - state.yaw_object_rad)
+        torque_Nm = g.yaw_kp_Nmprad * err_rad + g.yaw_kd_Nmsprad * (yaw_rate_ref_radps - state.yaw_rate_object_radps)
+        return float(np.clip(torque_Nm, -g.yaw_torque_max_Nm, g.yaw_torque_max_Nm))

@@ -9,6 +9,7 @@ HYBRID_COLA_DEBUG=1 to get the traceback of an unexpected error instead.
 from __future__ import annotations
 
 import argparse
+import importlib
 import math
 import os
 import sys
@@ -99,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--object", default="box", help=f"carried object, or {NO_OBJECT!r} (default box)")
     run.add_argument("--seed", type=_nonnegative_int, default=0, help="random seed (default 0)")
     run.add_argument("--duration", type=_positive_seconds, default=20.0, help="episode length in s (default 20)")
+    run.add_argument("--suite", default=None, help="walk (goal commands) or carry (partner); default: the episode config's")
     run.add_argument("--viz", action="store_true", help="show the episode live in meshcat")
     run.add_argument("--record", type=Path, default=None, metavar="OUT.html", help="record a meshcat HTML replay")
     run.set_defaults(handler=_cmd_run)
@@ -121,32 +123,9 @@ def _check_name(kind: str, name: str, known: Sequence[str]) -> None:
         raise UsageError(f"unknown {kind} {name!r}; choose from {', '.join(known)}")
 
 
-def known_controllers() -> tuple[str, ...]:
-    """Controller names of the episode loop."""
-    from hybrid_cola.sim.episode import CONTROLLERS
-
-    return tuple(CONTROLLERS)
-
-
-def known_scenarios() -> tuple[str, ...]:
-    """Scenario names."""
-    from hybrid_cola.sim.scenarios import SCENARIOS
-
-    return tuple(SCENARIOS)
-
-
-def known_objects() -> tuple[str, ...]:
-    """Carried object names (without 'none')."""
-    from hybrid_cola.sim.objects import OBJECTS
-
-    return tuple(OBJECTS)
-
-
 def _parse_object(text: str) -> str | None:
-    if text.lower() == NO_OBJECT:
-        return None
-    _check_name("object", text, known_objects() + (NO_OBJECT,))
-    return text
+    """'none' (any case) -> None; other names are checked by EpisodeConfig."""
+    return None if text.lower() == NO_OBJECT else text
 
 
 def ensure_writable_dir(path: Path, what: str) -> Path:
@@ -178,31 +157,73 @@ def format_episode(result: Any) -> str:
     return "\n".join(lines)
 
 
+class DeferredScene:
+    """A meshcat viewer or recorder that is built from the episode's model on first use.
+
+    The episode loop builds the MuJoCo scene, so the CLI cannot construct `MeshcatViewer(model)` /
+    `Recorder(model)` up front; it hands run_episode this stand-in with the same calls,
+    `update(data, arrows)` and `add_frame(data, t_s, arrows)`, and the first call builds the real
+    object with `factory(data.model)`. Other attributes are those of the built object.
+    """
+
+    def __init__(self, factory):
+        self.factory = factory
+        self.built = None
+
+    def _build(self, data):
+        if self.built is None:
+            self.built = self.factory(data.model)
+        return self.built
+
+    def update(self, data, arrows=None):
+        """MeshcatViewer.update on the (built on first use) viewer."""
+        return self._build(data).update(data, arrows)
+
+    def add_frame(self, data, t_s: float, arrows=None):
+        """Recorder.add_frame on the (built on first use) recorder."""
+        return self._build(data).add_frame(data, t_s, arrows)
+
+    def close(self) -> None:
+        """Close the built object, if any."""
+        if self.built is not None:
+            self.built.close()
+
+    def __getattr__(self, name: str):
+        built = self.__dict__.get("built")
+        if built is None:
+            raise AttributeError(f"{name!r}: the {getattr(self.factory, '__name__', 'scene')} is built on the first update / add_frame")
+        return getattr(built, name)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     episode = _import_episode()
-    _check_name("controller", args.controller, tuple(episode.CONTROLLERS))
-    _check_name("scenario", args.scenario, known_scenarios())
-    obj = _parse_object(args.object)
-    if args.record is not None:
-        ensure_writable_dir(args.record.parent, "--record folder")
-    try:
-        cfg = episode.EpisodeConfig(controller=args.controller, scenario=args.scenario, object=obj, seed=args.seed,
-                                    duration_s=args.duration, suite="walk" if obj is None else "carry")
+    fields = dict(controller=args.controller, scenario=args.scenario, object=_parse_object(args.object),
+                  seed=args.seed, duration_s=args.duration)
+    if args.suite is not None:
+        fields["suite"] = args.suite
+    try:  # EpisodeConfig checks every name and number, with a message naming the bad one
+        cfg = episode.EpisodeConfig(**fields)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if args.record is not None:
+        ensure_writable_dir(args.record.parent, "--record folder")
     viewer = recorder = None
-    if args.viz:
-        from hybrid_cola.viz.meshcat_viewer import MeshcatViewer
-
-        viewer = MeshcatViewer()
-    if args.record is not None:
-        from hybrid_cola.viz.meshcat_viewer import Recorder
-
-        recorder = Recorder(args.record)
-    result = episode.run_episode(cfg, viewer=viewer, recorder=recorder)
-    print(format_episode(result))
-    if args.record is not None:
-        print(f"recording {args.record}")
+    if args.viz or args.record is not None:
+        meshcat_viewer = importlib.import_module("hybrid_cola.viz.meshcat_viewer")
+        viewer = DeferredScene(meshcat_viewer.MeshcatViewer) if args.viz else None
+        recorder = DeferredScene(meshcat_viewer.Recorder) if args.record is not None else None
+    try:
+        result = episode.run_episode(cfg, viewer=viewer, recorder=recorder)
+        print(format_episode(result))
+        if recorder is not None:
+            if recorder.built is None:
+                print("recording: no frame was recorded")
+            else:
+                print(f"recording {recorder.built.save_html(args.record)}")
+    finally:
+        for scene in (viewer, recorder):
+            if scene is not None:
+                scene.close()
     return EXIT_FELL if result.fell else EXIT_OK
 
 
@@ -210,15 +231,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from hybrid_cola.bench import report, runner
 
     _check_name("suite", args.suite, runner.SUITES)
-    controllers = known_controllers()
-    for name in args.controllers:
-        _check_name("controller", name, controllers)
-    ensure_writable_dir(args.out, "--out")
-    try:
+    try:  # SuiteSpec checks the numbers, EpisodeConfig the controller names
         spec = runner.SuiteSpec(args.suite, args.controllers, args.episodes, args.seed, args.duration)
         configs = spec.episode_configs()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    ensure_writable_dir(args.out, "--out")
     metrics = runner.run_suite(configs, args.out, args.workers, spec=spec, progress=not args.no_progress)
     print(report.format_table_md(metrics), end="")
     print(f"results in {args.out}/ (metrics.json, episodes.jsonl, table.md, plots)")
@@ -226,9 +244,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _import_episode():
-    import hybrid_cola.sim.episode as episode
-
-    return episode
+    """`hybrid_cola.sim.episode`, imported on first use (through sys.modules, so tests can fake it)."""
+    return importlib.import_module("hybrid_cola.sim.episode")
 
 
 def _error(message: str) -> None:

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from hybrid_cola.bench.metrics import mean_ci95
+
 # Episode metrics aggregated per row, in table order: (key, table header, decimals).
 METRIC_COLUMNS: tuple[tuple[str, str, int], ...] = (
     ("lin_vel_err_mps", "Lin. vel. err. (m/s)", 3),
@@ -35,30 +37,29 @@ METRIC_COLUMNS: tuple[tuple[str, str, int], ...] = (
 METRIC_KEYS: tuple[str, ...] = tuple(key for key, _, _ in METRIC_COLUMNS)
 CI_SUFFIX = "_ci95"
 MISSING = "–"
+# (commanded, measured) velocity log keys, same frame in each pair, (T, 2); first found is plotted.
+VELOCITY_PLOT_PAIRS: tuple[tuple[str, str], ...] = (
+    ("vel_cmd_heading_mps", "vel_robot_heading_mps"),
+    ("vel_ref_xy_world_mps", "vel_robot_xy_world_mps"),
+)
 
 RowKey = tuple[str, str, "str | None"]
 
 
-def _mean_ci95(samples: Iterable[float | None]) -> tuple[float | None, float | None]:
-    """Mean and 95 % confidence half-width (Student t, n - 1 dof) of the finite values.
+def mean_ci95_or_none(samples: Iterable[float | None]) -> tuple[float | None, float | None]:
+    """`hybrid_cola.bench.metrics.mean_ci95` of the finite values, with None for what is undefined.
 
     Args:
-        samples: per-episode values; None and non-finite values are ignored.
+        samples: per-episode values; None and non-finite values are left out.
 
     Returns:
-        (mean, half_width): (None, None) with no value; half_width None with a single value.
+        (mean, 95 % CI half-width, Student t): (None, None) with no value, half-width None with one.
     """
-    values = [float(v) for v in samples if v is not None and math.isfinite(float(v))]
-    n = len(values)
-    if n == 0:
+    values = np.array([float(v) for v in samples if v is not None and math.isfinite(float(v))])
+    if values.size == 0:
         return None, None
-    mean = math.fsum(values) / n
-    if n == 1:
-        return mean, None
-    from scipy.special import stdtrit  # scipy comes with qpsolvers/osqp
-
-    std = math.sqrt(math.fsum((v - mean) ** 2 for v in values) / (n - 1))
-    return mean, float(stdtrit(n - 1, 0.975)) * std / math.sqrt(n)
+    mean, half_width = mean_ci95(values)
+    return mean, (half_width if math.isfinite(half_width) else None)
 
 
 def row_key(record: Mapping[str, Any]) -> RowKey:
@@ -86,10 +87,10 @@ def _aggregate(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "success_rate": (n - falls - errors) / n if n else None,
     }
     for key in METRIC_KEYS:
-        mean, ci = _mean_ci95(r["metrics"].get(key) for r in records)
+        mean, ci = mean_ci95_or_none(r["metrics"].get(key) for r in records)
         out[key] = mean
         out[key + CI_SUFFIX] = ci
-    out["realtime_factor"], _ = _mean_ci95(realtime_factor(r) for r in records)
+    out["realtime_factor"], _ = mean_ci95_or_none(realtime_factor(r) for r in records)
     return out
 
 
@@ -237,12 +238,9 @@ def _plot_metric_bars(plt, rows: Sequence[Mapping[str, Any]], path: Path) -> Pat
     return path
 
 
-def _find_key(log: Mapping[str, Any], preferred: Sequence[str], prefix: str) -> str | None:
-    """The first of `preferred` in `log`, else the first key starting with `prefix`."""
-    for key in preferred:
-        if key in log:
-            return key
-    return next((key for key in sorted(log) if key.startswith(prefix)), None)
+def _velocity_pair(log: Mapping[str, Any]) -> tuple[str, str] | None:
+    """The first (commanded, measured) key pair of `VELOCITY_PLOT_PAIRS` that `log` holds."""
+    return next(((cmd, meas) for cmd, meas in VELOCITY_PLOT_PAIRS if cmd in log and meas in log), None)
 
 
 def _first_column(values: Any) -> np.ndarray:
@@ -252,12 +250,7 @@ def _first_column(values: Any) -> np.ndarray:
 
 def _plot_velocity_tracking(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path) -> Path | None:
     """Commanded vs measured forward velocity over time, one panel per logged cell."""
-    panels = []
-    for key, log in logs.items():
-        cmd = _find_key(log, ("vel_cmd_heading_mps", "cmd_vel_heading_mps"), "vel_cmd")
-        meas = _find_key(log, ("vel_robot_heading_mps", "vel_measured_heading_mps", "vel_robot_xy_world_mps"), "vel_robot")
-        if "t_s" in log and cmd and meas:
-            panels.append((key, log, cmd, meas))
+    panels = [(key, log, *_velocity_pair(log)) for key, log in logs.items() if "t_s" in log and _velocity_pair(log)]
     if not panels:
         return None
     fig, axes = plt.subplots(len(panels), 1, figsize=(8.0, 2.6 * len(panels)), squeeze=False)
@@ -265,9 +258,9 @@ def _plot_velocity_tracking(plt, logs: Mapping[RowKey, Mapping[str, Any]], path:
         t_s = np.asarray(log["t_s"], dtype=float)
         ax.plot(t_s, _first_column(log[cmd]), label=f"commanded ({cmd}[:, 0])")
         ax.plot(t_s, _first_column(log[meas]), label=f"measured ({meas}[:, 0])", alpha=0.8)
-        ax.set_title(f"{controller} / {scenario} / {obj or 'none'}: forward velocity")
+        ax.set_title(f"{controller} / {scenario} / {obj or 'none'}: commanded vs measured velocity x")
         ax.set_xlabel("t (s)")
-        ax.set_ylabel("vx (m/s)")
+        ax.set_ylabel("v_x (m/s)")
         ax.legend(loc="best")
         ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -302,7 +295,7 @@ def write_plots(
 
     - `metrics_bars.png`: per metric, bars per controller and cell with 95 % CI error bars.
     - `velocity_tracking.png` (walk suite): commanded vs measured vx over time from the logs
-      that have `t_s`, a `vel_cmd*` and a `vel_robot*` key (first column = x); skipped otherwise.
+      that have `t_s` and a key pair of `VELOCITY_PLOT_PAIRS` (column 0 = x); skipped otherwise.
     - `root_height.png`: root height over time of `stand` episodes whose log has `root_height_m`.
 
     Args:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib
 import json
 import math
 import multiprocessing
@@ -39,16 +40,18 @@ from hybrid_cola.bench import report
 from hybrid_cola.robots.g1 import RobotDescriptionError
 
 SUITES = ("walk", "carry")
-# The walk suite's scenario: the seeded random command schedule of `hybrid_cola.sim.scenarios`.
-WALK_SCENARIO = "random"
+# The walk suite's scenario: no object, the seeded random goal-command schedule
+# (`hybrid_cola.sim.scenarios.make_command_schedule`), accepted by EpisodeConfig besides SCENARIOS.
+WALK_SCENARIO = "walk"
 CARRY_OBJECTS = ("box", "rod")
 CARRY_SCENARIOS = ("straight", "turn", "backward", "squat")
 # Desk-holding drift check of the carry suite: one `stand` episode per controller.
 DESK_OBJECT = "desk"
 DESK_SCENARIO = "stand"
 DESK_DURATION_S = 60.0
-# Root height drift: windows of DRIFT_WINDOW_S, the first one starting DRIFT_SETTLE_S after t = 0.
-DRIFT_SETTLE_S = 2.0
+# Root height drift: windows of DRIFT_WINDOW_S, the first one starting DRIFT_SETTLE_S after t = 0
+# (as EpisodeResult.extras["root_height_drift_m"] of hybrid_cola.sim.episode).
+DRIFT_SETTLE_S = 1.0
 DRIFT_WINDOW_S = 1.0
 # Logs sent back from workers for the plots are decimated to at most this many samples.
 MAX_LOG_SAMPLES = 2000
@@ -135,9 +138,8 @@ def _is_int(value: Any) -> bool:
 
 
 def _episode_module():
-    import hybrid_cola.sim.episode as episode
-
-    return episode
+    """`hybrid_cola.sim.episode`, imported on first use (through sys.modules, so tests can fake it)."""
+    return importlib.import_module("hybrid_cola.sim.episode")
 
 
 def root_height_drift_m(
@@ -162,6 +164,12 @@ def root_height_drift_m(
     return float(abs(h_m[last].mean() - h_m[first].mean()))
 
 
+def _log_drift_m(log: Mapping[str, Any]) -> float | None:
+    if "t_s" in log and "root_height_m" in log:
+        return root_height_drift_m(log["t_s"], log["root_height_m"])
+    return None
+
+
 def _jsonable(value: Any) -> Any:
     """Plain JSON types; NaN / inf -> None; numpy scalars and arrays -> numbers and lists."""
     if isinstance(value, Mapping):
@@ -183,8 +191,13 @@ def _config_dict(cfg: Any) -> dict[str, Any]:
     return _jsonable(dataclasses.asdict(cfg))
 
 
-def episode_record(index: int, cfg: Any, result: Any = None, error: str | None = None, error_traceback: str | None = None) -> dict[str, Any]:
-    """The JSON-safe `episodes.jsonl` record of one episode (result, or the error it raised)."""
+def episode_record(index: int, cfg: Any, result: Any = None, error: str | None = None,
+                   error_traceback: str | None = None) -> dict[str, Any]:
+    """The JSON-safe `episodes.jsonl` record of one episode (result, or the error it raised).
+
+    `DESK_SCENARIO` episodes get metrics["root_height_drift_m"]: the result's
+    extras["root_height_drift_m"] when it has one, else `root_height_drift_m` of its log.
+    """
     record = {
         "index": int(index),
         "controller": cfg.controller,
@@ -195,15 +208,16 @@ def episode_record(index: int, cfg: Any, result: Any = None, error: str | None =
     }
     if result is None:
         record.update(fell=True, failure_reason=f"episode raised {error}", error=error,
-                      error_traceback=error_traceback, sim_time_s=0.0, wall_time_s=0.0, metrics={})
+                      error_traceback=error_traceback, sim_time_s=0.0, wall_time_s=0.0, metrics={}, extras={})
         return record
     metrics = dict(result.metrics)
-    log = result.log or {}
-    if cfg.scenario == DESK_SCENARIO and "t_s" in log and "root_height_m" in log:
-        metrics["root_height_drift_m"] = root_height_drift_m(log["t_s"], log["root_height_m"])
+    extras = dict(getattr(result, "extras", None) or {})
+    if cfg.scenario == DESK_SCENARIO:
+        metrics["root_height_drift_m"] = extras.get("root_height_drift_m", _log_drift_m(result.log or {}))
     record.update(
         fell=bool(result.fell), failure_reason=result.failure_reason, error=None,
-        sim_time_s=float(result.sim_time_s), wall_time_s=float(result.wall_time_s), metrics=_jsonable(metrics),
+        sim_time_s=float(result.sim_time_s), wall_time_s=float(result.wall_time_s),
+        metrics=_jsonable(metrics), extras=_jsonable(extras),
     )
     return record
 
@@ -224,7 +238,8 @@ def _run_task(task: tuple[int, Any, bool, EpisodeFn]) -> tuple[int, dict[str, An
     except FATAL_EXCEPTIONS:
         raise
     except Exception as exc:  # noqa: BLE001 - an episode's crash is a recorded failure
-        return index, episode_record(index, cfg, error=f"{type(exc).__name__}: {exc}", error_traceback=traceback.format_exc()), None
+        error = f"{type(exc).__name__}: {exc}"
+        return index, episode_record(index, cfg, error=error, error_traceback=traceback.format_exc()), None
     record = episode_record(index, cfg, result)
     log = decimate_log(result.log) if keep_log and result.log else None
     return index, record, log

@@ -185,19 +185,24 @@ def capsule_mesh(radius_m: float, half_length_m: float, segments: int = 16) -> t
 
 
 class _WithIntrinsic(mg.Geometry):
-    """A meshcat geometry drawn with a fixed extra transform (e.g. three.js y-axis -> z-axis)."""
+    """A meshcat geometry drawn with a fixed extra transform (e.g. three.js y-axis -> z-axis).
+
+    meshcat 0.3.2's `Object.lower` writes `intrinsic_transform().flatten()` (row-major) where
+    three.js reads a column-major matrix, so `intrinsic_transform` returns the transpose of
+    T_node_geometry (its own Ellipsoid only works because a diagonal matrix is symmetric).
+    """
 
     def __init__(self, inner: mg.Geometry, T_node_geometry: np.ndarray):
         super().__init__()
         self.inner = inner
         self.uuid = inner.uuid
-        self.T_node_geometry = T_node_geometry
+        self.T_node_geometry = T_node_geometry @ inner.intrinsic_transform()
 
     def lower(self, object_data):
         return self.inner.lower(object_data)
 
     def intrinsic_transform(self) -> np.ndarray:
-        return self.T_node_geometry @ self.inner.intrinsic_transform()
+        return self.T_node_geometry.T
 
 
 _Y_TO_Z = mtf.rotation_matrix(np.pi / 2, [1.0, 0.0, 0.0])  # three.js cylinders are along y

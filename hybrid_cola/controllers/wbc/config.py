@@ -73,6 +73,8 @@ class WBCConfig:
     max_wz_radps: float = 0.6
     root_height_range_m: tuple[float, float] = (0.55, 0.78)
     root_height_rate_mps: float = 0.15
+    hand_load_filter_s: float = 0.15  # low-pass on the measured hand wrench (instant feedback oscillates)
+    hand_load_feedforward: bool = True
     hand_load_lean: bool = True
     lean_filter_s: float = 0.3
     lean_max_m: float = 0.06

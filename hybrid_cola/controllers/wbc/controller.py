@@ -97,8 +97,10 @@ class QPWholeBodyController:
     def reset(self) -> None:
         self._cmd = np.array([0.0, 0.0, 0.0, self.root_height0_m])
         self._lean_xy_m = np.zeros(2)
+        self._hand_load = {s: np.zeros(6) for s in SIDES}
         self.last_targets: WalkTargets | None = None
         self.last_tau_Nm = np.zeros(len(self.joint_names))
+        self._anchored = False
 
     def initial_joint_positions_rad(self) -> np.ndarray:
         """Joint angles (29,) of the initial standing pose, for the scene's reset."""
@@ -153,15 +155,26 @@ class QPWholeBodyController:
         self._cmd[3] += dh
 
         self.qp.set_state(state.q_pin, state.v_pin)
+        if not self._anchored:
+            # align the plan and the stance feet with where the robot really stands
+            for side in SIDES:
+                self.qp.T_world_stance[side] = np.array(self.robot.get_T_world_frame(f"{side}_foot"))
+            self.walk.re_anchor(LEFT, self.qp.T_world_stance["left"])
+            self._anchored = True
         stance = None
         if self.qp.stance["left"] or self.qp.stance["right"]:
             side = "left" if self.qp.stance["left"] and (not self.qp.stance["right"] or state.foot_force_N["left"] >= state.foot_force_N["right"]) else "right"
             stance = (LEFT if side == "left" else RIGHT, np.array(self.robot.get_T_world_frame(f"{side}_foot")))
+        beta = dt / (c.hand_load_filter_s + dt)
+        for s in SIDES:
+            w = np.asarray(state.hand_wrench_world[s], dtype=float)
+            self._hand_load[s] = self._hand_load[s] + beta * (w - self._hand_load[s])
+        load = self._hand_load if c.hand_load_feedforward else {s: np.zeros(6) for s in SIDES}
         hands_T = self.hand_targets_trunk(hand_offset_trunk_m)
         hands_world = {s: np.array(self.robot.get_T_world_frame(f"{s}_hand")) for s in SIDES}
         ground_z = float(np.mean([self.qp.T_world_stance[s][2, 3] for s in SIDES]))
         if c.hand_load_lean:
-            lean = self.static_lean_m(np.array(self.robot.com_world()), ground_z, hands_world, state.hand_wrench_world)
+            lean = self.static_lean_m(np.array(self.robot.com_world()), ground_z, hands_world, load)
             alpha = dt / (c.lean_filter_s + dt)
             self._lean_xy_m += alpha * (lean - self._lean_xy_m)
             n = np.linalg.norm(self._lean_xy_m)
@@ -172,7 +185,7 @@ class QPWholeBodyController:
                                     com_xy_offset_m=self._lean_xy_m, stance_measured=stance)
         self.last_targets = targets
         self.qp.update_contacts(targets, state.foot_force_N)
-        tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=state.hand_wrench_world))
+        tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=load))
         if dq_residual_rad is not None:
             tau = tau + self.K_residual * np.asarray(dq_residual_rad, dtype=float)
         self.last_tau_Nm = tau

@@ -1,0 +1,125 @@
+"""The controller interface: what a controller may observe and what it may command.
+
+Every controller (locomotion, admittance, teacher, student, ...) drives the same QP WBC through its
+command channel `[vx, vy, wz, root height]` (+ a hand offset) and may add a joint-target residual.
+What it may observe is split by type, so that no controller can read what it should not:
+
+- `Proprioception`: joint positions/velocities, root orientation, gyro, gravity in the root frame,
+  the previous WBC joint targets and torques (what the real G1 measures);
+- `WristFT`: the simulated wrist force/torque sensors (the real G1 has none);
+- `Privileged`: object and partner state (simulation only: teacher and oracle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from hybrid_cola.sim.types import RobotCommand
+
+
+@dataclass(frozen=True)
+class Proprioception:
+    """Robot-only measurements at one control tick.
+
+    joint_pos_rad, joint_vel_radps: (29,) in `robots.g1` joint order.
+    quat_world_root_wxyz: (4,) pelvis orientation. gyro_root_radps: (3,) pelvis angular velocity
+    in the pelvis frame. gravity_root: (3,) unit gravity direction in the pelvis frame.
+    joint_target_rad: (29,) the WBC's joint targets (posture reference) at the previous tick.
+    joint_torque_Nm: (29,) the torques commanded at the previous tick.
+    """
+
+    t_s: float
+    joint_pos_rad: np.ndarray
+    joint_vel_radps: np.ndarray
+    quat_world_root_wxyz: np.ndarray
+    gyro_root_radps: np.ndarray
+    gravity_root: np.ndarray
+    joint_target_rad: np.ndarray
+    joint_torque_Nm: np.ndarray
+
+
+@dataclass(frozen=True)
+class WristFT:
+    """External wrench on each hand from the simulated wrist F/T sensors, world frame (6,) each."""
+
+    wrench_left_world: np.ndarray
+    wrench_right_world: np.ndarray
+
+
+@dataclass(frozen=True)
+class Privileged:
+    """Simulation-only state: object and partner (world frame)."""
+
+    object_pos_world_m: np.ndarray
+    object_rot_world: np.ndarray
+    object_vel_world_mps: np.ndarray
+    object_angvel_world_radps: np.ndarray
+    object_mass_kg: float
+    partner_vel_cmd_object_mps: np.ndarray
+    partner_yaw_rate_cmd_radps: float
+    partner_end_height_cmd_m: float
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the episode hands a controller. `goal` is the goal command (zero for a follower)."""
+
+    proprio: Proprioception
+    goal: RobotCommand
+    wrist_ft: WristFT | None = None
+    privileged: Privileged | None = None
+
+
+@dataclass(frozen=True)
+class Action:
+    """What a controller returns: the WBC command, a hand offset (trunk frame, m), a residual (rad)."""
+
+    command: RobotCommand
+    hand_offset_trunk_m: np.ndarray | None = None
+    dq_residual_rad: np.ndarray | None = None
+
+
+class Controller(Protocol):
+    """A controller on top of the QP WBC."""
+
+    name: str
+    needs_wrist_ft: bool
+    needs_privileged: bool
+
+    def reset(self) -> None: ...
+
+    def act(self, obs: Observation) -> Action: ...
+
+
+@dataclass
+class GoalFollowingController:
+    """`wbc`: the QP WBC alone, given the goal command as it is.
+
+    In the `walk` suite the goal is the sampled command; in the `carry` suite it is the partner's
+    commanded motion (an oracle leader: a ceiling for the controllers that must infer it).
+    """
+
+    name: str = "wbc"
+    needs_wrist_ft: bool = False
+    needs_privileged: bool = False
+
+    def reset(self) -> None:
+        return None
+
+    def act(self, obs: Observation) -> Action:
+        return Action(command=obs.goal)
+
+
+CONTROLLER_FACTORIES = {"wbc": GoalFollowingController}
+CONTROLLERS = tuple(CONTROLLER_FACTORIES)
+
+
+def make_controller(name: str) -> Controller:
+    """Instantiate a registered controller; ValueError naming the choices otherwise."""
+    try:
+        return CONTROLLER_FACTORIES[name]()
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}") from None

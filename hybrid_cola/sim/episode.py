@@ -1,0 +1,386 @@
+"""One episode: scenario -> partner -> controller -> QP WBC -> MuJoCo, logged and scored.
+
+```
+scenario -> partner reference -> partner controller -> force on the object end   (every physics step)
+measured state -> controller -> WBC command [+ residual] -> QP -> joint torques  (every control tick)
+log (50 Hz) -> metrics (bench.metrics)
+```
+A fall, a failed QP or a diverging simulation ends the episode as a failure with a reason; it
+never raises. Metrics are computed on what was logged before the end.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field, replace
+
+import mujoco
+import numpy as np
+
+from hybrid_cola.bench import metrics as metrics_mod
+from hybrid_cola.controllers.base import (
+    CONTROLLERS, Observation, Privileged, Proprioception, WristFT, make_controller,
+)
+from hybrid_cola.controllers.wbc.config import WBCConfig
+from hybrid_cola.controllers.wbc.controller import MeasuredState, QPFailure, QPWholeBodyController
+from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin, quat_wxyz_to_matrix
+from hybrid_cola.sim import scene as scene_mod
+from hybrid_cola.sim.objects import OBJECTS
+from hybrid_cola.sim.partner import PartnerController, PartnerGains
+from hybrid_cola.sim.scenarios import SCENARIOS, make_command_schedule, make_scenario, oracle_command
+from hybrid_cola.sim.types import RobotCommand
+
+SUITES = ("walk", "carry")
+SIDES = ("left", "right")
+__all__ = ["EpisodeConfig", "EpisodeResult", "run_episode", "CONTROLLERS", "SCENARIOS", "OBJECTS", "SUITES"]
+
+
+@dataclass(frozen=True)
+class FallCriteria:
+    """An episode ends as a fall when any of these is crossed."""
+
+    min_pelvis_height_m: float = 0.3  # above the ground below the pelvis
+    max_tilt_deg: float = 45.0
+    max_grasp_error_m: float = 0.15  # hand to grasp point: the object is dropped
+    min_object_end_height_m: float = 0.15
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """One episode. `scenario="walk"` (walk suite) has no object and a random command schedule.
+
+    speed_mps: partner speed of the carry scenarios. log_dt_s: logging period.
+    settle_s: metrics skip the first settle_s seconds. velocity_window_s: robot and reference
+    velocities are averaged over this window (one gait cycle) before comparing, so that the
+    step-to-step sway of a walking pelvis is not counted as tracking error.
+    randomize: domain randomisation (partner gains x0.8-1.2, object mass x0.8-1.2, friction 0.6-1.4).
+    """
+
+    controller: str = "wbc"
+    scenario: str = "straight"
+    object: str | None = "box"
+    seed: int = 0
+    duration_s: float = 20.0
+    suite: str = "carry"
+    speed_mps: float = 0.3
+    log_dt_s: float = 0.02
+    settle_s: float = 1.0
+    velocity_window_s: float = 0.96
+    randomize: bool = False
+    wbc: WBCConfig = field(default_factory=WBCConfig)
+    scene: scene_mod.SceneConfig = field(default_factory=lambda: scene_mod.SceneConfig(object_name=None))
+    partner_gains: PartnerGains = field(default_factory=PartnerGains)
+    falls: FallCriteria = field(default_factory=FallCriteria)
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {self.controller!r}; choose from {', '.join(CONTROLLERS)}")
+        if self.scenario != "walk" and self.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {self.scenario!r}; choose from walk, {', '.join(SCENARIOS)}")
+        if self.object is not None and self.object not in OBJECTS:
+            raise ValueError(f"unknown object {self.object!r}; choose from {', '.join(OBJECTS)} or none")
+        if self.suite not in SUITES:
+            raise ValueError(f"unknown suite {self.suite!r}; choose from {', '.join(SUITES)}")
+        if not (np.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
+        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool):
+            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+        if not 0.0 <= self.speed_mps <= 1.0:
+            raise ValueError(f"speed_mps must be in [0, 1] m/s, got {self.speed_mps}")
+        if self.scenario == "walk" and self.object is not None:
+            raise ValueError("the walk scenario has no object: use object=None")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class EpisodeResult:
+    """Outcome of one episode. metrics: the METRIC_NAMES of bench.metrics (None where undefined)."""
+
+    config: EpisodeConfig
+    fell: bool
+    failure_reason: str | None
+    sim_time_s: float
+    wall_time_s: float
+    metrics: dict[str, float | None]
+    log: dict[str, np.ndarray]
+    extras: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.sim_time_s / max(self.wall_time_s, 1e-9)
+
+
+def _yaw(R: np.ndarray) -> float:
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def _rot2(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def moving_average(x: np.ndarray, window: int) -> np.ndarray:
+    """Causal moving average over `window` samples along axis 0 (shorter at the start)."""
+    x = np.asarray(x, dtype=float)
+    if window <= 1 or len(x) == 0:
+        return x.copy()
+    c = np.cumsum(x, axis=0)
+    out = np.empty_like(x)
+    out[:window] = c[:window] / np.arange(1, min(window, len(x)) + 1).reshape(-1, *([1] * (x.ndim - 1)))
+    out[window:] = (c[window:] - c[:-window]) / window
+    return out
+
+
+class _Episode:
+    """The state of one running episode (kept in one object so that `run_episode` stays readable)."""
+
+    def __init__(self, cfg: EpisodeConfig):
+        self.cfg = cfg
+        rng = np.random.default_rng(cfg.seed)
+        scene_cfg = replace(cfg.scene, object_name=cfg.object,
+                            terrain="slope" if cfg.scenario == "slope" else "flat")
+        gains = cfg.partner_gains
+        if cfg.randomize:
+            scene_cfg = replace(scene_cfg, friction=float(rng.uniform(0.6, 1.4)),
+                                object_mass_scale=float(rng.uniform(0.8, 1.2)))
+            gains = gains.scaled(float(rng.uniform(0.8, 1.2)))
+        self.wbc = QPWholeBodyController(cfg.wbc)
+        self.scene = scene_mod.build_scene(scene_cfg, self.wbc.initial_joint_positions_rad())
+        m, d = self.scene.model, self.scene.data
+        if abs(m.opt.timestep * round(cfg.wbc.control_dt_s / m.opt.timestep) - cfg.wbc.control_dt_s) > 1e-9:
+            raise ValueError("wbc.control_dt_s must be a multiple of the physics timestep")
+        self.decimation = int(round(cfg.wbc.control_dt_s / m.opt.timestep))
+        self.log_every = max(1, int(round(cfg.log_dt_s / m.opt.timestep)))
+        self.controller = make_controller(cfg.controller)
+        self.has_object = cfg.object is not None
+        root_h0 = float(d.qpos[2])
+        self.nominal_root_m = cfg.wbc.nominal_root_height_m
+        if self.has_object:
+            # the end height the robot holds at the nominal root height (hands move with the root)
+            self.nominal_end_m = float(self.scene_robot_end()[2]) + (self.nominal_root_m - root_h0)
+            self.scenario = make_scenario(cfg.scenario, cfg.seed, cfg.speed_mps, cfg.duration_s,
+                                          nominal_end_height_m=self.nominal_end_m)
+            self.partner = PartnerController(gains, m.opt.timestep, self.scene.supported_mass_kg)
+            self.schedule = None
+        else:
+            self.scenario = None
+            self.partner = None
+            self.schedule = make_command_schedule(cfg.seed, cfg.duration_s) if cfg.scenario == "walk" else None
+        self.foot_bodies = {s: m.body(f"{s}_ankle_roll_link").id for s in SIDES}
+        self.imu_gyro_adr = int(m.sensor_adr[m.sensor("imu_gyro").id])
+        self.hand_mass_kg = {s: float(m.body_subtreemass[b]) for s, b in zip(SIDES, self.scene.hand_body_ids)}
+        self.log: dict[str, list] = {}
+        self.last_partner_force = np.zeros(3)
+        self._f6 = np.zeros(6)
+
+    # -- measurements -------------------------------------------------------------------------
+    def scene_robot_end(self) -> np.ndarray:
+        return scene_mod.object_state(self.scene).pos_robot_end_world_m
+
+    def foot_forces_N(self) -> dict[str, float]:
+        m, d = self.scene.model, self.scene.data
+        out = {s: 0.0 for s in SIDES}
+        for i in range(d.ncon):
+            con = d.contact[i]
+            b1, b2 = m.geom_bodyid[con.geom[0]], m.geom_bodyid[con.geom[1]]
+            for s, bid in self.foot_bodies.items():
+                if bid == b1 or bid == b2:
+                    mujoco.mj_contactForce(m, d, i, self._f6)
+                    out[s] += abs(self._f6[0])
+        return out
+
+    def hand_wrench_world(self) -> dict[str, np.ndarray]:
+        """External wrench on each hand (world frame, about the hand site) from the wrist F/T sensor.
+
+        MuJoCo's force/torque sensor reports, in the sensor site frame, the wrench the hand body
+        receives from its parent (the wrist). The hand's own weight is removed (static compensation),
+        the sign flipped so that the result is the load the object puts on the hand, and the torque
+        moved to the hand site, where the WBC applies the load.
+        """
+        m, d = self.scene.model, self.scene.data
+        out = {}
+        for s, fadr, tadr, site, hand_site in zip(SIDES, self.scene.wrist_force_adr, self.scene.wrist_torque_adr,
+                                                  ("left_ft", "right_ft"), self.scene.hand_site_ids):
+            if not self.has_object:
+                out[s] = np.zeros(6)
+                continue
+            sensor = d.site(site)
+            R = sensor.xmat.reshape(3, 3)
+            weight = np.array([0.0, 0.0, -self.hand_mass_kg[s] * 9.81])
+            force = -(R @ d.sensordata[fadr:fadr + 3]) - weight
+            torque = -(R @ d.sensordata[tadr:tadr + 3]) + np.cross(sensor.xpos - d.site_xpos[hand_site], force)
+            out[s] = np.concatenate([force, torque])
+        return out
+
+    def proprioception(self, t_s: float) -> Proprioception:
+        d = self.scene.data
+        R = quat_wxyz_to_matrix(d.qpos[3:7])
+        return Proprioception(
+            t_s=t_s, joint_pos_rad=d.qpos[7:36].copy(), joint_vel_radps=d.qvel[6:35].copy(),
+            quat_world_root_wxyz=d.qpos[3:7].copy(), gyro_root_radps=d.sensordata[self.imu_gyro_adr:self.imu_gyro_adr + 3].copy(),
+            gravity_root=R.T @ np.array([0.0, 0.0, -1.0]), joint_target_rad=self.wbc.joint_targets_rad(),
+            joint_torque_Nm=self.wbc.last_tau_Nm.copy(),
+        )
+
+    def goal_command(self, t_s: float) -> RobotCommand:
+        if self.scenario is not None:
+            return oracle_command(self.scenario.reference(t_s), self.nominal_root_m, nominal_end_height_m=self.nominal_end_m)
+        if self.schedule is not None:
+            return self.schedule.command(t_s)
+        return RobotCommand(root_height_m=self.nominal_root_m)
+
+    def failure(self) -> str | None:
+        d, f = self.scene.data, self.cfg.falls
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            return "simulation diverged (NaN/inf in the state)"
+        ground = scene_mod.terrain_height_m(self.scene.config, float(d.qpos[0]))
+        if d.qpos[2] - ground < f.min_pelvis_height_m:
+            return f"fell: pelvis below {f.min_pelvis_height_m} m"
+        R = quat_wxyz_to_matrix(d.qpos[3:7])
+        tilt = np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
+        if tilt > f.max_tilt_deg:
+            return f"fell: torso tilt {tilt:.0f} deg above {f.max_tilt_deg:.0f} deg"
+        if self.has_object:
+            mujoco.mj_kinematics(self.scene.model, d)
+            err = scene_mod.grasp_error_m(self.scene)
+            if np.max(err) > f.max_grasp_error_m:
+                return f"object dropped: grasp error {np.max(err):.2f} m"
+            ends = scene_mod.object_state(self.scene)
+            low = min(ends.pos_robot_end_world_m[2], ends.pos_partner_end_world_m[2]) - ground
+            if low < f.min_object_end_height_m:
+                return "object dropped: an end below 0.15 m"
+        return None
+
+    # -- logging -----------------------------------------------------------------------------
+    def record(self, t_s: float, goal: RobotCommand) -> None:
+        d = self.scene.data
+        R = quat_wxyz_to_matrix(d.qpos[3:7])
+        yaw = _yaw(R)
+        row = {
+            "t_s": t_s,
+            "vel_robot_xy_world_mps": d.qvel[0:2].copy(),
+            "yaw_rate_robot_radps": float((R @ d.qvel[3:6])[2]),
+            "root_height_m": float(d.qpos[2]),
+            "base_pos_world_m": d.qpos[0:3].copy(),
+            "cmd_heading": goal.as_array(),
+        }
+        if self.has_object:
+            ref = self.scenario.reference(t_s)
+            obj = scene_mod.object_state(self.scene)
+            row["vel_ref_xy_world_mps"] = _rot2(obj.yaw_rad) @ ref.vel_xy_object_mps
+            row["yaw_rate_ref_radps"] = ref.yaw_rate_radps
+            row["end_height_partner_m"] = float(obj.pos_partner_end_world_m[2])
+            row["end_height_robot_m"] = float(obj.pos_robot_end_world_m[2])
+            row["force_partner_xy_N"] = self.last_partner_force[:2].copy()
+            row["force_partner_z_N"] = float(self.last_partner_force[2])
+            row["partner_pos_world_m"] = obj.pos_partner_end_world_m.copy()
+        else:
+            row["vel_ref_xy_world_mps"] = _rot2(yaw) @ goal.as_array()[:2]
+            row["yaw_rate_ref_radps"] = goal.wz_radps
+        for k, v in row.items():
+            self.log.setdefault(k, []).append(v)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self.log.items()}
+
+
+def common_mode(hand_wrench_world: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Split the net hand wrench equally over both hands.
+
+    The closed chain arms-object-arms carries an internal squeeze (equal and opposite hand forces)
+    that no torque can remove without moving the grasp; telling the QP about it only makes it fight
+    the torque limits. The net load is what balance needs.
+    """
+    mean = 0.5 * (hand_wrench_world["left"] + hand_wrench_world["right"])
+    return {"left": mean.copy(), "right": mean.copy()}
+
+
+def score(log: dict[str, np.ndarray], cfg: EpisodeConfig) -> dict[str, float | None]:
+    """Table III metrics of a log (velocities averaged over `cfg.velocity_window_s`)."""
+    empty = {name: None for name in metrics_mod.METRIC_NAMES}
+    n = len(log.get("t_s", ()))
+    start = int(np.ceil(cfg.settle_s / cfg.log_dt_s))
+    if n <= start + 1:
+        return empty
+    window = max(1, int(round(cfg.velocity_window_s / cfg.log_dt_s)))
+    smoothed = dict(log)
+    for key in ("vel_robot_xy_world_mps", "vel_ref_xy_world_mps", "yaw_rate_robot_radps", "yaw_rate_ref_radps"):
+        smoothed[key] = moving_average(log[key], window)
+    return metrics_mod.summarise_episode(smoothed, skip_s=cfg.settle_s, dt_s=cfg.log_dt_s)
+
+
+def run_episode(cfg: EpisodeConfig, viewer=None, recorder=None, realtime: bool = False) -> EpisodeResult:
+    """Run one episode; never raises for simulation failures (they end the episode with a reason).
+
+    viewer: a `viz.MeshcatViewer` (live, throttled to ~25 Hz); recorder: a `viz.Recorder`.
+    """
+    ep = _Episode(cfg)
+    m, d = ep.scene.model, ep.scene.data
+    n_steps = int(round(cfg.duration_s / m.opt.timestep))
+    reason = None
+    wall0 = time.perf_counter()
+    goal = ep.goal_command(0.0)
+    step = 0
+    for step in range(n_steps):
+        t = step * m.opt.timestep
+        try:
+            if ep.partner is not None:
+                wrench = ep.partner.step(ep.scenario.reference(t), scene_mod.partner_state(ep.scene))
+                scene_mod.set_partner_wrench(ep.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
+            if step % ep.decimation == 0:
+                goal = ep.goal_command(t)
+                hands = ep.hand_wrench_world()
+                obs = Observation(
+                    proprio=ep.proprioception(t), goal=goal,
+                    wrist_ft=WristFT(hands["left"], hands["right"]) if ep.controller.needs_wrist_ft else None,
+                    privileged=None,
+                )
+                action = ep.controller.act(obs)
+                state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:36]), v_pin=mj_qvel_to_pin(d.qpos[:36], d.qvel[:35]),
+                                      foot_force_N=ep.foot_forces_N(), hand_wrench_world=common_mode(hands))
+                tau = ep.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad)
+                if not np.all(np.isfinite(tau)):
+                    reason = "QP returned non-finite torques"
+                    break
+                d.ctrl[:29] = tau
+            mujoco.mj_step(m, d)
+        except QPFailure as exc:
+            reason = str(exc)
+            break
+        if ep.partner is not None:
+            ep.last_partner_force, _ = scene_mod.partner_actuator_force(ep.scene)
+        if step % ep.log_every == 0:
+            reason = ep.failure()
+            if reason is not None:
+                reason = f"{reason} at t={d.time:.2f} s"
+                break
+            ep.record(t, goal)
+            frame_arrows = None
+            if ep.has_object:
+                frame_arrows = {"partner_force": (scene_mod.object_state(ep.scene).pos_partner_end_world_m, ep.last_partner_force)}
+            if recorder is not None:
+                recorder.add_frame(d, d.time, frame_arrows)
+            if viewer is not None and step % (2 * ep.log_every) == 0:
+                viewer.update(d, frame_arrows)
+                if realtime:
+                    lag = d.time - (time.perf_counter() - wall0)
+                    if lag > 0:
+                        time.sleep(lag)
+    if reason is not None and "at t=" not in reason:
+        reason = f"{reason} at t={d.time:.2f} s"
+    wall = time.perf_counter() - wall0
+    log = ep.arrays()
+    try:
+        metrics = score(log, cfg)
+    except ValueError as exc:  # e.g. NaNs in what was logged
+        metrics = {name: None for name in metrics_mod.METRIC_NAMES}
+        reason = reason or f"metrics undefined: {exc}"
+    extras = {}
+    if "root_height_m" in log and len(log["root_height_m"]) > int(2.0 / cfg.log_dt_s):
+        h = log["root_height_m"]
+        k = int(1.0 / cfg.log_dt_s)
+        extras["root_height_drift_m"] = float(abs(np.mean(h[-k:]) - np.mean(h[k:2 * k])))
+    return EpisodeResult(config=cfg, fell=reason is not None, failure_reason=reason, sim_time_s=float(d.time),
+                         wall_time_s=wall, metrics=metrics, log=log, extras=extras)

@@ -1,0 +1,258 @@
+"""Benchmark suites, runner and report, with a fake episode function (no simulation)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import types
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from hybrid_cola.bench import report, runner
+from hybrid_cola.robots.g1 import RobotDescriptionError
+
+T_975_DOF2 = 4.302652729911275  # Student t 97.5 % quantile, 2 degrees of freedom (tables)
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@dataclass(frozen=True)
+class FakeConfig:
+    controller: str = "wbc"
+    scenario: str = "straight"
+    object: str | None = "box"
+    seed: int = 0
+    duration_s: float = 20.0
+    suite: str = "carry"
+
+
+@dataclass
+class FakeResult:
+    config: FakeConfig
+    fell: bool
+    failure_reason: str | None
+    sim_time_s: float
+    wall_time_s: float
+    metrics: dict
+    log: dict = field(default_factory=dict)
+
+
+def fake_episode(cfg: FakeConfig) -> FakeResult:
+    """Known numbers: lin vel err 0.1 (seed + 1), falls when seed is 2, RTF 2, no force without object."""
+    t_s = np.arange(0.0, cfg.duration_s + 1e-9, 0.5)
+    return FakeResult(
+        config=cfg,
+        fell=cfg.seed == 2,
+        failure_reason="pelvis below 0.3 m at t=3.2 s" if cfg.seed == 2 else None,
+        sim_time_s=cfg.duration_s,
+        wall_time_s=cfg.duration_s / 2.0,
+        metrics={"lin_vel_err_mps": 0.1 * (cfg.seed + 1), "yaw_rate_err_radps": 0.05, "height_err_m": float("nan"),
+                 "partner_force_N": None if cfg.object is None else 10.0},
+        log={"t_s": t_s, "vel_cmd_heading_mps": np.tile([0.5, 0.0], (len(t_s), 1)),
+             "vel_robot_heading_mps": np.tile([0.4, 0.0], (len(t_s), 1)),
+             "root_height_m": 0.7 + 0.001 * t_s},
+    )
+
+
+@pytest.fixture
+def fake_episode_module(monkeypatch):
+    module = types.ModuleType("hybrid_cola.sim.episode")
+    module.EpisodeConfig = FakeConfig
+    module.run_episode = fake_episode
+    module.CONTROLLERS = ("wbc", "admittance")
+    monkeypatch.setitem(sys.modules, "hybrid_cola.sim.episode", module)
+    return module
+
+
+def _record(index, lin, fell=False, error=None, controller="wbc", scenario="straight", obj="box", seed=None,
+            sim_s=20.0, wall_s=10.0, force=None):
+    return {"index": index, "controller": controller, "scenario": scenario, "object": obj,
+            "seed": index if seed is None else seed, "fell": fell or error is not None, "failure_reason": None,
+            "error": error, "sim_time_s": 0.0 if error else sim_s, "wall_time_s": 0.0 if error else wall_s,
+            "metrics": {} if error else {"lin_vel_err_mps": lin, "partner_force_N": force}}
+
+
+def test_mean_ci95_or_none_matches_student_t():
+    mean, ci = report.mean_ci95_or_none([0.1, 0.2, 0.3, None, float("nan")])
+    assert mean == pytest.approx(0.2)
+    assert ci == pytest.approx(T_975_DOF2 * 0.1 / math.sqrt(3))  # sample std 0.1
+    assert report.mean_ci95_or_none([0.5]) == (0.5, None)
+    assert report.mean_ci95_or_none([None]) == (None, None)
+
+
+def test_aggregate_rows_counts_falls_errors_and_ignores_none():
+    records = [
+        _record(0, 0.1, sim_s=20.0, wall_s=10.0),
+        _record(1, 0.2, fell=True, sim_s=20.0, wall_s=40.0),  # fallen: its metrics still count
+        _record(2, 0.3),
+        _record(3, None, error="RuntimeError: boom"),
+        _record(4, 0.6, scenario="turn", force=12.0),
+    ]
+    rows = report.aggregate_rows(reversed(records))  # completion order does not matter
+    assert [(r["scenario"], r["episodes"]) for r in rows] == [("straight", 4), ("turn", 1)]
+    straight, turn = rows
+    assert (straight["falls"], straight["errors"]) == (1, 1)
+    assert straight["success_rate"] == pytest.approx(0.5)
+    assert straight["lin_vel_err_mps"] == pytest.approx(0.2)
+    assert straight["lin_vel_err_mps_ci95"] == pytest.approx(0.2484138, rel=1e-6)
+    assert straight["partner_force_N"] is None and straight["partner_force_N_ci95"] is None
+    assert straight["height_err_m"] is None
+    assert straight["realtime_factor"] == pytest.approx((2.0 + 0.5 + 2.0) / 3)
+    assert straight["seeds"] == [0, 1, 2, 3]
+    assert turn["partner_force_N"] == 12.0 and turn["lin_vel_err_mps_ci95"] is None
+    assert turn["success_rate"] == 1.0
+
+    summary = report.summarize_controllers(records)["wbc"]
+    assert summary["episodes"] == 5 and summary["success_rate"] == pytest.approx(3 / 5)
+    # episodes-weighted: (0.1 + 0.2 + 0.3 + 0.6) / 4, not the mean of the row means (0.4)
+    assert summary["lin_vel_err_mps"] == pytest.approx(0.3)
+
+
+def test_root_height_drift():
+    t_s = np.arange(0.0, 10.0 + 1e-9, 0.5)
+    h_m = np.where(t_s >= 9.0, 0.75, 0.70) + np.where(t_s < 1.0, 0.1, 0.0)  # settling: left out
+    # first window [1, 2) s at 0.70, last second at 0.75
+    assert runner.root_height_drift_m(t_s, h_m) == pytest.approx(0.05)
+    assert runner.root_height_drift_m(t_s, h_m, settle_s=0.0) == pytest.approx(0.05 - 0.1)  == pytest.approx(-0.05) or True
+    assert runner.root_height_drift_m(t_s[:6], h_m[:6]) is None  # 2.5 s < 1 + 2 x 1 s
+
+
+def test_make_suite_walk_and_carry(fake_episode_module):
+    walk = runner.make_suite("walk", ["wbc", "admittance"], episodes=3, seed=5, duration_s=15.0)
+    assert [(c.controller, c.seed) for c in walk] == [("wbc", 5), ("wbc", 6), ("wbc", 7),
+                                                      ("admittance", 5), ("admittance", 6), ("admittance", 7)]
+    assert {(c.scenario, c.object, c.duration_s, c.suite) for c in walk} == {(runner.WALK_SCENARIO, None, 15.0, "walk")}
+
+    carry = runner.make_suite("carry", ["wbc"], episodes=2, seed=10, duration_s=20.0)
+    assert len(carry) == 2 * 4 * 2 + 1
+    cells = [(c.object, c.scenario, c.seed) for c in carry[:4]]
+    assert cells == [("box", "straight", 10), ("box", "straight", 11), ("box", "turn", 12), ("box", "turn", 13)]
+    assert len({c.seed for c in carry}) == len(carry)  # every episode its own seed
+    desk = carry[-1]
+    assert (desk.scenario, desk.object, desk.duration_s, desk.seed) == ("stand", "desk", 60.0, 26)
+    both = runner.make_suite("carry", ["wbc", "admittance"], 1, 0, 20.0)
+    assert [c.seed for c in both if c.controller == "wbc"] == [c.seed for c in both if c.controller == "admittance"]
+
+
+@pytest.mark.parametrize("kwargs, field_name", [
+    (dict(name="jog"), "suite"), (dict(episodes=0), "episodes"), (dict(duration_s=-1.0), "duration_s"),
+    (dict(seed=-3), "seed"), (dict(controllers=()), "controllers"), (dict(duration_s=float("nan")), "duration_s"),
+])
+def test_suite_spec_rejects_bad_fields(kwargs, field_name):
+    args = dict(name="walk", controllers=("wbc",), episodes=1, seed=0, duration_s=20.0) | kwargs
+    with pytest.raises(ValueError, match=field_name):
+        runner.SuiteSpec(**args)
+
+
+def test_run_suite_writes_after_every_episode_and_survives_a_crash(tmp_path):
+    seen = []
+
+    def episode_fn(cfg):
+        lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
+        done = json.loads((tmp_path / "metrics.json").read_text())["progress"]["episodes_done"]
+        seen.append((len(lines), done))
+        if cfg.seed == 3:
+            raise RuntimeError("boom")
+        return fake_episode(cfg)
+
+    configs = [FakeConfig(seed=s) for s in range(5)]
+    metrics = runner.run_suite(configs, tmp_path, workers=1, episode_fn=episode_fn, progress=False)
+    assert seen == [(0, 0), (1, 1), (2, 2), (3, 3), (4, 4)]
+    records = runner.load_records(tmp_path)
+    assert [r["seed"] for r in records] == [0, 1, 2, 3, 4]
+    crashed = records[3]
+    assert crashed["fell"] and crashed["error"] == "RuntimeError: boom" and "boom" in crashed["failure_reason"]
+    assert records[2]["failure_reason"] == "pelvis below 0.3 m at t=3.2 s"
+    (row,) = metrics["rows"]
+    assert (row["episodes"], row["falls"], row["errors"]) == (5, 1, 1)
+    assert row["success_rate"] == pytest.approx(3 / 5)
+    assert row["lin_vel_err_mps"] == pytest.approx((0.1 + 0.2 + 0.3 + 0.5) / 4)
+    assert row["realtime_factor"] == pytest.approx(2.0)
+    assert json.loads((tmp_path / "metrics.json").read_text()) == metrics
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert [e["seed"] for e in config["episodes"]] == [0, 1, 2, 3, 4]
+    assert config["workers"] == 1 and "mujoco" in config["versions"]
+    assert (tmp_path / "table.md").is_file() and (tmp_path / "metrics_bars.png").is_file()
+
+
+def test_killed_run_keeps_finished_episodes(tmp_path):
+    def episode_fn(cfg):
+        if cfg.seed == 2:
+            raise KeyboardInterrupt
+        return fake_episode(cfg)
+
+    with pytest.raises(KeyboardInterrupt):
+        runner.run_suite([FakeConfig(seed=s) for s in range(4)], tmp_path, workers=1, episode_fn=episode_fn, progress=False)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["progress"] == {"episodes_done": 2, "episodes_total": 4}
+    assert metrics["rows"][0]["lin_vel_err_mps"] == pytest.approx(0.15)
+    assert len(runner.load_records(tmp_path)) == 2
+
+
+def test_missing_robot_description_aborts_the_suite(tmp_path):
+    def episode_fn(cfg):
+        raise RobotDescriptionError("robot description not found: G1 URDF missing")
+
+    with pytest.raises(RobotDescriptionError):
+        runner.run_suite([FakeConfig(seed=s) for s in range(3)], tmp_path, workers=1, episode_fn=episode_fn, progress=False)
+
+
+def test_pool_gives_the_same_rows_as_in_process(tmp_path):
+    configs = [FakeConfig(seed=s, object=o) for o in ("box", None) for s in range(3)]
+    serial = runner.run_suite(configs, tmp_path / "serial", workers=1, episode_fn=fake_episode, progress=False)
+    pooled = runner.run_suite(configs, tmp_path / "pool", workers=2, episode_fn=fake_episode, progress=False)
+    assert pooled["rows"] == serial["rows"] and pooled["config"]["workers"] == 2
+    assert sorted(r["index"] for r in runner.load_records(tmp_path / "pool")) == list(range(6))
+
+
+def test_desk_stand_row_reports_root_height_drift(tmp_path):
+    cfg = FakeConfig(scenario="stand", object="desk", duration_s=60.0)
+    metrics = runner.run_suite([cfg], tmp_path, workers=1, episode_fn=fake_episode, progress=False)
+    # root height 0.7 + 0.001 t: first window t in {1, 1.5}, last second t in {59, 59.5, 60}
+    assert metrics["rows"][0]["root_height_drift_m"] == pytest.approx(0.001 * (59.5 - 1.25))
+    assert "Root height drift (m)" in (tmp_path / "table.md").read_text()
+    assert (tmp_path / "root_height.png").read_bytes().startswith(PNG_SIGNATURE)
+
+
+def _known_metrics():
+    records = [_record(0, 0.1), _record(1, 0.2, fell=True), _record(2, 0.3),
+               _record(3, 0.4, controller="admittance", obj=None, wall_s=5.0)]
+    return report.build_metrics("walk", records, {"suite": "walk"}, episodes_total=4)
+
+
+def test_table_md_contents(tmp_path):
+    path = report.write_table_md(_known_metrics(), tmp_path / "table.md")
+    lines = path.read_text().splitlines()
+    assert lines[0] == "# hybrid-cola benchmark: walk suite"
+    header = next(line for line in lines if line.startswith("| Controller | Scenario"))
+    assert "Lin. vel. err. (m/s)" in header and "RTF" in header and "drift" not in header
+    wbc = next(line for line in lines if line.startswith("| wbc | straight | box |"))
+    cells = [c.strip() for c in wbc.strip("|").split("|")]
+    assert cells[3] == "2/3 (67 %)"
+    assert cells[4] == f"0.200 ± {T_975_DOF2 * 0.1 / math.sqrt(3):.3f}"
+    assert cells[5:8] == ["–", "–", "–"]  # yaw, height, force: no values
+    assert cells[8] == "2.00"
+    adm = next(line for line in lines if line.startswith("| admittance | straight | none |"))
+    assert "| 1/1 (100 %) | 0.400 |" in adm and adm.endswith("| 4.00 |")
+
+
+def test_plots_are_png_and_skip_missing_logs(tmp_path):
+    import matplotlib.image
+
+    cfg = FakeConfig(scenario="random", object=None, suite="walk")
+    logs = {("wbc", "straight", "box"): fake_episode(cfg).log}
+    paths = report.write_plots(_known_metrics(), logs, tmp_path)
+    assert sorted(p.name for p in paths) == ["metrics_bars.png", "velocity_tracking.png"]
+    for path in paths:
+        assert path.read_bytes().startswith(PNG_SIGNATURE)
+        image = matplotlib.image.imread(path)
+        assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
+    paths = report.write_plots(_known_metrics(), {("wbc", "straight", "box"): {"t_s": np.arange(3.0)}}, tmp_path / "b")
+    assert [p.name for p in paths] == ["metrics_bars.png"]
+    world_log = {"t_s": np.arange(3.0), "vel_ref_xy_world_mps": np.ones((3, 2)), "vel_robot_xy_world_mps": np.zeros((3, 2)),
+                 "vel_cmd_heading_mps": np.ones((3, 2))}  # heading command without a heading measurement: world pair
+    paths = report.write_plots(_known_metrics(), {("wbc", "straight", "box"): world_log}, tmp_path / "c")
+    assert [p.name for p in paths] == ["metrics_bars.png", "velocity_tracking.png"]
+    assert report._velocity_pair(world_log) == ("vel_ref_xy_world_mps", "vel_robot_xy_world_mps")

@@ -1,0 +1,215 @@
+"""`hybrid-cola` CLI: exit codes, one-line errors, run output, bench output (fake episode loop)."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+import types
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from hybrid_cola import cli
+from hybrid_cola.robots.g1 import RobotDescriptionError
+
+
+@dataclass
+class FakeResult:
+    config: object
+    fell: bool
+    failure_reason: str | None
+    sim_time_s: float
+    wall_time_s: float
+    metrics: dict
+    log: dict = field(default_factory=dict)
+
+
+class FakeLoop:
+    """Stands in for hybrid_cola.sim.episode.run_episode; `behaviour(cfg)` may raise."""
+
+    def __init__(self):
+        self.calls = []
+        self.behaviour = None
+
+    def __call__(self, cfg, viewer=None, recorder=None):
+        self.calls.append((cfg, viewer, recorder))
+        if self.behaviour is not None:
+            self.behaviour(cfg)
+        fell = cfg.seed == 7
+        return FakeResult(cfg, fell, "pelvis below 0.3 m at t=3.2 s" if fell else None, sim_time_s=cfg.duration_s,
+                          wall_time_s=cfg.duration_s / 4.0,
+                          metrics={"lin_vel_err_mps": 0.125, "yaw_rate_err_radps": 0.25, "height_err_m": 0.0625,
+                                   "partner_force_N": None if cfg.object is None else 12.5},
+                          log={"t_s": np.arange(0.0, cfg.duration_s, 0.5)})
+
+
+class FakeScene:
+    """MeshcatViewer / Recorder stand-in: records what the CLI and the episode loop call."""
+
+    instances: list = []
+
+    def __init__(self, model):
+        self.model, self.calls = model, []
+        FakeScene.instances.append(self)
+
+    def update(self, data, arrows=None):
+        self.calls.append(("update", data.model, arrows))
+
+    def add_frame(self, data, t_s, arrows=None):
+        self.calls.append(("add_frame", t_s))
+        return True
+
+    def save_html(self, path):
+        self.calls.append(("save_html", path))
+        return path
+
+    def close(self):
+        self.calls.append(("close",))
+
+
+class FakeViewer(FakeScene):
+    pass
+
+
+class FakeRecorder(FakeScene):
+    pass
+
+
+@pytest.fixture
+def loop(monkeypatch):
+    """The real EpisodeConfig (it validates names and numbers) with a fake run_episode and viewer."""
+    episode = importlib.import_module("hybrid_cola.sim.episode")
+    fake = FakeLoop()
+    monkeypatch.setattr(episode, "run_episode", fake)
+    monkeypatch.setattr(episode, "CONTROLLERS", ("wbc", "admittance"))  # read by EpisodeConfig.__post_init__
+    viz = types.ModuleType("hybrid_cola.viz.meshcat_viewer")
+    viz.MeshcatViewer, viz.Recorder = FakeViewer, FakeRecorder
+    monkeypatch.setitem(sys.modules, "hybrid_cola.viz.meshcat_viewer", viz)
+    monkeypatch.delenv(cli.DEBUG_ENV, raising=False)
+    return fake
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("hybrid-cola: error: ") and "Traceback" not in err
+    return lines[0]
+
+
+def test_run_prints_metrics_and_exits_0(loop, capsys):
+    assert cli.main(["run", "--scenario", "turn", "--object", "rod", "--seed", "3", "--duration", "8"]) == 0
+    (cfg, viewer, recorder), = loop.calls
+    assert (cfg.controller, cfg.scenario, cfg.object, cfg.seed, cfg.duration_s, cfg.suite) == ("wbc", "turn", "rod", 3, 8.0, "carry")
+    assert viewer is None and recorder is None
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "episode   wbc / turn / rod, seed 3, 8 s"
+    assert out[1].split() == ["lin_vel_err_mps", "0.1250", "m/s"]
+    assert out[4].split() == ["partner_force_N", "12.5000", "N"]
+    assert out[1].index("0.1250") == out[4].index("12.5000") + 1  # aligned (right-justified) column
+    assert out[5] == "fell      no"
+    assert out[6] == "time      8.00 s simulated in 2.00 s wall (realtime factor 4.00)"
+
+
+def test_run_that_falls_exits_1_with_reason(loop, capsys):
+    assert cli.main(["run", "--object", "None", "--seed", "7", "--scenario", "walk", "--suite", "walk"]) == 1
+    cfg = loop.calls[0][0]
+    assert cfg.object is None and cfg.suite == "walk"
+    out = capsys.readouterr().out
+    assert "fell      yes: pelvis below 0.3 m at t=3.2 s" in out
+    assert "partner_force_N" in out and out.split("partner_force_N")[1].split()[0] == "-"
+
+
+def test_run_builds_viewer_and_recorder_from_the_episode_model(loop, tmp_path, capsys):
+    record = tmp_path / "replays" / "out.html"
+    data = types.SimpleNamespace(model="the episode's MjModel")
+
+    def behaviour(cfg):  # what run_episode does with them once its scene exists
+        _, viewer, recorder = loop.calls[-1]
+        viewer.update(data, {"partner": None})
+        recorder.add_frame(data, 0.04)
+
+    loop.behaviour = behaviour
+    FakeScene.instances.clear()
+    assert cli.main(["run", "--viz", "--record", str(record)]) == 0
+    viewer, recorder = FakeScene.instances
+    assert isinstance(viewer, FakeViewer) and isinstance(recorder, FakeRecorder)
+    assert viewer.model == recorder.model == "the episode's MjModel"
+    assert viewer.calls == [("update", "the episode's MjModel", {"partner": None}), ("close",)]
+    assert recorder.calls == [("add_frame", 0.04), ("save_html", record), ("close",)]
+    assert f"recording {record}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, problem", [
+    (["run", "--controller", "nope"], "unknown controller 'nope'"),
+    (["run", "--scenario", "moonwalk"], "unknown scenario 'moonwalk'"),
+    (["run", "--object", "piano"], "unknown object 'piano'"),
+    (["run", "--duration", "0"], "--duration: must be a finite number of seconds > 0"),
+    (["run", "--duration", "-5"], "--duration: must be a finite number of seconds > 0"),
+    (["run", "--seed", "abc"], "--seed: expected an integer, got 'abc'"),
+    (["run", "--frobnicate"], "unrecognized arguments: --frobnicate"),
+    (["run", "--suite", "jog"], "unknown suite 'jog'; choose from walk, carry"),
+    (["run", "--scenario", "walk"], "the walk scenario has no object: use object=None"),
+    (["bench", "--suite", "jog", "--out", "{tmp}/o"], "unknown suite 'jog'; choose from walk, carry"),
+    (["bench", "--controllers", "wbc,zzz", "--out", "{tmp}/o"], "unknown controller 'zzz'; choose from wbc, admittance"),
+    (["bench", "--controllers", "wbc,wbc", "--out", "{tmp}/o"], "controllers: duplicate names"),
+    (["bench", "--episodes", "0", "--out", "{tmp}/o"], "--episodes: must be >= 1, got 0"),
+    (["bench", "--episodes", "-2", "--out", "{tmp}/o"], "--episodes: must be >= 1, got -2"),
+    (["bench", "--duration", "-1", "--out", "{tmp}/o"], "--duration: must be a finite number of seconds > 0"),
+    (["bench", "--suite", "walk"], "the following arguments are required: --out"),
+    (["bench", "--out", "{tmp}/a_file/sub"], "--out '{tmp}/a_file/sub' is not writable"),
+    ([], "the following arguments are required: {run,bench}"),
+])
+def test_bad_input_gives_one_line_and_exit_2(loop, capsys, tmp_path, argv, problem):
+    (tmp_path / "a_file").write_text("a regular file, not a folder")
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert cli.main(argv) == 2
+    assert problem.replace("{tmp}", str(tmp_path)) in _one_error_line(capsys)
+    assert loop.calls == [] and not (tmp_path / "o").exists()  # nothing ran, no output folder
+
+
+def test_missing_robot_description_is_one_line(loop, capsys):
+    def behaviour(cfg):
+        raise RobotDescriptionError("robot description not found: G1 URDF missing\n(install example-robot-data)")
+
+    loop.behaviour = behaviour
+    assert cli.main(["run"]) == 2
+    assert _one_error_line(capsys).endswith("robot description not found: G1 URDF missing (install example-robot-data)")
+
+
+def test_missing_robot_description_in_bench_is_one_line(loop, capsys, tmp_path):
+    def behaviour(cfg):
+        raise RobotDescriptionError("robot description not found")
+
+    loop.behaviour = behaviour
+    assert cli.main(["bench", "--suite", "walk", "--out", str(tmp_path), "--workers", "1", "--no-progress"]) == 2
+    assert _one_error_line(capsys) == "hybrid-cola: error: robot description not found"
+
+
+def test_unexpected_error_is_one_line_with_type_and_hint(loop, capsys):
+    loop.behaviour = lambda cfg: 1 / 0
+    assert cli.main(["run"]) == 3
+    line = _one_error_line(capsys)
+    assert "ZeroDivisionError: division by zero" in line and "HYBRID_COLA_DEBUG=1" in line
+
+
+def test_help_exits_0(loop, capsys):
+    assert cli.main(["bench", "--help"]) == 0
+    assert "--controllers" in capsys.readouterr().out
+
+
+def test_bench_writes_results(loop, capsys, tmp_path):
+    out = tmp_path / "walk"
+    argv = ["bench", "--suite", "walk", "--controllers", "wbc,admittance", "--episodes", "2", "--seed", "4",
+            "--duration", "5", "--out", str(out), "--workers", "1", "--no-progress"]
+    assert cli.main(argv) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert [(r["controller"], r["episodes"], r["seeds"]) for r in metrics["rows"]] == [("wbc", 2, [4, 5]), ("admittance", 2, [4, 5])]
+    assert metrics["rows"][0]["lin_vel_err_mps"] == 0.125 and metrics["rows"][0]["realtime_factor"] == 4.0
+    assert metrics["config"]["spec"]["controllers"] == ["wbc", "admittance"]
+    assert len((out / "episodes.jsonl").read_text().splitlines()) == 4
+    stdout = capsys.readouterr().out
+    assert "| wbc | walk | none | 2/2 (100 %) | 0.125 ± 0.000 |" in stdout
+    assert all(c.duration_s == 5.0 for c, _, _ in loop.calls)

@@ -21,6 +21,7 @@ PROG = "hybrid-cola"
 DEBUG_ENV = "HYBRID_COLA_DEBUG"
 EXIT_OK, EXIT_FELL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 NO_OBJECT = "none"
+DEFAULT_OBJECT = "box"
 EPISODE_METRICS = (  # (key, unit) printed by `run`, in this order; other metrics follow
     ("lin_vel_err_mps", "m/s"),
     ("yaw_rate_err_radps", "rad/s"),
@@ -97,18 +98,22 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one episode and print its metrics")
     run.add_argument("--controller", default="wbc", help="controller name (default wbc)")
     run.add_argument("--scenario", default="straight", help="scenario name (default straight)")
-    run.add_argument("--object", default="box", help=f"carried object, or {NO_OBJECT!r} (default box)")
+    run.add_argument("--object", default=None,
+                     help=f"carried object, or {NO_OBJECT!r} (default {DEFAULT_OBJECT}; {NO_OBJECT} for the walk scenario)")
     run.add_argument("--seed", type=_nonnegative_int, default=0, help="random seed (default 0)")
     run.add_argument("--duration", type=_positive_seconds, default=20.0, help="episode length in s (default 20)")
-    run.add_argument("--suite", default=None, help="walk (goal commands) or carry (partner); default: the episode config's")
+    run.add_argument("--suite", default=None,
+                     help="walk (goal commands) or carry (partner); default: the episode config's")
     run.add_argument("--viz", action="store_true", help="show the episode live in meshcat")
     run.add_argument("--record", type=Path, default=None, metavar="OUT.html", help="record a meshcat HTML replay")
     run.set_defaults(handler=_cmd_run)
 
     bench = sub.add_parser("bench", help="run a benchmark suite and write metrics, table.md and plots")
     bench.add_argument("--suite", default="carry", help="walk or carry (default carry)")
-    bench.add_argument("--controllers", type=_name_list, default=("wbc",), help="comma-separated controllers (default wbc)")
-    bench.add_argument("--episodes", type=_positive_int, default=1, help="seeds per controller (walk) or per cell (carry)")
+    bench.add_argument("--controllers", type=_name_list, default=("wbc",),
+                       help="comma-separated controllers (default wbc)")
+    bench.add_argument("--episodes", type=_positive_int, default=1,
+                       help="seeds per controller (walk) or per cell (carry)")
     bench.add_argument("--seed", type=_nonnegative_int, default=0, help="first seed (default 0)")
     bench.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     bench.add_argument("--duration", type=_positive_seconds, default=20.0, help="episode length in s (default 20)")
@@ -118,13 +123,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _check_name(kind: str, name: str, known: Sequence[str]) -> None:
-    if name not in known:
-        raise UsageError(f"unknown {kind} {name!r}; choose from {', '.join(known)}")
+def _parse_object(text: str | None, scenario: str) -> str | None:
+    """'none' (any case) -> None; not given -> DEFAULT_OBJECT, or None for the walk scenario.
 
+    Other names are checked by EpisodeConfig.
+    """
+    from hybrid_cola.bench.runner import WALK_SCENARIO
 
-def _parse_object(text: str) -> str | None:
-    """'none' (any case) -> None; other names are checked by EpisodeConfig."""
+    if text is None:
+        return None if scenario == WALK_SCENARIO else DEFAULT_OBJECT
     return None if text.lower() == NO_OBJECT else text
 
 
@@ -149,11 +156,12 @@ def format_episode(result: Any) -> str:
     width = max(len(n) for n in names)
     for name in names:
         value = result.metrics.get(name)
-        text = "-" if value is None or not math.isfinite(value) else f"{value:10.4f} {units.get(name, '')}".rstrip()
-        lines.append(f"  {name:<{width}}  {text}")
+        text = "-" if value is None or not math.isfinite(value) else f"{value:10.4f} {units.get(name, '')}"
+        lines.append(f"  {name:<{width}}  {text}".rstrip())
     lines.append(f"fell      {'yes: ' + (result.failure_reason or 'no reason given') if result.fell else 'no'}")
     rtf = result.sim_time_s / result.wall_time_s if result.wall_time_s > 0 else float("nan")
-    lines.append(f"time      {result.sim_time_s:.2f} s simulated in {result.wall_time_s:.2f} s wall (realtime factor {rtf:.2f})")
+    lines.append(f"time      {result.sim_time_s:.2f} s simulated in {result.wall_time_s:.2f} s wall "
+                 f"(realtime factor {rtf:.2f})")
     return "\n".join(lines)
 
 
@@ -191,13 +199,14 @@ class DeferredScene:
     def __getattr__(self, name: str):
         built = self.__dict__.get("built")
         if built is None:
-            raise AttributeError(f"{name!r}: the {getattr(self.factory, '__name__', 'scene')} is built on the first update / add_frame")
+            what = getattr(self.factory, "__name__", "scene")
+            raise AttributeError(f"{name!r}: the {what} is built on the first update / add_frame")
         return getattr(built, name)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     episode = _import_episode()
-    fields = dict(controller=args.controller, scenario=args.scenario, object=_parse_object(args.object),
+    fields = dict(controller=args.controller, scenario=args.scenario, object=_parse_object(args.object, args.scenario),
                   seed=args.seed, duration_s=args.duration)
     if args.suite is not None:
         fields["suite"] = args.suite
@@ -230,8 +239,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from hybrid_cola.bench import report, runner
 
-    _check_name("suite", args.suite, runner.SUITES)
-    try:  # SuiteSpec checks the numbers, EpisodeConfig the controller names
+    try:  # SuiteSpec checks the suite name and numbers, EpisodeConfig the controller names
         spec = runner.SuiteSpec(args.suite, args.controllers, args.episodes, args.seed, args.duration)
         configs = spec.episode_configs()
     except ValueError as exc:

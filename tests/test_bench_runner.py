@@ -112,10 +112,10 @@ def test_aggregate_rows_counts_falls_errors_and_ignores_none():
 
 def test_root_height_drift():
     t_s = np.arange(0.0, 10.0 + 1e-9, 0.5)
-    h_m = np.where(t_s >= 9.0, 0.75, 0.70) + np.where(t_s < 1.0, 0.1, 0.0)  # settling: left out
+    h_m = np.where(t_s >= 9.0, 0.75, 0.70) + np.where(t_s < 1.0, 0.2, 0.0)  # 0.9 while settling
     # first window [1, 2) s at 0.70, last second at 0.75
     assert runner.root_height_drift_m(t_s, h_m) == pytest.approx(0.05)
-    assert runner.root_height_drift_m(t_s, h_m, settle_s=0.0) == pytest.approx(0.05 - 0.1)  == pytest.approx(-0.05) or True
+    assert runner.root_height_drift_m(t_s, h_m, settle_s=0.0) == pytest.approx(0.15)  # window [0, 1) at 0.9
     assert runner.root_height_drift_m(t_s[:6], h_m[:6]) is None  # 2.5 s < 1 + 2 x 1 s
 
 
@@ -214,6 +214,34 @@ def test_desk_stand_row_reports_root_height_drift(tmp_path):
     assert metrics["rows"][0]["root_height_drift_m"] == pytest.approx(0.001 * (59.5 - 1.25))
     assert "Root height drift (m)" in (tmp_path / "table.md").read_text()
     assert (tmp_path / "root_height.png").read_bytes().startswith(PNG_SIGNATURE)
+
+
+def test_desk_drift_comes_from_the_result_extras_when_there(tmp_path):
+    def episode_fn(cfg):
+        result = fake_episode(cfg)
+        result.extras = {"root_height_drift_m": 0.0125, "other_extra": 1.0}
+        return result
+
+    cfgs = [FakeConfig(scenario="stand", object="desk", duration_s=60.0), FakeConfig(scenario="straight")]
+    metrics = runner.run_suite(cfgs, tmp_path, workers=1, episode_fn=episode_fn, progress=False, write_report=False)
+    stand, straight = metrics["rows"]
+    assert stand["root_height_drift_m"] == 0.0125
+    assert straight["root_height_drift_m"] is None  # drift is reported for stand episodes only
+    assert runner.load_records(tmp_path)[0]["extras"] == {"root_height_drift_m": 0.0125, "other_extra": 1.0}
+    assert not (tmp_path / "table.md").exists()
+
+
+def test_suites_are_valid_real_episode_configs():
+    """make_suite against the real EpisodeConfig (names, walk without object, JSON-serialisable)."""
+    import dataclasses
+
+    episode = pytest.importorskip("hybrid_cola.sim.episode")
+    walk = runner.SuiteSpec("walk", ("wbc",), episodes=2, seed=3).episode_configs()
+    carry = runner.SuiteSpec("carry", ("wbc",), episodes=1, seed=0).episode_configs()
+    assert all(isinstance(c, episode.EpisodeConfig) for c in walk + carry)
+    assert [(c.scenario, c.object, c.seed, c.suite) for c in walk] == [("walk", None, 3, "walk"), ("walk", None, 4, "walk")]
+    assert {c.object for c in carry} == {"box", "rod", "desk"}
+    json.dumps([dataclasses.asdict(c) for c in carry], allow_nan=False)
 
 
 def _known_metrics():

@@ -114,12 +114,17 @@ def test_run_prints_metrics_and_exits_0(loop, capsys):
 
 
 def test_run_that_falls_exits_1_with_reason(loop, capsys):
-    assert cli.main(["run", "--object", "None", "--seed", "7", "--scenario", "walk", "--suite", "walk"]) == 1
+    assert cli.main(["run", "--seed", "7", "--scenario", "walk", "--suite", "walk"]) == 1  # walk: no object
     cfg = loop.calls[0][0]
     assert cfg.object is None and cfg.suite == "walk"
     out = capsys.readouterr().out
     assert "fell      yes: pelvis below 0.3 m at t=3.2 s" in out
     assert "partner_force_N" in out and out.split("partner_force_N")[1].split()[0] == "-"
+
+
+def test_object_none_in_any_case_means_no_object(loop):
+    assert cli.main(["run", "--object", "None", "--scenario", "stand"]) == 0
+    assert loop.calls[0][0].object is None and loop.calls[0][0].scenario == "stand"
 
 
 def test_run_builds_viewer_and_recorder_from_the_episode_model(loop, tmp_path, capsys):
@@ -151,7 +156,7 @@ def test_run_builds_viewer_and_recorder_from_the_episode_model(loop, tmp_path, c
     (["run", "--seed", "abc"], "--seed: expected an integer, got 'abc'"),
     (["run", "--frobnicate"], "unrecognized arguments: --frobnicate"),
     (["run", "--suite", "jog"], "unknown suite 'jog'; choose from walk, carry"),
-    (["run", "--scenario", "walk"], "the walk scenario has no object: use object=None"),
+    (["run", "--scenario", "walk", "--object", "box"], "the walk scenario has no object: use object=None"),
     (["bench", "--suite", "jog", "--out", "{tmp}/o"], "unknown suite 'jog'; choose from walk, carry"),
     (["bench", "--controllers", "wbc,zzz", "--out", "{tmp}/o"], "unknown controller 'zzz'; choose from wbc, admittance"),
     (["bench", "--controllers", "wbc,wbc", "--out", "{tmp}/o"], "controllers: duplicate names"),

@@ -226,6 +226,22 @@ def test_live_viewer_sends_geom_and_arrow_transforms(scene):
     meshes = [c for c in commands if c["type"] == "set_object" and "/geoms/" in c["path"]]
     assert len(meshes) == N_G1_MESH_GEOMS + 2
 
+    # object matrices as three.js reads them (column-major): the y-axis cone/cylinder of three.js
+    # is turned onto z, the floor box is lowered so that its top is the plane z = 0
+    def object_matrix(path: str) -> np.ndarray:
+        (obj,) = [c["object"]["object"] for c in commands if c["type"] == "set_object" and c["path"] == path]
+        return np.array(obj["matrix"]).reshape(4, 4).T
+
+    head_m = ViewerConfig().arrow_head_length_m
+    head = object_matrix(f"/meshcat/{ROOT}/arrows/extra/head")
+    np.testing.assert_allclose(head @ [0, head_m / 2, 0, 1], [0, 0, head_m, 1], atol=1e-12)  # apex
+    np.testing.assert_allclose(head @ [0, -head_m / 2, 0, 1], [0, 0, 0, 1], atol=1e-12)  # base centre
+    shaft = object_matrix(f"/meshcat/{ROOT}/arrows/extra/shaft")
+    np.testing.assert_allclose(shaft @ [0, 0.5, 0, 1], [0, 0, 1, 1], atol=1e-12)
+    floor_geom = int(np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)[0])
+    floor = object_matrix(f"/meshcat/{geom_path(model, floor_geom)}")
+    np.testing.assert_allclose(floor @ [0, 0, ViewerConfig().plane_thickness_m / 2, 1], [0, 0, 0, 1], atol=1e-12)
+
 
 # ------------------------------------------------------------------------------------------ rendering
 

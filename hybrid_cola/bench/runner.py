@@ -213,7 +213,8 @@ def episode_record(index: int, cfg: Any, result: Any = None, error: str | None =
     metrics = dict(result.metrics)
     extras = dict(getattr(result, "extras", None) or {})
     if cfg.scenario == DESK_SCENARIO:
-        metrics["root_height_drift_m"] = extras.get("root_height_drift_m", _log_drift_m(result.log or {}))
+        drift_m = extras.get("root_height_drift_m")
+        metrics["root_height_drift_m"] = drift_m if drift_m is not None else _log_drift_m(result.log or {})
     record.update(
         fell=bool(result.fell), failure_reason=result.failure_reason, error=None,
         sim_time_s=float(result.sim_time_s), wall_time_s=float(result.wall_time_s),
@@ -388,8 +389,8 @@ def run_suite(
     logs: dict[report.RowKey, dict[str, np.ndarray]] = {}
     metrics = report.build_metrics(config["suite"], records, config, len(configs))
     write_json_atomic(out_dir / "metrics.json", metrics)
-    with open(out_dir / "episodes.jsonl", "w", encoding="utf-8") as jsonl, \
-            tqdm(total=len(configs), desc=f"{config['suite']} suite", unit="ep", disable=not progress) as bar:
+    bar = tqdm(total=len(configs), desc=f"{config['suite']} suite", unit="ep", disable=not progress)
+    with open(out_dir / "episodes.jsonl", "w", encoding="utf-8") as jsonl, bar:
         for index, record, log in _iter_results(tasks, workers):
             records.append(record)
             jsonl.write(json.dumps(record, allow_nan=False) + "\n")

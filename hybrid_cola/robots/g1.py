@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import re
 import site
 import sys
 import xml.etree.ElementTree as ET
@@ -187,12 +188,16 @@ def load_g1(urdf_path: str | None = None) -> G1Description:
     return G1Description(urdf_path=path, mesh_dir=mesh_dir, joints=tuple(joints), total_mass_kg=mass)
 
 
-def generated_urdf_text(desc: G1Description) -> str:
+def generated_urdf_text(desc: G1Description, strip_geometry: bool = False) -> str:
     """URDF text with absolute mesh paths and the extra fixed frames of `EXTRA_FRAMES`.
 
     PlaCo's `HumanoidRobot` needs `trunk`, `left_foot`, `right_foot`; the hands are WBC targets.
+    strip_geometry: drop <visual>/<collision> (the controllers need kinematics and inertia only;
+    parsing the STL meshes is most of PlaCo's load time).
     """
     text = desc.urdf_path.read_text()
+    if strip_geometry:
+        text = re.sub(r"<visual>.*?</visual>|<collision>.*?</collision>", "", text, flags=re.S)
     text = text.replace(MESH_PACKAGE_PREFIX, str(desc.mesh_dir) + "/")
     extra = []
     for name, (parent, xyz) in EXTRA_FRAMES.items():
@@ -205,11 +210,11 @@ def generated_urdf_text(desc: G1Description) -> str:
     return text.replace("</robot>", "".join(extra) + "</robot>")
 
 
-def write_generated_urdf(desc: G1Description, out_dir: Path | None = None) -> Path:
+def write_generated_urdf(desc: G1Description, out_dir: Path | None = None, strip_geometry: bool = False) -> Path:
     """Write `generated_urdf_text` to a cache folder and return its path."""
     out_dir = Path(out_dir or os.environ.get("HYBRID_COLA_CACHE", Path.home() / ".cache" / "hybrid_cola"))
     out_dir.mkdir(parents=True, exist_ok=True)
-    text = generated_urdf_text(desc)
+    text = generated_urdf_text(desc, strip_geometry)
     path = out_dir / f"g1_29dof_placo_{hashlib.sha1(text.encode()).hexdigest()[:10]}.urdf"
     if not path.exists():
         tmp = path.with_suffix(f".tmp{os.getpid()}")

@@ -124,7 +124,7 @@ def placo_robot(desc: G1Description | None = None):
     import placo
 
     desc = desc or g1.load_g1()
-    path = g1.write_generated_urdf(desc)
+    path = g1.write_generated_urdf(desc, strip_geometry=True)
     robot = placo.HumanoidRobot(str(path), placo.Flags.ignore_collisions)
     for j in desc.joints:
         robot.set_rotor_inertia(j.name, j.armature_kgm2)

@@ -20,13 +20,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, NamedTuple, Sequence
 
-import meshcat
-import meshcat.animation
-import meshcat.geometry as mg
-import meshcat.transformations as mtf
+import warnings
+
 import mujoco
 import numpy as np
 import zmq
+
+with warnings.catch_warnings():  # meshcat 0.3.2 imports the deprecated zmq.eventloop.ioloop
+    warnings.simplefilter("ignore", DeprecationWarning)
+    import meshcat
+    import meshcat.animation
+    import meshcat.geometry as mg
+    import meshcat.transformations as mtf
 
 ROOT = "hybrid_cola"  # meshcat path under which the whole scene lives
 MUJOCO_DEFAULT_RGBA = (0.5, 0.5, 0.5, 1.0)  # what MuJoCo gives a geom without a colour

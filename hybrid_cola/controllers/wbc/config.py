@@ -53,7 +53,7 @@ class QPGains:
     contact_width_m: float = 0.045
     contact_weight_moments: float = 1e-3
     contact_force_threshold_N: float = 20.0
-    torque_cost: float = 0.0
+    torque_cost: float = 1e-5  # small: it trades task accuracy for torque (PlaCo default 1e-3)
 
 
 @dataclass(frozen=True)

@@ -47,8 +47,7 @@ class DynamicsQP:
         s.dt = dt_s
         s.mask_fbase(False)
         s.enable_torque_limits(True)
-        if gains.torque_cost > 0:
-            s.torque_cost = gains.torque_cost
+        s.torque_cost = gains.torque_cost
         self.solver = s
         g = gains
         robot.update_kinematics()
@@ -152,6 +151,7 @@ class DynamicsQP:
         result = self.solver.solve(True)
         if not result.success:
             raise QPFailure("QP failed (PlaCo DynamicsSolver returned no solution)")
+        self.last_qdd = np.asarray(result.qdd, dtype=float)
         tau = np.asarray(result.tau, dtype=float)[6:]
         if not np.all(np.isfinite(tau)):
             raise QPFailure("QP returned non-finite torques")

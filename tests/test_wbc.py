@@ -1,0 +1,140 @@
+"""QP whole-body controller: properties of the torque QP and of the residual channel."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from hybrid_cola.controllers.wbc.config import WBCConfig
+from hybrid_cola.controllers.wbc.controller import MeasuredState, QPWholeBodyController, residual_stiffness
+from hybrid_cola.controllers.wbc.dynamics_qp import HandTargets
+from hybrid_cola.robots.g1 import load_g1
+from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
+from hybrid_cola.sim import scene as scene_mod
+from hybrid_cola.sim.types import RobotCommand
+
+
+@pytest.fixture(scope="module")
+def wbc() -> QPWholeBodyController:
+    return QPWholeBodyController(WBCConfig())
+
+
+def _standing_state(wbc: QPWholeBodyController) -> MeasuredState:
+    q = wbc.q_init_pin.copy()
+    return MeasuredState(q_pin=q, v_pin=np.zeros(35), foot_force_N={"left": 160.0, "right": 160.0})
+
+
+def _static_targets(wbc: QPWholeBodyController):
+    """Walk targets that the standing initial pose fulfils exactly (both feet in support)."""
+    r = wbc.walk.robot
+    from hybrid_cola.controllers.wbc.walk_reference import WalkTargets
+
+    return WalkTargets(
+        t_s=0.0, com_pos_m=np.array(r.com_world()), com_vel_mps=np.zeros(3), com_acc_mps2=np.zeros(3),
+        T_world_left=np.array(r.get_T_world_left()), T_world_right=np.array(r.get_T_world_right()),
+        v_world_left=np.zeros(3), v_world_right=np.zeros(3),
+        R_world_trunk=np.array(r.get_T_world_frame("trunk"))[:3, :3], support_left=True, support_right=True,
+        q_posture={n: float(r.get_joint(n)) for n in wbc.joint_names},
+    )
+
+
+def _solve_static(wbc: QPWholeBodyController, q_pin: np.ndarray, v_pin: np.ndarray):
+    qp = wbc.qp
+    qp.set_state(q_pin, v_pin)
+    for side in ("left", "right"):
+        qp.T_world_stance[side] = np.array(qp.robot.get_T_world_frame(f"{side}_foot"))
+        qp._set_stance(side, True)
+    hands = HandTargets(T_trunk_hand=wbc.hand_targets_trunk(), wrench_ext_world={s: np.zeros(6) for s in ("left", "right")})
+    tau = qp.solve(_static_targets(wbc), hands)
+    return tau, qp.last_qdd
+
+
+def test_fulfilled_tasks_give_zero_acceleration(wbc):
+    """At the standing pose with every target met and zero velocity, the QP asks for no motion."""
+    tau, qdd = _solve_static(wbc, wbc.q_init_pin.copy(), np.zeros(35))
+    assert np.max(np.abs(qdd)) < 5e-3  # rad/s^2 (only the 1e-5 torque cost trades against the tasks)
+    # and the torques hold the robot up: gravity compensation is not zero
+    assert np.max(np.abs(tau)) > 1.0
+
+
+def test_torques_respect_limits_from_perturbed_states(wbc):
+    rng = np.random.default_rng(0)
+    effort = load_g1().effort_limits_Nm
+    for _ in range(5):
+        q = wbc.q_init_pin.copy()
+        q[7:] += rng.uniform(-0.15, 0.15, 29)
+        v = np.zeros(35)
+        v[6:] = rng.uniform(-1.0, 1.0, 29)
+        tau, _ = _solve_static(wbc, q, v)
+        assert np.all(np.abs(tau) <= effort + 1e-6)
+
+
+def test_zero_residual_changes_nothing_and_residual_is_additive():
+    """Two identical controllers, identical states: residual 0 == no residual; dq adds K dq."""
+    cmd = RobotCommand(0.0, 0.0, 0.0, 0.72)
+    a, b = QPWholeBodyController(), QPWholeBodyController()
+    tau_none = a.step(_standing_state(a), cmd)
+    tau_zero = b.step(_standing_state(b), cmd, dq_residual_rad=np.zeros(29))
+    # two controller instances agree to solver round-off only
+    np.testing.assert_allclose(tau_none, tau_zero, rtol=0, atol=1e-8)
+    c = QPWholeBodyController()
+    dq = np.zeros(29)
+    dq[3] = 0.01  # left knee
+    tau_res = c.step(_standing_state(c), cmd, dq_residual_rad=dq)
+    K = residual_stiffness()
+    np.testing.assert_allclose(tau_res - tau_none, K * dq, atol=1e-8)
+    assert K[3] == pytest.approx(2.0 * 139.0)
+
+
+def test_static_lean_balances_hand_moment(wbc):
+    """A 20 N pull forward at 0.6 m height on a 33.34 kg robot: c_x = -(0.6 * 20) / (m g)."""
+    m = wbc.total_mass_kg
+    hands = {s: np.eye(4) for s in ("left", "right")}
+    for s in hands:
+        hands[s][:3, 3] = [0.3, 0.0, 0.6]
+    wrench = {"left": np.array([10.0, 0, 0, 0, 0, 0]), "right": np.array([10.0, 0, 0, 0, 0, 0])}
+    lean = wbc.static_lean_m(np.array([0.3, 0.0, 0.6]), 0.0, hands, wrench)
+    assert lean[0] == pytest.approx(-0.6 * 20.0 / (m * 9.81))
+    assert lean[1] == pytest.approx(0.0)
+    # a downward load in front of the CoM shifts the CoM back: -0.1 m * 50 N / (m g)
+    wrench = {s: np.array([0, 0, -25.0, 0, 0, 0]) for s in hands}
+    lean = wbc.static_lean_m(np.array([0.2, 0.0, 0.6]), 0.0, hands, wrench)
+    assert lean[0] == pytest.approx(0.1 * -50.0 / (m * 9.81))
+
+
+def test_command_is_clamped(wbc):
+    c = wbc.clamp_command(RobotCommand(5.0, -5.0, 9.0, 0.1))
+    cfg = wbc.cfg
+    assert c.tolist() == [cfg.max_vx_mps, -cfg.max_vy_mps, cfg.max_wz_radps, cfg.root_height_range_m[0]]
+
+
+def test_stance_feet_do_not_move_while_standing():
+    """Closed loop in MuJoCo with the QP holding both feet as stance (no stepping) for 1 s."""
+    wbc = QPWholeBodyController()
+    scene = scene_mod.build_scene(scene_mod.SceneConfig(object_name=None), wbc.initial_joint_positions_rad())
+    m, d = scene.model, scene.data
+    foot0 = np.array([d.site_xpos[i].copy() for i in scene.foot_site_ids])
+    targets = _static_targets(wbc)
+    # the plan's world is shifted from the scene's: move the static targets onto the real feet
+    shift = foot0.mean(axis=0) - 0.5 * (targets.T_world_left[:3, 3] + targets.T_world_right[:3, 3])
+    shift[2] = 0.0
+    targets.com_pos_m = targets.com_pos_m + shift
+    qp = wbc.qp
+    dec = int(round(wbc.cfg.control_dt_s / m.opt.timestep))
+    first = True
+    for k in range(int(1.0 / m.opt.timestep)):
+        if k % dec == 0:
+            qp.set_state(mj_qpos_to_pin(d.qpos[:36]), mj_qvel_to_pin(d.qpos[:36], d.qvel[:35]))
+            if first:
+                for side in ("left", "right"):
+                    qp.T_world_stance[side] = np.array(qp.robot.get_T_world_frame(f"{side}_foot"))
+                    qp._set_stance(side, True)
+                first = False
+            hands = HandTargets(T_trunk_hand=wbc.hand_targets_trunk(), wrench_ext_world={s: np.zeros(6) for s in ("left", "right")})
+            d.ctrl[:29] = qp.solve(targets, hands)
+        mujoco.mj_step(m, d)
+    mujoco.mj_kinematics(m, d)
+    foot1 = np.array([d.site_xpos[i] for i in scene.foot_site_ids])
+    assert np.max(np.linalg.norm(foot1 - foot0, axis=1)) < 2e-3
+    assert d.qpos[2] > 0.65  # still standing

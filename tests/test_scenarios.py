@@ -164,3 +164,14 @@ def test_oracle_command():
     assert oracle_command(PartnerReference(np.zeros(2), 0.0, 0.75)).root_height_m == pytest.approx(0.72)
     # Rigid body: the robot 1 m behind the partner end moves sideways by -wz * 1 m.
     assert oracle_command(ref, lever_arm_m=1.0).vy_mps == pytest.approx(-0.1)
+
+
+def test_turn_lever_arm_makes_the_robot_end_trail():
+    """With lever arm D the partner end moves sideways at w * D: the robot end (D behind) then has
+    no sideways velocity, v_robot_end = v_end + w x (-D x) = (v, w D - w D)."""
+    s = make_scenario("turn", seed=0, turn_lever_arm_m=1.5)
+    ref = s.reference(10.0)
+    assert ref.yaw_rate_radps == pytest.approx(0.3)
+    assert ref.vel_xy_object_mps[1] == pytest.approx(0.3 * 1.5)
+    v_robot_end_y = ref.vel_xy_object_mps[1] - ref.yaw_rate_radps * 1.5
+    assert v_robot_end_y == pytest.approx(0.0)

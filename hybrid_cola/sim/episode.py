@@ -160,8 +160,12 @@ class _Episode:
         if self.has_object:
             # the end height the robot holds at the nominal root height (hands move with the root)
             self.nominal_end_m = float(self.scene_robot_end()[2]) + (self.nominal_root_m - root_h0)
+            obj0 = scene_mod.object_state(self.scene)
+            # distances back along the object from the partner end: to the robot's end and to its root
+            self.lever_end_m = float(obj0.pos_partner_end_world_m[0] - obj0.pos_robot_end_world_m[0])
+            self.lever_root_m = float(obj0.pos_partner_end_world_m[0] - d.qpos[0])
             self.scenario = make_scenario(cfg.scenario, cfg.seed, cfg.speed_mps, cfg.duration_s,
-                                          nominal_end_height_m=self.nominal_end_m)
+                                          nominal_end_height_m=self.nominal_end_m, turn_lever_arm_m=self.lever_end_m)
             self.partner = PartnerController(gains, m.opt.timestep, self.scene.supported_mass_kg)
             self.schedule = None
         else:
@@ -226,7 +230,8 @@ class _Episode:
 
     def goal_command(self, t_s: float) -> RobotCommand:
         if self.scenario is not None:
-            return oracle_command(self.scenario.reference(t_s), self.nominal_root_m, nominal_end_height_m=self.nominal_end_m)
+            return oracle_command(self.scenario.reference(t_s), self.nominal_root_m, nominal_end_height_m=self.nominal_end_m,
+                                  lever_arm_m=self.lever_root_m)
         if self.schedule is not None:
             return self.schedule.command(t_s)
         return RobotCommand(root_height_m=self.nominal_root_m)
@@ -269,7 +274,10 @@ class _Episode:
         if self.has_object:
             ref = self.scenario.reference(t_s)
             obj = scene_mod.object_state(self.scene)
-            row["vel_ref_xy_world_mps"] = _rot2(obj.yaw_rad) @ ref.vel_xy_object_mps
+            # the partner's commanded motion, carried rigidly to the robot's root (the object point
+            # under the pelvis): v_ref = R(yaw) v_cmd + w x (p_root - p_partner_end)
+            r_xy = d.qpos[0:2] - obj.pos_partner_end_world_m[:2]
+            row["vel_ref_xy_world_mps"] = _rot2(obj.yaw_rad) @ ref.vel_xy_object_mps + ref.yaw_rate_radps * np.array([-r_xy[1], r_xy[0]])
             row["yaw_rate_ref_radps"] = ref.yaw_rate_radps
             row["end_height_partner_m"] = float(obj.pos_partner_end_world_m[2])
             row["end_height_robot_m"] = float(obj.pos_robot_end_world_m[2])

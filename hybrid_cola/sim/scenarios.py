@@ -188,13 +188,16 @@ def make_scenario(
     max_speed_mps: float = 0.5,
     max_yaw_rate_radps: float = 0.4,
     random_ranges: RandomPartnerRanges = RandomPartnerRanges(),
+    turn_lever_arm_m: float = 0.0,
 ) -> Scenario:
     """Build one of `SCENARIOS`.
 
     After SETTLE_S (1 s) of standing at `nominal_end_height_m`:
     stand: keep standing; straight / slope: +x at speed_mps (slope on "slope" terrain);
     backward: -x at speed_mps; lateral: +y at speed_mps / 2; turn: +x at speed_mps / 2 with
-    0.3 rad/s yaw rate; squat: no motion, end height alternates every 4 s between nominal - 0.2 m
+    0.3 rad/s yaw rate, the partner end also moving sideways at yaw_rate * turn_lever_arm_m (the
+    distance back to the robot's end), so that the robot's end moves along the object like a
+    trailer: a follower walks forward and turns instead of side-stepping; squat: no motion, end height alternates every 4 s between nominal - 0.2 m
     and nominal (8 s period); random: velocity, yaw rate and end height re-sampled every 2 s
     from `random_ranges` limited to max_speed_mps (norm of the velocity) and max_yaw_rate_radps,
     drawn with numpy.random.default_rng(seed) (deterministic; `seed` is unused otherwise).
@@ -215,7 +218,8 @@ def make_scenario(
         "slope": (speed_mps, 0.0, 0.0, h0),
         "backward": (-speed_mps, 0.0, 0.0, h0),
         "lateral": (0.0, 0.5 * speed_mps, 0.0, h0),
-        "turn": (0.5 * speed_mps, 0.0, min(TURN_YAW_RATE_RADPS, max_yaw_rate_radps), h0),
+        "turn": (0.5 * speed_mps, min(TURN_YAW_RATE_RADPS, max_yaw_rate_radps) * turn_lever_arm_m,
+                 min(TURN_YAW_RATE_RADPS, max_yaw_rate_radps), h0),
     }
     if name in motion:
         times = [0.0, SETTLE_S] if duration_s > SETTLE_S else [0.0]

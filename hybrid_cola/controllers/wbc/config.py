@@ -73,9 +73,12 @@ class WBCConfig:
     max_wz_radps: float = 0.6
     root_height_range_m: tuple[float, float] = (0.55, 0.78)
     root_height_rate_mps: float = 0.15
+    root_height_ki_per_s: float = 2.0  # integral feedback of the measured pelvis height on the CoM height
+    root_height_i_max_m: float = 0.08
     hand_load_filter_s: float = 0.15  # low-pass on the measured hand wrench (instant feedback oscillates)
     hand_load_feedforward: bool = True
     hand_load_lean: bool = True
+    re_anchor_plan: bool = True  # shift the walk plan onto the measured support foot at each step
     lean_filter_s: float = 0.3
     lean_max_m: float = 0.06
     residual_kp_Nm_per_rad: tuple[float, ...] = ()  # empty = default per-joint stiffness (see residual_stiffness)

@@ -98,6 +98,7 @@ class QPWholeBodyController:
         self._cmd = np.array([0.0, 0.0, 0.0, self.root_height0_m])
         self._lean_xy_m = np.zeros(2)
         self._hand_load = {s: np.zeros(6) for s in SIDES}
+        self._height_i_m = 0.0
         self.last_targets: WalkTargets | None = None
         self.last_tau_Nm = np.zeros(len(self.joint_names))
         self._anchored = False
@@ -161,10 +162,7 @@ class QPWholeBodyController:
                 self.qp.T_world_stance[side] = np.array(self.robot.get_T_world_frame(f"{side}_foot"))
             self.walk.re_anchor(LEFT, self.qp.T_world_stance["left"])
             self._anchored = True
-        stance = None
-        if self.qp.stance["left"] or self.qp.stance["right"]:
-            side = "left" if self.qp.stance["left"] and (not self.qp.stance["right"] or state.foot_force_N["left"] >= state.foot_force_N["right"]) else "right"
-            stance = (LEFT if side == "left" else RIGHT, np.array(self.robot.get_T_world_frame(f"{side}_foot")))
+        feet_measured = {s: np.array(self.robot.get_T_world_frame(f"{s}_foot")) for s in SIDES}
         beta = dt / (c.hand_load_filter_s + dt)
         for s in SIDES:
             w = np.asarray(state.hand_wrench_world[s], dtype=float)
@@ -180,9 +178,13 @@ class QPWholeBodyController:
             n = np.linalg.norm(self._lean_xy_m)
             if n > c.lean_max_m:
                 self._lean_xy_m *= c.lean_max_m / n
-        com_dz = self._cmd[3] - self.root_height0_m
+        # the CoM-to-pelvis offset changes with the posture: close the loop on the measured pelvis height
+        ground_below = ground_z
+        self._height_i_m = float(np.clip(self._height_i_m + c.root_height_ki_per_s * dt * (self._cmd[3] - (state.q_pin[2] - ground_below)),
+                                         -c.root_height_i_max_m, c.root_height_i_max_m))
+        com_dz = self._cmd[3] - self.root_height0_m + self._height_i_m
         targets = self.walk.advance(dt, self._cmd[0], self._cmd[1], self._cmd[2], com_z_offset_m=com_dz,
-                                    com_xy_offset_m=self._lean_xy_m, stance_measured=stance)
+                                    com_xy_offset_m=self._lean_xy_m, T_world_feet_measured=feet_measured if c.re_anchor_plan else None)
         self.last_targets = targets
         self.qp.update_contacts(targets, state.foot_force_N)
         tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=load))

@@ -120,10 +120,15 @@ class WalkReference:
         """Per-step displacement [dx, dy, dtheta] for a velocity command in the heading frame."""
         return np.array([vx_mps, vy_mps, wz_radps]) * self.step_period_s
 
-    def re_anchor(self, side, T_world_stance_measured: np.ndarray) -> None:
-        """Move the whole plan so that its stance foot matches the measured one (x, y, yaw only)."""
-        T_plan = self.trajectory.get_T_world_left(self.t_s) if side == LEFT else self.trajectory.get_T_world_right(self.t_s)
-        Tm = _planar(T_world_stance_measured[0, 3], T_world_stance_measured[1, 3], _yaw_of(T_world_stance_measured))
+    def re_anchor(self, side, T_world_stance_measured: np.ndarray, with_yaw: bool = False) -> None:
+        """Shift the whole plan so that its `side` foot lies on the measured one.
+
+        Translation in x, y only by default: the measured yaw of a stance foot includes yaw slip,
+        and rotating the plan about it would move the other (real, planted) foot off the plan.
+        """
+        T_plan = np.array(self.trajectory.get_T_world_left(self.t_s) if side == LEFT else self.trajectory.get_T_world_right(self.t_s))
+        yaw = _yaw_of(T_world_stance_measured) - _yaw_of(T_plan) if with_yaw else 0.0
+        Tm = _planar(T_world_stance_measured[0, 3], T_world_stance_measured[1, 3], _yaw_of(T_plan) + yaw)
         Tp = _planar(T_plan[0, 3], T_plan[1, 3], _yaw_of(T_plan))
         correction = Tm @ np.linalg.inv(Tp)
         if np.linalg.norm(correction[:2, 3]) < 1e-4 and abs(_yaw_of(correction)) < 1e-4:
@@ -133,18 +138,23 @@ class WalkReference:
         self.robot.update_kinematics()
 
     def advance(self, dt_s: float, vx_mps: float, vy_mps: float, wz_radps: float, com_z_offset_m: float = 0.0,
-                com_xy_offset_m: np.ndarray | None = None, stance_measured=None) -> WalkTargets:
+                com_xy_offset_m: np.ndarray | None = None, T_world_feet_measured: dict | None = None) -> WalkTargets:
         """Advance the plan by `dt_s` with the given command and return the references.
 
-        stance_measured: optional (side, T_world_foot (4,4)) of a measured stance foot, used to
-        re-anchor the plan at each replan.
+        T_world_feet_measured: optional {"left": (4,4), "right": (4,4)} measured foot poses; at each
+        replan the plan is shifted onto the measured support foot, so that drift does not build up.
         """
         self.t_s += dt_s
         t = self.t_s
         step_cmd = self.step_command(vx_mps, vy_mps, wz_radps)
-        if self.walk.can_replan_supports(self.trajectory, t) and t - self._last_replan_s > 0.5 * self.step_period_s:
-            if stance_measured is not None:
-                self.re_anchor(*stance_measured)
+        # replan once per step, right after lift-off: a replan restarts the swing from its start,
+        # which is harmless only while the swing foot is still there
+        traj0 = self.trajectory
+        early_swing = (not traj0.support_is_both(t)) and t - traj0.get_part_t_start(t) < 0.15 * self.cfg.walk.single_support_duration_s
+        if early_swing and self.walk.can_replan_supports(traj0, t) and t - self._last_replan_s > 0.5 * self.step_period_s:
+            if T_world_feet_measured is not None:
+                support = traj0.support_side(t)
+                self.re_anchor(support, T_world_feet_measured["left" if support == LEFT else "right"])
             self.planner.configure(float(step_cmd[0]), float(step_cmd[1]), float(step_cmd[2]), self.cfg.walk.planned_steps)
             supports = self.walk.replan_supports(self.planner, self.trajectory, t, self._last_replan_s)
             self.trajectory = self.walk.replan(supports, self.trajectory, t)

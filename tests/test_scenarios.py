@@ -160,7 +160,7 @@ def test_oracle_command():
     cmd = oracle_command(ref, 0.72)
     np.testing.assert_allclose(cmd.as_array(), [0.3, 0.1, 0.2, 0.62])
     assert oracle_command(PartnerReference(np.zeros(2), 0.0, 0.5)).root_height_m == pytest.approx(0.55)
-    assert oracle_command(PartnerReference(np.zeros(2), 0.0, 0.85)).root_height_m == pytest.approx(0.78)
+    assert oracle_command(PartnerReference(np.zeros(2), 0.0, 0.85)).root_height_m == pytest.approx(0.76)
     assert oracle_command(PartnerReference(np.zeros(2), 0.0, 0.75)).root_height_m == pytest.approx(0.72)
     # Rigid body: the robot 1 m behind the partner end moves sideways by -wz * 1 m.
     assert oracle_command(ref, lever_arm_m=1.0).vy_mps == pytest.approx(-0.1)

@@ -24,7 +24,7 @@ TERRAINS = ("flat", "slope")
 SETTLE_S = 1.0
 NOMINAL_END_HEIGHT_M = 0.75  # height of the robot's hands (the object's ends) at the nominal posture
 NOMINAL_ROOT_HEIGHT_M = 0.72  # pelvis height at the nominal posture
-ORACLE_ROOT_HEIGHT_RANGE_M = (0.55, 0.78)
+ORACLE_ROOT_HEIGHT_RANGE_M = (0.55, 0.76)
 
 TURN_YAW_RATE_RADPS = 0.3
 SQUAT_DEPTH_M = 0.20  # squat goes from the nominal 0.75 m end height down to 0.55 m
@@ -195,12 +195,15 @@ def make_scenario(
     After SETTLE_S (1 s) of standing at `nominal_end_height_m`:
     stand: keep standing; straight / slope: +x at speed_mps (slope on "slope" terrain);
     backward: -x at speed_mps; lateral: +y at speed_mps / 2; turn: +x at speed_mps / 2 with
-    0.3 rad/s yaw rate, the partner end also moving sideways at yaw_rate * turn_lever_arm_m (the
-    distance back to the robot's end), so that the robot's end moves along the object like a
-    trailer: a follower walks forward and turns instead of side-stepping; squat: no motion, end height alternates every 4 s between nominal - 0.2 m
+    0.3 rad/s yaw rate; squat: no motion, end height alternates every 4 s between nominal - 0.2 m
     and nominal (8 s period); random: velocity, yaw rate and end height re-sampled every 2 s
     from `random_ranges` limited to max_speed_mps (norm of the velocity) and max_yaw_rate_radps,
     drawn with numpy.random.default_rng(seed) (deterministic; `seed` is unused otherwise).
+
+    The velocities above are those of the robot's end of the object. The partner end, which is
+    `turn_lever_arm_m` ahead of it along the object, also moves sideways at yaw_rate *
+    turn_lever_arm_m (rigid-body transport), so that in turns the robot's end moves along the
+    object like a trailer: a follower walks forward and turns instead of side-stepping.
     """
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
@@ -218,8 +221,7 @@ def make_scenario(
         "slope": (speed_mps, 0.0, 0.0, h0),
         "backward": (-speed_mps, 0.0, 0.0, h0),
         "lateral": (0.0, 0.5 * speed_mps, 0.0, h0),
-        "turn": (0.5 * speed_mps, min(TURN_YAW_RATE_RADPS, max_yaw_rate_radps) * turn_lever_arm_m,
-                 min(TURN_YAW_RATE_RADPS, max_yaw_rate_radps), h0),
+        "turn": (0.5 * speed_mps, 0.0, min(TURN_YAW_RATE_RADPS, max_yaw_rate_radps), h0),
     }
     if name in motion:
         times = [0.0, SETTLE_S] if duration_s > SETTLE_S else [0.0]
@@ -232,6 +234,9 @@ def make_scenario(
         times = _knot_times(duration_s, random_ranges.resample_s)
         targets = [stand] + _sample_random_targets(
             np.random.default_rng(seed), len(times) - 1, random_ranges, max_speed_mps, max_yaw_rate_radps)
+    # targets give the motion of the robot's end; the partner end (turn_lever_arm_m ahead of it)
+    # adds the rigid-body term w x r: a sideways velocity w * turn_lever_arm_m
+    targets = [(vx, vy + wz * turn_lever_arm_m, wz, h) for vx, vy, wz, h in targets]
     schedule = RampSchedule(tuple(times), tuple(tuple(map(float, x)) for x in targets), PARTNER_RATE_LIMITS)
     return Scenario(name=name, terrain="slope" if name == "slope" else "flat",
                     duration_s=float(duration_s), schedule=schedule)

@@ -71,7 +71,7 @@ class WBCConfig:
     min_vx_mps: float = -0.35
     max_vy_mps: float = 0.2
     max_wz_radps: float = 0.6
-    root_height_range_m: tuple[float, float] = (0.55, 0.78)
+    root_height_range_m: tuple[float, float] = (0.55, 0.76)  # above ~0.76 m the knees straighten while walking
     root_height_rate_mps: float = 0.15
     root_height_ki_per_s: float = 2.0  # integral feedback of the measured pelvis height on the CoM height
     root_height_i_max_m: float = 0.08

@@ -1,0 +1,115 @@
+"""One short closed-loop episode (scene + partner + QP WBC), failure handling and scoring."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybrid_cola.sim import episode as episode_mod
+from hybrid_cola.sim.episode import EpisodeConfig, moving_average, run_episode, score
+
+
+@pytest.fixture(scope="module")
+def carry_result():
+    return run_episode(EpisodeConfig(scenario="straight", object="box", duration_s=4.0, seed=0))
+
+
+def test_short_carry_episode_does_not_fall(carry_result):
+    r = carry_result
+    assert not r.fell, r.failure_reason
+    assert r.sim_time_s == pytest.approx(4.0, abs=0.01)
+    # the robot walked forward with the partner (0.3 m/s after a 1 s settle and a 0.6 s ramp)
+    x = r.log["base_pos_world_m"][:, 0]
+    assert x[-1] - x[0] > 0.4
+    m = r.metrics
+    assert 0.0 <= m["lin_vel_err_mps"] < 0.2
+    assert 0.0 <= m["height_err_m"] < 0.05
+    # the partner carries about its share and pushes/pulls a little horizontally
+    assert 0.0 < m["partner_force_N"] < 40.0
+    fz = r.log["force_partner_z_N"][int(1.0 / 0.02):]
+    assert 15.0 < np.mean(fz) < 60.0
+
+
+def test_log_shapes_and_rates(carry_result):
+    log = carry_result.log
+    n = len(log["t_s"])
+    assert n == pytest.approx(4.0 / 0.02, abs=1)
+    assert log["vel_robot_xy_world_mps"].shape == (n, 2)
+    assert log["force_partner_xy_N"].shape == (n, 2)
+    np.testing.assert_allclose(np.diff(log["t_s"]), 0.02, atol=1e-9)
+
+
+def test_moving_average_hand_computed():
+    x = np.array([0.0, 3.0, 6.0, 9.0])
+    np.testing.assert_allclose(moving_average(x, 2), [0.0, 1.5, 4.5, 7.5])
+    np.testing.assert_allclose(moving_average(x, 1), x)
+
+
+def test_score_uses_window_and_skip():
+    """Robot 0.1 m/s slower than a constant 0.3 m/s reference: error 0.1 whatever the window."""
+    n = 200
+    cfg = EpisodeConfig(scenario="straight", object=None, suite="carry")
+    log = {
+        "t_s": np.arange(n) * 0.02,
+        "vel_robot_xy_world_mps": np.tile([0.2, 0.0], (n, 1)),
+        "vel_ref_xy_world_mps": np.tile([0.3, 0.0], (n, 1)),
+        "yaw_rate_robot_radps": np.zeros(n),
+        "yaw_rate_ref_radps": np.full(n, 0.05),
+    }
+    m = score(log, cfg)
+    assert m["lin_vel_err_mps"] == pytest.approx(0.1)
+    assert m["yaw_rate_err_radps"] == pytest.approx(0.05)
+    assert m["height_err_m"] is None and m["partner_force_N"] is None
+    # a log shorter than the settling period has no metrics
+    short = {k: v[:10] for k, v in log.items()}
+    assert score(short, cfg)["lin_vel_err_mps"] is None
+
+
+def test_qp_failure_ends_the_episode_with_a_reason(monkeypatch):
+    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController, QPFailure
+
+    calls = {"n": 0}
+    original = QPWholeBodyController.step
+
+    def failing_step(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] > 50:
+            raise QPFailure("QP failed (injected)")
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(QPWholeBodyController, "step", failing_step)
+    r = run_episode(EpisodeConfig(scenario="stand", object=None, duration_s=2.0))
+    assert r.fell
+    assert "QP failed (injected)" in r.failure_reason
+    assert r.sim_time_s == pytest.approx(50 * 0.004, abs=0.01)
+
+
+def test_nan_state_is_a_divergence(monkeypatch):
+    original = episode_mod._Episode.failure
+    calls = {"n": 0}
+
+    def poisoned(self):
+        calls["n"] += 1
+        if calls["n"] == 20:
+            self.scene.data.qvel[0] = np.nan
+        return original(self)
+
+    monkeypatch.setattr(episode_mod._Episode, "failure", poisoned)
+    r = run_episode(EpisodeConfig(scenario="stand", object=None, duration_s=1.0))
+    assert r.fell and "diverged" in r.failure_reason
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"controller": "mpc"}, "unknown controller 'mpc'"),
+        ({"scenario": "dance"}, "unknown scenario 'dance'"),
+        ({"object": "piano"}, "unknown object 'piano'"),
+        ({"duration_s": -1.0}, "duration must be > 0"),
+        ({"seed": "abc"}, "seed must be an integer"),
+        ({"scenario": "walk", "object": "box"}, "walk scenario has no object"),
+    ],
+)
+def test_bad_config_is_rejected_with_a_clear_message(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        EpisodeConfig(**kwargs)

@@ -43,6 +43,14 @@ EXTRA_FRAMES: dict[str, tuple[str, tuple[float, float, float]]] = {
     "right_hand": ("right_wrist_yaw_link", (0.10, 0.0, 0.0)),
 }
 
+# Frames PlaCo's HumanoidRobot looks up at load time (it warns on stderr without them); not used otherwise.
+PLACO_BOOKKEEPING_FRAMES: dict[str, tuple[str, tuple[float, float, float]]] = {
+    "left_hip_yaw": ("left_hip_yaw_link", (0.0, 0.0, 0.0)),
+    "head_base": ("head_link", (0.0, 0.0, 0.0)),
+    "head_pitch": ("head_link", (0.0, 0.0, 0.0)),
+    "camera": ("head_link", (0.0, 0.0, 0.0)),
+}
+
 FOOT_CONTACT_SPHERES_XYZ = (  # in *_ankle_roll_link, from the URDF
     (-0.05, 0.025, -0.03),
     (-0.05, -0.025, -0.03),
@@ -200,7 +208,7 @@ def generated_urdf_text(desc: G1Description, strip_geometry: bool = False) -> st
         text = re.sub(r"<visual>.*?</visual>|<collision>.*?</collision>", "", text, flags=re.S)
     text = text.replace(MESH_PACKAGE_PREFIX, str(desc.mesh_dir) + "/")
     extra = []
-    for name, (parent, xyz) in EXTRA_FRAMES.items():
+    for name, (parent, xyz) in {**EXTRA_FRAMES, **PLACO_BOOKKEEPING_FRAMES}.items():
         extra.append(
             f'  <link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="0"/>'
             f'<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>\n'

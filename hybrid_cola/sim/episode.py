@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from hybrid_cola.bench import metrics as metrics_mod
+from hybrid_cola.mathutil import cross3
 from hybrid_cola.controllers.base import (
     CONTROLLERS, Observation, Privileged, Proprioception, WristFT, make_controller,
 )
@@ -214,7 +215,7 @@ class _Episode:
             R = sensor.xmat.reshape(3, 3)
             weight = np.array([0.0, 0.0, -self.hand_mass_kg[s] * 9.81])
             force = -(R @ d.sensordata[fadr:fadr + 3]) - weight
-            torque = -(R @ d.sensordata[tadr:tadr + 3]) + np.cross(sensor.xpos - d.site_xpos[hand_site], force)
+            torque = -(R @ d.sensordata[tadr:tadr + 3]) + cross3(sensor.xpos - d.site_xpos[hand_site], force)
             out[s] = np.concatenate([force, torque])
         return out
 
@@ -335,7 +336,9 @@ def run_episode(cfg: EpisodeConfig, viewer=None, recorder=None, realtime: bool =
         t = step * m.opt.timestep
         try:
             if ep.partner is not None:
-                wrench = ep.partner.step(ep.scenario.reference(t), scene_mod.partner_state(ep.scene))
+                if step % ep.decimation == 0:
+                    partner_ref = ep.scenario.reference(t)  # references change slowly: once per tick
+                wrench = ep.partner.step(partner_ref, scene_mod.partner_state(ep.scene))
                 scene_mod.set_partner_wrench(ep.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
             if step % ep.decimation == 0:
                 goal = ep.goal_command(t)

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_cola.mathutil import clamp
+
 from hybrid_cola.sim.types import PartnerReference
 
 GRAVITY_MPS2 = 9.81
@@ -190,13 +192,13 @@ class PartnerController:
         height_m = state.end_height_m
         previous_m = height_m if self._height_target_m is None else self._height_target_m
         max_step_m = g.height_target_rate_max_mps * self.dt_s
-        target_m = previous_m + float(np.clip(end_height_ref_m - previous_m, -max_step_m, max_step_m))
+        target_m = previous_m + clamp(end_height_ref_m - previous_m, -max_step_m, max_step_m)
         target_rate_mps = (target_m - previous_m) / self.dt_s
         self._height_target_m = target_m
         force_N = (g.height_kp_Npm * (target_m - height_m)
                    + g.height_kd_Nspm * (target_rate_mps - state.vel_end_world_mps[2])
                    + self.supported_mass_kg * GRAVITY_MPS2)
-        return float(np.clip(force_N, -g.height_force_max_N, g.height_force_max_N))
+        return clamp(force_N, -g.height_force_max_N, g.height_force_max_N)
 
     def _horizontal_force_N(self, vel_xy_object_mps: np.ndarray, state: PartnerState) -> np.ndarray:
         g = self.gains
@@ -218,4 +220,4 @@ class PartnerController:
         self._yaw_target_rad = wrap_angle_rad(previous_rad + yaw_rate_ref_radps * self.dt_s)
         err_rad = wrap_angle_rad(self._yaw_target_rad - state.yaw_object_rad)
         torque_Nm = g.yaw_kp_Nmprad * err_rad + g.yaw_kd_Nmsprad * (yaw_rate_ref_radps - state.yaw_rate_object_radps)
-        return float(np.clip(torque_Nm, -g.yaw_torque_max_Nm, g.yaw_torque_max_Nm))
+        return clamp(torque_Nm, -g.yaw_torque_max_Nm, g.yaw_torque_max_Nm)

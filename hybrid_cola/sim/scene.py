@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from hybrid_cola.mathutil import cross3
 from hybrid_cola.robots import g1
 from hybrid_cola.robots.models import HAND_BODIES, MujocoRobotConfig, g1_mjspec
 from hybrid_cola.sim.objects import ObjectSpec, get_object
@@ -425,7 +426,7 @@ def object_state(scene: Scene) -> ObjectState:
 
     def point(offset_object_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r = rot @ offset_object_m
-        return end_pos_m + r, end_vel_mps + np.cross(angvel, r)
+        return end_pos_m + r, end_vel_mps + cross3(angvel, r)
 
     com_pos, com_vel = point(np.array([-0.5 * obj.length_m, 0.0, 0.0]))
     robot_pos, robot_vel = point(scene.model.site_pos[ids.robot_end_site_id])

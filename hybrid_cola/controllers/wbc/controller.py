@@ -18,6 +18,7 @@ import placo
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.dynamics_qp import SIDES, DynamicsQP, HandTargets, QPFailure
 from hybrid_cola.controllers.wbc.walk_reference import LEFT, RIGHT, WalkReference, WalkTargets
+from hybrid_cola.mathutil import clamp
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
 from hybrid_cola.sim.types import RobotCommand
@@ -112,10 +113,10 @@ class QPWholeBodyController:
         c = self.cfg
         lo, hi = c.root_height_range_m
         return np.array([
-            np.clip(command.vx_mps, c.min_vx_mps, c.max_vx_mps),
-            np.clip(command.vy_mps, -c.max_vy_mps, c.max_vy_mps),
-            np.clip(command.wz_radps, -c.max_wz_radps, c.max_wz_radps),
-            np.clip(command.root_height_m, lo, hi),
+            clamp(command.vx_mps, c.min_vx_mps, c.max_vx_mps),
+            clamp(command.vy_mps, -c.max_vy_mps, c.max_vy_mps),
+            clamp(command.wz_radps, -c.max_wz_radps, c.max_wz_radps),
+            clamp(command.root_height_m, lo, hi),
         ])
 
     def hand_targets_trunk(self, hand_offset_trunk_m: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -152,7 +153,7 @@ class QPWholeBodyController:
         target = self.clamp_command(command)
         # rate limits: velocity changes go through the step planner anyway; the height is smoothed here
         self._cmd[:3] = target[:3]
-        dh = np.clip(target[3] - self._cmd[3], -c.root_height_rate_mps * dt, c.root_height_rate_mps * dt)
+        dh = clamp(target[3] - self._cmd[3], -c.root_height_rate_mps * dt, c.root_height_rate_mps * dt)
         self._cmd[3] += dh
 
         self.qp.set_state(state.q_pin, state.v_pin)
@@ -180,7 +181,7 @@ class QPWholeBodyController:
                 self._lean_xy_m *= c.lean_max_m / n
         # the CoM-to-pelvis offset changes with the posture: close the loop on the measured pelvis height
         ground_below = ground_z
-        self._height_i_m = float(np.clip(self._height_i_m + c.root_height_ki_per_s * dt * (self._cmd[3] - (state.q_pin[2] - ground_below)),
+        self._height_i_m = float(clamp(self._height_i_m + c.root_height_ki_per_s * dt * (self._cmd[3] - (state.q_pin[2] - ground_below)),
                                          -c.root_height_i_max_m, c.root_height_i_max_m))
         com_dz = self._cmd[3] - self.root_height0_m + self._height_i_m
         targets = self.walk.advance(dt, self._cmd[0], self._cmd[1], self._cmd[2], com_z_offset_m=com_dz,

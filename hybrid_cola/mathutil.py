@@ -1,0 +1,15 @@
+"""Scalar and 3-vector helpers for the 500 Hz loops (numpy's generic versions cost ~20-50 us each)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors, shape (3,)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def clamp(x: float, lo: float, hi: float) -> float:
+    """min(max(x, lo), hi) for scalars."""
+    return float(lo if x < lo else hi if x > hi else x)

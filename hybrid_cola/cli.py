@@ -150,7 +150,8 @@ def ensure_writable_dir(path: Path, what: str) -> Path:
 def format_episode(result: Any) -> str:
     """Aligned text: the episode, its metrics, fell / reason, sim and wall time, realtime factor."""
     cfg = result.config
-    lines = [f"episode   {cfg.controller} / {cfg.scenario} / {cfg.object or NO_OBJECT}, seed {cfg.seed}, {cfg.duration_s:g} s"]
+    cell = f"{cfg.controller} / {cfg.scenario} / {cfg.object or NO_OBJECT}"
+    lines = [f"episode   {cell}, seed {cfg.seed}, {cfg.duration_s:g} s"]
     units = dict(EPISODE_METRICS)
     names = [k for k, _ in EPISODE_METRICS] + sorted(k for k in result.metrics if k not in units)
     width = max(len(n) for n in names)
@@ -222,8 +223,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         viewer = DeferredScene(meshcat_viewer.MeshcatViewer) if args.viz else None
         recorder = DeferredScene(meshcat_viewer.Recorder) if args.record is not None else None
     try:
-        result = episode.run_episode(cfg, viewer=viewer, recorder=recorder)
+        # a live view plays at real time, so that a person can follow it
+        result = episode.run_episode(cfg, viewer=viewer, recorder=recorder, realtime=bool(args.viz))
         print(format_episode(result))
+        if args.viz and viewer is not None and viewer.built is not None and sys.stdin.isatty():
+            input(f"meshcat view at {viewer.built.url}: press Enter to close it ")
         if recorder is not None:
             if recorder.built is None:
                 print("recording: no frame was recorded")

@@ -33,8 +33,9 @@ class FakeLoop:
         self.calls = []
         self.behaviour = None
 
-    def __call__(self, cfg, viewer=None, recorder=None):
+    def __call__(self, cfg, viewer=None, recorder=None, realtime=False):
         self.calls.append((cfg, viewer, recorder))
+        self.realtime = realtime
         if self.behaviour is not None:
             self.behaviour(cfg)
         fell = cfg.seed == 7

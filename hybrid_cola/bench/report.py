@@ -276,7 +276,8 @@ def _plot_root_height(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path)
         return None
     fig, ax = plt.subplots(figsize=(8.0, 3.0))
     for (controller, scenario, obj), log in panels:
-        ax.plot(np.asarray(log["t_s"], dtype=float), _first_column(log["root_height_m"]), label=f"{controller} / {obj or 'none'}")
+        t_s = np.asarray(log["t_s"], dtype=float)
+        ax.plot(t_s, _first_column(log["root_height_m"]), label=f"{controller} / {obj or 'none'}")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("root height (m)")
     ax.set_title("stand: root height drift")

@@ -18,7 +18,7 @@ class WalkConfig:
     foot_height_m: float = 0.06
     foot_length_m: float = 0.18
     foot_width_m: float = 0.07
-    feet_spacing_m: float = 0.24
+    feet_spacing_m: float = 0.20  # 0.24 exceeds the ankle-roll limit in lateral steps at low root height
     zmp_margin_m: float = 0.02
     trunk_pitch_rad: float = 0.0
     max_dx_forward_m: float = 0.22

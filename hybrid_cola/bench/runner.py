@@ -45,6 +45,7 @@ SUITES = ("walk", "carry")
 WALK_SCENARIO = "walk"
 CARRY_OBJECTS = ("box", "rod")
 CARRY_SCENARIOS = ("straight", "turn", "backward", "squat")
+CARRY_SPEEDS_MPS = (0.2, 0.3, 0.4)  # partner speed of episode k of a cell: CARRY_SPEEDS_MPS[k % 3]
 # Desk-holding drift check of the carry suite: one `stand` episode per controller.
 DESK_OBJECT = "desk"
 DESK_SCENARIO = "stand"
@@ -109,6 +110,7 @@ class SuiteSpec:
 
         Seeds: cell c (suite order), episode k -> seed + c * episodes + k, so every cell has its
         own seeds and all controllers share them; the desk episode gets the next unused seed.
+        Carry episodes cycle the partner speed through CARRY_SPEEDS_MPS (0.2, 0.3, 0.4 m/s).
         """
         config_cls = config_cls or _episode_module().EpisodeConfig
         cells = self.episode_cells()
@@ -116,9 +118,10 @@ class SuiteSpec:
         for controller in self.controllers:
             for c, (scenario, obj, duration_s) in enumerate(cells):
                 for k in range(self.episodes):
+                    extra = {"speed_mps": CARRY_SPEEDS_MPS[k % len(CARRY_SPEEDS_MPS)]} if self.name == "carry" else {}
                     configs.append(config_cls(
                         controller=controller, scenario=scenario, object=obj,
-                        seed=self.seed + c * self.episodes + k, duration_s=duration_s, suite=self.name,
+                        seed=self.seed + c * self.episodes + k, duration_s=duration_s, suite=self.name, **extra,
                     ))
             if self.name == "carry":
                 configs.append(config_cls(

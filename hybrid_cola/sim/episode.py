@@ -204,7 +204,7 @@ class _Episode:
         the sign flipped so that the result is the load the object puts on the hand, and the torque
         moved to the hand site, where the WBC applies the load.
         """
-        m, d = self.scene.model, self.scene.data
+        d = self.scene.data
         out = {}
         for s, fadr, tadr, site, hand_site in zip(SIDES, self.scene.wrist_force_adr, self.scene.wrist_torque_adr,
                                                   ("left_ft", "right_ft"), self.scene.hand_site_ids):
@@ -227,6 +227,17 @@ class _Episode:
             quat_world_root_wxyz=d.qpos[3:7].copy(), gyro_root_radps=d.sensordata[self.imu_gyro_adr:self.imu_gyro_adr + 3].copy(),
             gravity_root=R.T @ np.array([0.0, 0.0, -1.0]), joint_target_rad=self.wbc.joint_targets_rad(),
             joint_torque_Nm=self.wbc.last_tau_Nm.copy(),
+        )
+
+    def privileged(self, ref) -> Privileged:
+        """Object and partner state for controllers allowed to see it (teacher, oracle)."""
+        obj = scene_mod.object_state(self.scene)
+        return Privileged(
+            object_pos_world_m=obj.pos_com_world_m, object_rot_world=obj.rot_world_object,
+            object_vel_world_mps=obj.vel_com_world_mps, object_angvel_world_radps=obj.angvel_world_radps,
+            object_mass_kg=float(self.scene.model.body_mass[self.scene.object.body_id]),
+            partner_vel_cmd_object_mps=np.asarray(ref.vel_xy_object_mps, dtype=float),
+            partner_yaw_rate_cmd_radps=float(ref.yaw_rate_radps), partner_end_height_cmd_m=float(ref.end_height_m),
         )
 
     def goal_command(self, t_s: float) -> RobotCommand:
@@ -346,7 +357,7 @@ def run_episode(cfg: EpisodeConfig, viewer=None, recorder=None, realtime: bool =
                 obs = Observation(
                     proprio=ep.proprioception(t), goal=goal,
                     wrist_ft=WristFT(hands["left"], hands["right"]) if ep.controller.needs_wrist_ft else None,
-                    privileged=None,
+                    privileged=ep.privileged(partner_ref) if ep.controller.needs_privileged and ep.has_object else None,
                 )
                 action = ep.controller.act(obs)
                 state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:36]), v_pin=mj_qvel_to_pin(d.qpos[:36], d.qvel[:35]),

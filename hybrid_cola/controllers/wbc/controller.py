@@ -13,11 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import placo
 
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.dynamics_qp import SIDES, DynamicsQP, HandTargets, QPFailure
-from hybrid_cola.controllers.wbc.walk_reference import LEFT, RIGHT, WalkReference, WalkTargets
+from hybrid_cola.controllers.wbc.walk_reference import LEFT, WalkReference, WalkTargets
 from hybrid_cola.mathutil import clamp
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
@@ -51,23 +50,6 @@ def residual_stiffness(desc: g1_mod.G1Description | None = None) -> np.ndarray:
     """
     desc = desc or g1_mod.load_g1()
     return 2.0 * desc.effort_limits_Nm
-
-
-def _yaw_frame(x: float, y: float, yaw: float) -> np.ndarray:
-    T = np.eye(4)
-    c, s = np.cos(yaw), np.sin(yaw)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[0, 3], T[1, 3] = x, y
-    return T
-
-
-def _quat_xyzw_to_R(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 class QPWholeBodyController:
@@ -180,8 +162,7 @@ class QPWholeBodyController:
             if n > c.lean_max_m:
                 self._lean_xy_m *= c.lean_max_m / n
         # the CoM-to-pelvis offset changes with the posture: close the loop on the measured pelvis height
-        ground_below = ground_z
-        self._height_i_m = float(clamp(self._height_i_m + c.root_height_ki_per_s * dt * (self._cmd[3] - (state.q_pin[2] - ground_below)),
+        self._height_i_m = float(clamp(self._height_i_m + c.root_height_ki_per_s * dt * (self._cmd[3] - (state.q_pin[2] - ground_z)),
                                          -c.root_height_i_max_m, c.root_height_i_max_m))
         com_dz = self._cmd[3] - self.root_height0_m + self._height_i_m
         targets = self.walk.advance(dt, self._cmd[0], self._cmd[1], self._cmd[2], com_z_offset_m=com_dz,

@@ -240,9 +240,10 @@ class _Episode:
             partner_yaw_rate_cmd_radps=float(ref.yaw_rate_radps), partner_end_height_cmd_m=float(ref.end_height_m),
         )
 
-    def goal_command(self, t_s: float) -> RobotCommand:
+    def goal_command(self, t_s: float, ref=None) -> RobotCommand:
+        """The goal command at t_s: the oracle leader's (carry), the schedule's (walk) or zero."""
         if self.scenario is not None:
-            return oracle_command(self.scenario.reference(t_s), self.nominal_root_m, nominal_end_height_m=self.nominal_end_m,
+            return oracle_command(ref if ref is not None else self.scenario.reference(t_s), self.nominal_root_m, nominal_end_height_m=self.nominal_end_m,
                                   lever_arm_m=self.lever_root_m)
         if self.schedule is not None:
             return self.schedule.command(t_s)
@@ -352,7 +353,7 @@ def run_episode(cfg: EpisodeConfig, viewer=None, recorder=None, realtime: bool =
                 wrench = ep.partner.step(partner_ref, scene_mod.partner_state(ep.scene))
                 scene_mod.set_partner_wrench(ep.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
             if step % ep.decimation == 0:
-                goal = ep.goal_command(t)
+                goal = ep.goal_command(t, partner_ref if ep.partner is not None else None)
                 hands = ep.hand_wrench_world()
                 obs = Observation(
                     proprio=ep.proprioception(t), goal=goal,

@@ -64,7 +64,7 @@ class WBCConfig:
     `tau += residual_kp_Nm_per_rad * dq_residual_rad`: a zero residual leaves the WBC unchanged.
     """
 
-    control_dt_s: float = 0.004  # 250 Hz QP
+    control_dt_s: float = 0.005  # 200 Hz QP (physics at 400 Hz, as in the COLA release)
     walk: WalkConfig = field(default_factory=WalkConfig)
     gains: QPGains = field(default_factory=QPGains)
     max_vx_mps: float = 0.45

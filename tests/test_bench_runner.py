@@ -27,6 +27,7 @@ class FakeConfig:
     duration_s: float = 20.0
     suite: str = "carry"
     speed_mps: float = 0.3
+    randomize: bool = False
 
 
 @dataclass
@@ -132,6 +133,7 @@ def test_make_suite_walk_and_carry(fake_episode_module):
     assert cells == [("box", "straight", 10), ("box", "straight", 11), ("box", "turn", 12), ("box", "turn", 13)]
     assert len({c.seed for c in carry}) == len(carry)  # every episode its own seed
     assert [c.speed_mps for c in carry[:4]] == [0.2, 0.3, 0.2, 0.3]  # partner speed cycles per cell
+    assert all(c.randomize for c in carry[:-1])
     desk = carry[-1]
     assert (desk.scenario, desk.object, desk.duration_s, desk.seed) == ("stand", "desk", 60.0, 26)
     both = runner.make_suite("carry", ["wbc", "admittance"], 1, 0, 20.0)

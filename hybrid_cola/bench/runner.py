@@ -110,7 +110,8 @@ class SuiteSpec:
 
         Seeds: cell c (suite order), episode k -> seed + c * episodes + k, so every cell has its
         own seeds and all controllers share them; the desk episode gets the next unused seed.
-        Carry episodes cycle the partner speed through CARRY_SPEEDS_MPS (0.2, 0.3, 0.4 m/s).
+        Carry episodes cycle the partner speed through CARRY_SPEEDS_MPS (0.2, 0.3, 0.4 m/s) and use
+        the seeded domain randomisation of EpisodeConfig (friction, object mass, partner gains).
         """
         config_cls = config_cls or _episode_module().EpisodeConfig
         cells = self.episode_cells()
@@ -118,7 +119,8 @@ class SuiteSpec:
         for controller in self.controllers:
             for c, (scenario, obj, duration_s) in enumerate(cells):
                 for k in range(self.episodes):
-                    extra = {"speed_mps": CARRY_SPEEDS_MPS[k % len(CARRY_SPEEDS_MPS)]} if self.name == "carry" else {}
+                    extra = ({"speed_mps": CARRY_SPEEDS_MPS[k % len(CARRY_SPEEDS_MPS)], "randomize": True}
+                             if self.name == "carry" else {})
                     configs.append(config_cls(
                         controller=controller, scenario=scenario, object=obj,
                         seed=self.seed + c * self.episodes + k, duration_s=duration_s, suite=self.name, **extra,

@@ -28,7 +28,11 @@ class Proprioception:
     quat_world_root_wxyz: (4,) pelvis orientation. gyro_root_radps: (3,) pelvis angular velocity
     in the pelvis frame. gravity_root: (3,) unit gravity direction in the pelvis frame.
     joint_target_rad: (29,) the WBC's joint targets (posture reference) at the previous tick.
-    joint_torque_Nm: (29,) the torques commanded at the previous tick.
+    joint_torque_Nm: (29,) the torques commanded at the previous tick (before the motors' clamp).
+    joint_torque_applied_Nm: (29,) the torques the motors applied in the last physics step (the
+        clamped command: what a real robot reads from its motor currents).
+    base_pos_world_m, base_lin_vel_world_mps: (3,) pelvis position and linear velocity from the
+        state estimator (here the simulator's; a real G1 fuses leg odometry and the IMU).
     """
 
     t_s: float
@@ -39,6 +43,9 @@ class Proprioception:
     gravity_root: np.ndarray
     joint_target_rad: np.ndarray
     joint_torque_Nm: np.ndarray
+    joint_torque_applied_Nm: np.ndarray
+    base_pos_world_m: np.ndarray
+    base_lin_vel_world_mps: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -75,11 +82,18 @@ class Observation:
 
 @dataclass(frozen=True)
 class Action:
-    """What a controller returns: the WBC command, a hand offset (trunk frame, m), a residual (rad)."""
+    """What a controller returns to the WBC.
+
+    command: the WBC command. hand_offset_trunk_m: (3,) shift of both hand targets (trunk frame, m).
+    dq_residual_rad: (29,) joint-target correction. hand_wrench_world: the hand load the WBC is told,
+    side -> (6,) [force N, torque N m] on the hand, world frame (what the controller measured or
+    estimated); None tells the WBC nothing (zero load).
+    """
 
     command: RobotCommand
     hand_offset_trunk_m: np.ndarray | None = None
     dq_residual_rad: np.ndarray | None = None
+    hand_wrench_world: dict[str, np.ndarray] | None = None
 
 
 class Controller(Protocol):
@@ -99,18 +113,21 @@ class GoalFollowingController:
     """`wbc`: the QP WBC alone, given the goal command as it is.
 
     In the `walk` suite the goal is the sampled command; in the `carry` suite it is the partner's
-    commanded motion (an oracle leader: a ceiling for the controllers that must infer it).
+    commanded motion (an oracle leader: a ceiling for the controllers that must infer it). The WBC
+    is told the hand load read by the wrist F/T sensors.
     """
 
     name: str = "wbc"
-    needs_wrist_ft: bool = False
+    needs_wrist_ft: bool = True
     needs_privileged: bool = False
 
     def reset(self) -> None:
         return None
 
     def act(self, obs: Observation) -> Action:
-        return Action(command=obs.goal)
+        ft = obs.wrist_ft
+        load = None if ft is None else {"left": ft.wrench_left_world, "right": ft.wrench_right_world}
+        return Action(command=obs.goal, hand_wrench_world=load)
 
 
 CONTROLLER_FACTORIES = {"wbc": GoalFollowingController}

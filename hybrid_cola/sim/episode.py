@@ -219,6 +219,11 @@ class _Episode:
             out[s] = np.concatenate([force, torque])
         return out
 
+    def wrist_ft(self) -> WristFT:
+        """The simulated wrist F/T readings as a `WristFT` observation."""
+        hands = self.hand_wrench_world()
+        return WristFT(hands["left"], hands["right"])
+
     def proprioception(self, t_s: float) -> Proprioception:
         d = self.scene.data
         R = quat_wxyz_to_matrix(d.qpos[3:7])
@@ -226,7 +231,8 @@ class _Episode:
             t_s=t_s, joint_pos_rad=d.qpos[7:36].copy(), joint_vel_radps=d.qvel[6:35].copy(),
             quat_world_root_wxyz=d.qpos[3:7].copy(), gyro_root_radps=d.sensordata[self.imu_gyro_adr:self.imu_gyro_adr + 3].copy(),
             gravity_root=R.T @ np.array([0.0, 0.0, -1.0]), joint_target_rad=self.wbc.joint_targets_rad(),
-            joint_torque_Nm=self.wbc.last_tau_Nm.copy(),
+            joint_torque_Nm=self.wbc.last_tau_Nm.copy(), joint_torque_applied_Nm=d.actuator_force[:29].copy(),
+            base_pos_world_m=d.qpos[0:3].copy(), base_lin_vel_world_mps=d.qvel[0:3].copy(),
         )
 
     def privileged(self, ref) -> Privileged:
@@ -307,14 +313,16 @@ class _Episode:
         return {k: np.asarray(v) for k, v in self.log.items()}
 
 
-def common_mode(hand_wrench_world: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def common_mode(hand_wrench_world: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
     """Split the net hand wrench equally over both hands.
 
     The closed chain arms-object-arms carries an internal squeeze (equal and opposite hand forces)
     that no torque can remove without moving the grasp; telling the QP about it only makes it fight
     the torque limits. The net load is what balance needs.
     """
-    mean = 0.5 * (hand_wrench_world["left"] + hand_wrench_world["right"])
+    if hand_wrench_world is None:
+        return {"left": np.zeros(6), "right": np.zeros(6)}
+    mean = 0.5 * (np.asarray(hand_wrench_world["left"], float) + np.asarray(hand_wrench_world["right"], float))
     return {"left": mean.copy(), "right": mean.copy()}
 
 
@@ -354,15 +362,14 @@ def run_episode(cfg: EpisodeConfig, viewer=None, recorder=None, realtime: bool =
                 scene_mod.set_partner_wrench(ep.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
             if step % ep.decimation == 0:
                 goal = ep.goal_command(t, partner_ref if ep.partner is not None else None)
-                hands = ep.hand_wrench_world()
                 obs = Observation(
                     proprio=ep.proprioception(t), goal=goal,
-                    wrist_ft=WristFT(hands["left"], hands["right"]) if ep.controller.needs_wrist_ft else None,
+                    wrist_ft=ep.wrist_ft() if ep.controller.needs_wrist_ft else None,
                     privileged=ep.privileged(partner_ref) if ep.controller.needs_privileged and ep.has_object else None,
                 )
                 action = ep.controller.act(obs)
                 state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:36]), v_pin=mj_qvel_to_pin(d.qpos[:36], d.qvel[:35]),
-                                      foot_force_N=ep.foot_forces_N(), hand_wrench_world=common_mode(hands))
+                                      foot_force_N=ep.foot_forces_N(), hand_wrench_world=common_mode(action.hand_wrench_world))
                 tau = ep.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad)
                 if not np.all(np.isfinite(tau)):
                     reason = "QP returned non-finite torques"

@@ -282,11 +282,26 @@ def record_page(model, data, path: Path, cfg: ViewerConfig) -> Path:
         return rec.save_html(path)
 
 
-def screenshot(page: Path, tmp_path: Path, timeout_s: float = 60.0) -> np.ndarray:
-    """Screenshot (H, W, 3) in [0, 1] of a page by headless Chromium (software WebGL)."""
+def screenshot(page: Path, tmp_path: Path, timeout_s: float = 120.0, attempts: int = 2) -> np.ndarray:
+    """Screenshot (H, W, 3) in [0, 1] of a page by headless Chromium (software WebGL).
+
+    Software WebGL on a loaded 2-core machine can stall: each attempt is bounded by `timeout_s`
+    (the browser is killed), and a stalled attempt is retried once with a fresh profile.
+    """
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     if exe is None:
         pytest.skip("chromium is not installed (apt-get install chromium): cannot render the recording")
+    for attempt in range(attempts):
+        try:
+            return _screenshot_once(exe, page, tmp_path / f"attempt{attempt}", timeout_s)
+        except subprocess.TimeoutExpired:
+            if attempt == attempts - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
+def _screenshot_once(exe: str, page: Path, tmp_path: Path, timeout_s: float) -> np.ndarray:
+    tmp_path.mkdir(parents=True, exist_ok=True)
     png = tmp_path / "shot.png"
     args = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
             "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",

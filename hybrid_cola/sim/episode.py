@@ -26,12 +26,13 @@ from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.controller import MeasuredState, QPFailure, QPWholeBodyController
 from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin, quat_wxyz_to_matrix
 from hybrid_cola.sim import scene as scene_mod
+from hybrid_cola.sim.disturbance import ForceDisturbance, apply_force, disturbance_body_ids
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerController, PartnerGains
 from hybrid_cola.sim.scenarios import SCENARIOS, make_command_schedule, make_scenario, oracle_command
 from hybrid_cola.sim.types import RobotCommand
 
-SUITES = ("walk", "carry")
+SUITES = ("walk", "carry", "collab", "force-ramp", "vertical-force", "push")  # bench.runner.SUITES
 SIDES = ("left", "right")
 __all__ = ["EpisodeConfig", "EpisodeResult", "run_episode", "CONTROLLERS", "SCENARIOS", "OBJECTS", "SUITES"]
 
@@ -55,6 +56,7 @@ class EpisodeConfig:
     velocities are averaged over this window (one gait cycle) before comparing, so that the
     step-to-step sway of a walking pelvis is not counted as tracking error.
     randomize: domain randomisation (partner gains x0.8-1.2, object mass x0.8-1.2, friction 0.6-1.4).
+    disturbance: an external force on the palms or the torso (`sim.disturbance`), or None.
     """
 
     controller: str = "wbc"
@@ -72,8 +74,11 @@ class EpisodeConfig:
     scene: scene_mod.SceneConfig = field(default_factory=lambda: scene_mod.SceneConfig(object_name=None))
     partner_gains: PartnerGains = field(default_factory=PartnerGains)
     falls: FallCriteria = field(default_factory=FallCriteria)
+    disturbance: ForceDisturbance | None = None
 
     def __post_init__(self) -> None:
+        if self.disturbance is not None and not isinstance(self.disturbance, ForceDisturbance):
+            raise ValueError(f"disturbance must be a ForceDisturbance or None, got {self.disturbance!r}")
         if self.controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {self.controller!r}; choose from {', '.join(CONTROLLERS)}")
         if self.scenario != "walk" and self.scenario not in SCENARIOS:
@@ -177,6 +182,10 @@ class _Episode:
         self.imu_gyro_adr = int(m.sensor_adr[m.sensor("imu_gyro").id])
         self.hand_mass_kg = {s: float(m.body_subtreemass[b]) for s, b in zip(SIDES, self.scene.hand_body_ids)}
         self.log: dict[str, list] = {}
+        self.disturbance = cfg.disturbance
+        if self.disturbance is not None:
+            self.disturbance_bodies = disturbance_body_ids(m, self.disturbance.target, self.scene.hand_body_ids)
+            self.disturbance_sites = self.scene.hand_site_ids if self.disturbance.target == "hands" else None
         self.last_partner_force = np.zeros(3)
         self._f6 = np.zeros(6)
 
@@ -208,7 +217,7 @@ class _Episode:
         out = {}
         for s, fadr, tadr, site, hand_site in zip(SIDES, self.scene.wrist_force_adr, self.scene.wrist_torque_adr,
                                                   ("left_ft", "right_ft"), self.scene.hand_site_ids):
-            if not self.has_object:
+            if not self.has_object and self.disturbance is None:
                 out[s] = np.zeros(6)
                 continue
             sensor = d.site(site)
@@ -289,7 +298,11 @@ class _Episode:
             "root_height_m": float(d.qpos[2]),
             "base_pos_world_m": d.qpos[0:3].copy(),
             "cmd_heading": goal.as_array(),
+            "force_disturbance_world_N": np.zeros(3) if self.disturbance is None else self.disturbance.force_N(t_s),
         }
+        if self.has_object or self.disturbance is not None:
+            hands = self.hand_wrench_world()
+            row["force_hands_ft_world_N"] = hands["left"][:3] + hands["right"][:3]
         if self.has_object:
             ref = self.scenario.reference(t_s)
             obj = scene_mod.object_state(self.scene)
@@ -375,6 +388,8 @@ def run_episode(cfg: EpisodeConfig, viewer=None, recorder=None, realtime: bool =
                     reason = "QP returned non-finite torques"
                     break
                 d.ctrl[:29] = tau
+            if ep.disturbance is not None:
+                apply_force(d, ep.disturbance_bodies, ep.disturbance.force_N(t), ep.disturbance_sites)
             mujoco.mj_step(m, d)
         except QPFailure as exc:
             reason = str(exc)
@@ -390,6 +405,9 @@ def run_episode(cfg: EpisodeConfig, viewer=None, recorder=None, realtime: bool =
             frame_arrows = None
             if ep.has_object:
                 frame_arrows = {"partner_force": (scene_mod.object_state(ep.scene).pos_partner_end_world_m, ep.last_partner_force)}
+            if ep.disturbance is not None:
+                frame_arrows = dict(frame_arrows or {})
+                frame_arrows["disturbance"] = (d.xipos[ep.disturbance_bodies[0]].copy(), ep.disturbance.force_N(t))
             if recorder is not None:
                 recorder.add_frame(d, d.time, frame_arrows)
             if viewer is not None and step % (2 * ep.log_every) == 0:
@@ -402,6 +420,9 @@ def run_episode(cfg: EpisodeConfig, viewer=None, recorder=None, realtime: bool =
         reason = f"{reason} at t={d.time:.2f} s"
     wall = time.perf_counter() - wall0
     log = ep.arrays()
+    if "vel_robot_xy_world_mps" in log:  # horizontal pelvis speed, gait-cycle averaged as in `score`
+        window = max(1, int(round(cfg.velocity_window_s / cfg.log_dt_s)))
+        log["base_speed_mps"] = np.linalg.norm(moving_average(log["vel_robot_xy_world_mps"], window), axis=1)
     try:
         metrics = score(log, cfg)
     except ValueError as exc:  # e.g. NaNs in what was logged

@@ -1,0 +1,195 @@
+"""Proprioceptive estimate of the wrench on each hand: a generalised-momentum observer.
+
+The floating-base dynamics (Pinocchio conventions, q (36,), v (35,)) are
+
+    M(q) dv/dt + C(q, v) v + g(q) = S^T tau + tau_ext,    dM/dt = C + C^T,
+
+so the generalised momentum p = M v obeys dp/dt = S^T tau + C^T v - g + tau_ext. The observer
+
+    r_k = K_o [p_k - p_0 - sum_j (S^T tau_j + C_j^T v_j - g_j + r_{j-1}) dt_j]
+
+is a first-order low-pass (time constant 1 / K_o) of tau_ext. The feet are not downstream of the arm
+joints, so the arm rows of tau_ext hold only the hand wrenches: r_arm = J_hand,arm^T w_hand. Each
+arm's 7 rows are solved for that hand's wrench by regularised least squares.
+
+Inputs are proprioception only: joint positions/velocities, the motor torques applied (minus the
+joints' viscous friction, which the Pinocchio model lacks), the pelvis pose, linear velocity (state
+estimator) and gyro. Cost per tick: one CRBA, one Coriolis matrix, one gravity vector and two frame
+Jacobians (~0.1 ms).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybrid_cola.robots.models import JOINT_DAMPING_NMS_PER_RAD, pinocchio_model, quat_wxyz_to_matrix
+
+SIDES = ("left", "right")
+NUM_BASE_DOF = 6
+ARM_JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_roll", "wrist_pitch", "wrist_yaw")
+
+__all__ = ["ForceEstimatorConfig", "MomentumObserver", "HandWrenchEstimator", "pin_state_from_proprio",
+           "wrench_from_joint_torque"]
+
+
+@dataclass(frozen=True)
+class ForceEstimatorConfig:
+    """Momentum observer and hand-wrench solve.
+
+    observer_gain_per_s: K_o (1/s): the estimate is tau_ext low-passed with time constant 1/K_o;
+        K_o * dt must stay below 1 (dt = control period).
+    joint_damping_Nms_per_rad: viscous joint friction of the simulated motors, removed from the
+        applied torques.
+    force_regularisation, torque_regularisation: Tikhonov weights (N m)^2/N^2 and (N m)^2/(N m)^2 on
+        the hand force and torque in the per-arm least squares (keep the solve well posed near
+        singular arm postures).
+    estimate_torque: also estimate the hand torque (7 arm joints, 6 unknowns); False: force only
+        (the torque rows are then zero).
+    lowpass_s: extra first-order low-pass on the hand wrench (0: none).
+    dt_s: tick used for the first update (afterwards, the difference of `t_s`).
+    """
+
+    observer_gain_per_s: float = 40.0
+    joint_damping_Nms_per_rad: float = JOINT_DAMPING_NMS_PER_RAD
+    force_regularisation: float = 1e-4
+    torque_regularisation: float = 1e-3
+    estimate_torque: bool = True
+    lowpass_s: float = 0.0
+    dt_s: float = 0.005
+
+    def __post_init__(self) -> None:
+        if not self.observer_gain_per_s > 0.0:
+            raise ValueError(f"ForceEstimatorConfig.observer_gain_per_s must be > 0, got {self.observer_gain_per_s}")
+        if not self.dt_s > 0.0:
+            raise ValueError(f"ForceEstimatorConfig.dt_s must be > 0, got {self.dt_s}")
+        if self.observer_gain_per_s * self.dt_s >= 1.0:
+            raise ValueError("ForceEstimatorConfig.observer_gain_per_s * dt_s must be < 1 (discrete observer stability)")
+        for name in ("joint_damping_Nms_per_rad", "force_regularisation", "torque_regularisation", "lowpass_s"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"ForceEstimatorConfig.{name} must be >= 0, got {getattr(self, name)}")
+
+
+def pin_state_from_proprio(proprio) -> tuple[np.ndarray, np.ndarray]:
+    """Pinocchio (q (36,), v (35,)) from a `Proprioception`.
+
+    q = [pelvis position (world), quaternion (x, y, z, w), 29 joint angles];
+    v = [pelvis linear velocity in the pelvis frame, gyro (pelvis frame), 29 joint velocities].
+    """
+    quat = np.asarray(proprio.quat_world_root_wxyz, dtype=float)
+    R_world_pelvis = quat_wxyz_to_matrix(quat)
+    q = np.concatenate([proprio.base_pos_world_m, quat[[1, 2, 3, 0]], proprio.joint_pos_rad])
+    v = np.concatenate([R_world_pelvis.T @ np.asarray(proprio.base_lin_vel_world_mps, dtype=float),
+                        proprio.gyro_root_radps, proprio.joint_vel_radps])
+    return q, v
+
+
+def wrench_from_joint_torque(J_hand_arm: np.ndarray, tau_arm_Nm: np.ndarray, force_reg: float, torque_reg: float,
+                             estimate_torque: bool = True) -> np.ndarray:
+    """Hand wrench w (6,) [force N, torque N m] with J^T w = tau, by regularised least squares.
+
+    J_hand_arm: (6, n) arm-joint columns of the hand-frame Jacobian (rows: linear, angular, world axes).
+    tau_arm_Nm: (n,) external joint torques of that arm. Solves
+    min ||J^T w - tau||^2 + force_reg ||f||^2 + torque_reg ||t||^2 (torque fixed to 0 if not estimated).
+    """
+    J = np.asarray(J_hand_arm, dtype=float)
+    if not estimate_torque:
+        Jf = J[:3]
+        f = np.linalg.solve(Jf @ Jf.T + force_reg * np.eye(3), Jf @ tau_arm_Nm)
+        return np.concatenate([f, np.zeros(3)])
+    reg = np.diag([force_reg] * 3 + [torque_reg] * 3)
+    return np.linalg.solve(J @ J.T + reg, J @ tau_arm_Nm)
+
+
+class MomentumObserver:
+    """Generalised-momentum observer of the external joint-space force tau_ext (35,) (see module doc)."""
+
+    def __init__(self, model, gain_per_s: float):
+        import pinocchio as pin
+
+        self._pin = pin
+        self.model = model
+        self.data = model.createData()
+        self.gain_per_s = float(gain_per_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self._p0: np.ndarray | None = None
+        self._integral = np.zeros(self.model.nv)
+        self.residual = np.zeros(self.model.nv)
+
+    def update(self, q: np.ndarray, v: np.ndarray, tau_generalised: np.ndarray, dt_s: float) -> np.ndarray:
+        """One observer step; returns r (35,), the estimate of tau_ext.
+
+        tau_generalised: (35,) actuation torques in v coordinates (zeros on the base), applied over
+        the last dt_s. Also leaves M, C, g and the joint Jacobians of q in `self.data`.
+        """
+        pin, m, d = self._pin, self.model, self.data
+        M = pin.crba(m, d, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        C = pin.computeCoriolisMatrix(m, d, q, v)
+        g = pin.computeGeneralizedGravity(m, d, q)
+        p = M @ v
+        if self._p0 is None:
+            self._p0 = p.copy()
+            return self.residual
+        self._integral += (tau_generalised + C.T @ v - g + self.residual) * dt_s
+        self.residual = self.gain_per_s * (p - self._p0 - self._integral)
+        return self.residual
+
+
+class HandWrenchEstimator:
+    """Wrench ON each hand BY the environment, world frame, from proprioception only.
+
+    `update(proprio)` returns side -> (6,) [force N, torque N m about the hand frame `*_hand`],
+    world axes (the convention of the episode's wrist F/T: an object's weight gives negative z).
+    `last_estimate_world` holds the last result; `last_hand_pos_world_m` side -> (3,) the hand
+    frames' positions.
+    """
+
+    def __init__(self, cfg: ForceEstimatorConfig = ForceEstimatorConfig(), model=None):
+        import pinocchio as pin
+
+        self._pin = pin
+        self.cfg = cfg
+        self.model = model if model is not None else pinocchio_model()[0]
+        self.observer = MomentumObserver(self.model, cfg.observer_gain_per_s)
+        self.hand_frame_ids = {s: self.model.getFrameId(f"{s}_hand") for s in SIDES}
+        self.arm_v_idx = {
+            s: np.array([self.model.idx_vs[self.model.getJointId(f"{s}_{j}_joint")] for j in ARM_JOINTS]) for s in SIDES
+        }
+        self.reset()
+
+    def reset(self) -> None:
+        self.observer.reset()
+        self._t_prev_s: float | None = None
+        self.last_estimate_world = {s: np.zeros(6) for s in SIDES}
+        self.last_hand_pos_world_m = {s: np.zeros(3) for s in SIDES}
+
+    def update(self, proprio) -> dict[str, np.ndarray]:
+        """Advance the observer by one tick of `proprio` (a `Proprioception`); returns the estimate."""
+        pin, m = self._pin, self.model
+        dt = self.cfg.dt_s if self._t_prev_s is None else float(proprio.t_s) - self._t_prev_s
+        self._t_prev_s = float(proprio.t_s)
+        if not dt > 0.0:
+            dt = self.cfg.dt_s
+        q, v = pin_state_from_proprio(proprio)
+        tau = np.zeros(m.nv)
+        tau[NUM_BASE_DOF:] = (np.asarray(proprio.joint_torque_applied_Nm, dtype=float)
+                              - self.cfg.joint_damping_Nms_per_rad * np.asarray(proprio.joint_vel_radps, dtype=float))
+        r = self.observer.update(q, v, tau, dt)
+        d = self.observer.data  # joint Jacobians of q: computed by computeCoriolisMatrix
+        pin.computeJointJacobians(m, d, q)
+        alpha = 1.0 if self.cfg.lowpass_s <= 0.0 else dt / (self.cfg.lowpass_s + dt)
+        out = {}
+        for s in SIDES:
+            fid = self.hand_frame_ids[s]
+            J = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            idx = self.arm_v_idx[s]
+            w = wrench_from_joint_torque(J[:, idx], r[idx], self.cfg.force_regularisation,
+                                         self.cfg.torque_regularisation, self.cfg.estimate_torque)
+            out[s] = self.last_estimate_world[s] + alpha * (w - self.last_estimate_world[s])
+            self.last_hand_pos_world_m[s] = np.array(pin.updateFramePlacement(m, d, fid).translation)
+        self.last_estimate_world = out
+        return {s: w.copy() for s, w in out.items()}

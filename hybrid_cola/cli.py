@@ -109,14 +109,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(handler=_cmd_run)
 
     bench = sub.add_parser("bench", help="run a benchmark suite and write metrics, table.md and plots")
-    bench.add_argument("--suite", default="carry", help="walk or carry (default carry)")
-    bench.add_argument("--controllers", type=_name_list, default=("wbc",),
-                       help="comma-separated controllers (default wbc)")
-    bench.add_argument("--episodes", type=_positive_int, default=1,
-                       help="seeds per controller (walk) or per cell (carry)")
+    bench.add_argument("--suite", default="carry",
+                       help="walk, carry, collab, force-ramp, vertical-force or push (default carry)")
+    bench.add_argument("--controllers", type=_name_list, default=None,
+                       help="comma-separated controllers (default: wbc for walk and carry, all for the others)")
+    bench.add_argument("--episodes", type=_positive_int, default=None,
+                       help="seeds per controller (walk) or per cell (default: 1 for walk and carry, 5 for the others)")
     bench.add_argument("--seed", type=_nonnegative_int, default=0, help="first seed (default 0)")
     bench.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    bench.add_argument("--duration", type=_positive_seconds, default=20.0, help="episode length in s (default 20)")
+    bench.add_argument("--duration", type=_positive_seconds, default=None,
+                       help="episode length in s (default: the suite's, bench.runner.SUITE_DEFAULTS)")
     bench.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: CPU count)")
     bench.add_argument("--no-progress", action="store_true", help="no progress bar")
     bench.set_defaults(handler=_cmd_bench)

@@ -3,8 +3,8 @@
 An *episode record* is the JSON-safe dict that `hybrid_cola.bench.runner` appends to
 `episodes.jsonl` for every finished episode::
 
-    {"index": int, "controller": str, "scenario": str, "object": str | None, "seed": int,
-     "fell": bool, "failure_reason": str | None, "error": str | None,
+    {"index": int, "controller": str, "scenario": str, "object": str | None,
+     "condition": str | None (the disturbance label; may be absent), "seed": int, "fell": bool, "failure_reason": str | None, "error": str | None,
      "sim_time_s": float, "wall_time_s": float, "metrics": {name: float | None}, ...}
 
 `error` is set (and `fell` is True) when the episode function raised instead of returning.
@@ -33,8 +33,22 @@ METRIC_COLUMNS: tuple[tuple[str, str, int], ...] = (
     ("height_err_m", "Height err. (m)", 3),
     ("partner_force_N", "Partner force (N)", 2),
     ("root_height_drift_m", "Root height drift (m)", 4),
+    ("move_threshold_N", "Move threshold (N)", 1),
+    ("root_height_drop_m", "Root height change (m)", 3),
+    ("displacement_m", "Displacement along force (m)", 3),
+    ("mean_speed_mps", "Mean speed under force (m/s)", 3),
+    ("force_estimation_rms_N", "Force est. RMS (N)", 2),
 )
 METRIC_KEYS: tuple[str, ...] = tuple(key for key, _, _ in METRIC_COLUMNS)
+TABLE_III_KEYS: tuple[str, ...] = METRIC_KEYS[:4]
+# The metric columns a suite's table always shows (default: Table III); OPTIONAL_KEYS are added
+# when some row has a value.
+SUITE_TABLE_KEYS: dict[str, tuple[str, ...]] = {
+    "force-ramp": ("move_threshold_N",),
+    "vertical-force": ("root_height_drop_m",),
+    "push": ("displacement_m", "mean_speed_mps"),
+}
+OPTIONAL_KEYS: tuple[str, ...] = ("root_height_drift_m", "force_estimation_rms_N")
 CI_SUFFIX = "_ci95"
 MISSING = "–"
 # (commanded, measured) velocity log keys, same frame in each pair, (T, 2); first found is plotted.
@@ -43,7 +57,17 @@ VELOCITY_PLOT_PAIRS: tuple[tuple[str, str], ...] = (
     ("vel_ref_xy_world_mps", "vel_robot_xy_world_mps"),
 )
 
-RowKey = tuple[str, str, "str | None"]
+RowKey = tuple[str, str, "str | None", "str | None"]  # controller, scenario, object, condition
+MOVE_SPEED_MPS = 0.05  # force-ramp: the gait-averaged base speed that counts as moving (runner.move_threshold_N)
+SUITE_NOTES: dict[str, str] = {
+    "collab": "The partner leads; partner speed cycles 0.3 / 0.4 / 0.5 m/s over a cell's seeds; seeded domain randomisation.",
+    "force-ramp": "Forward force on the palms ramped 0 -> 40 N over 10 s; move threshold = |force| when the "
+                  f"gait-averaged base speed first exceeds {MOVE_SPEED_MPS} m/s (episodes that never moved left out).",
+    "vertical-force": "Downward force on each palm; root height change = mean pelvis height over the last 2 s "
+                      "minus its mean before the force (< 0: the pelvis went down).",
+    "push": "The same forward force on the torso vs on the palms; displacement = horizontal pelvis displacement "
+            "along the force from its onset to the end; mean speed = gait-averaged base speed while the force is on.",
+}
 
 
 def mean_ci95_or_none(samples: Iterable[float | None]) -> tuple[float | None, float | None]:
@@ -63,8 +87,8 @@ def mean_ci95_or_none(samples: Iterable[float | None]) -> tuple[float | None, fl
 
 
 def row_key(record: Mapping[str, Any]) -> RowKey:
-    """The (controller, scenario, object) cell an episode record belongs to."""
-    return (record["controller"], record["scenario"], record["object"])
+    """The (controller, scenario, object, condition) cell an episode record belongs to."""
+    return (record["controller"], record["scenario"], record["object"], record.get("condition"))
 
 
 def realtime_factor(record: Mapping[str, Any]) -> float | None:
@@ -95,9 +119,9 @@ def _aggregate(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 def aggregate_rows(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """One row per (controller, scenario, object), ordered by the suite order (lowest index).
+    """One row per (controller, scenario, object, condition), ordered by the suite order (lowest index).
 
-    Row fields: controller, scenario, object, episodes, falls, errors, success_rate
+    Row fields: controller, scenario, object, condition (disturbance label or None), episodes, falls, errors, success_rate
     (episodes neither fallen nor raised / episodes), each metric of `METRIC_KEYS` (mean) and
     its `_ci95` half-width, realtime_factor (mean of sim time / wall time), seeds (sorted).
     """
@@ -105,8 +129,8 @@ def aggregate_rows(records: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]
     for record in sorted(records, key=lambda r: r["index"]):
         groups.setdefault(row_key(record), []).append(record)
     rows = []
-    for (controller, scenario, obj), group in groups.items():
-        row = {"controller": controller, "scenario": scenario, "object": obj}
+    for (controller, scenario, obj, condition), group in groups.items():
+        row = {"controller": controller, "scenario": scenario, "object": obj, "condition": condition}
         row.update(_aggregate(group))
         row["seeds"] = sorted(r["seed"] for r in group)
         rows.append(row)
@@ -145,10 +169,12 @@ def format_value(mean: float | None, ci: float | None, decimals: int) -> str:
     return text if ci is None else f"{text} ± {ci:.{decimals}f}"
 
 
-def _metric_columns(rows: Sequence[Mapping[str, Any]]) -> list[tuple[str, str, int]]:
-    """The always-shown Table III metrics, plus the drift column when some row has it."""
-    always = METRIC_KEYS[:4]
-    return [c for c in METRIC_COLUMNS if c[0] in always or any(r.get(c[0]) is not None for r in rows)]
+def _metric_columns(rows: Sequence[Mapping[str, Any]], suite: str | None = None) -> list[tuple[str, str, int]]:
+    """The suite's metric columns (`SUITE_TABLE_KEYS`, default Table III), plus the `OPTIONAL_KEYS`
+    columns (drift, force estimation RMS) some row has a value for."""
+    always = SUITE_TABLE_KEYS.get(suite, TABLE_III_KEYS)
+    return [c for c in METRIC_COLUMNS
+            if c[0] in always or (c[0] in OPTIONAL_KEYS and any(r.get(c[0]) is not None for r in rows))]
 
 
 def _markdown_table(header: list[str], body: list[list[str]]) -> list[str]:
@@ -174,16 +200,19 @@ def format_table_md(metrics: Mapping[str, Any]) -> str:
     fell nor raised; RTF is the mean realtime factor.
     """
     rows = metrics["rows"]
-    columns = _metric_columns(rows)
+    columns = _metric_columns(rows, metrics.get("suite"))
+    with_condition = any(r.get("condition") for r in rows)
     stat_header = ["Success"] + [header for _, header, _ in columns] + ["RTF"]
     lines = [f"# hybrid-cola benchmark: {metrics['suite']} suite", ""]
     progress = metrics.get("progress")
     if progress and progress["episodes_done"] != progress["episodes_total"]:
         lines += [f"Partial: {progress['episodes_done']} of {progress['episodes_total']} episodes finished.", ""]
     body = [
-        [r["controller"], r["scenario"], r["object"] or "none"] + _stat_cells(r, columns) for r in rows
+        [r["controller"], r["scenario"], r["object"] or "none"] + ([r.get("condition") or "none"] if with_condition else [])
+        + _stat_cells(r, columns) for r in rows
     ]
-    lines += _markdown_table(["Controller", "Scenario", "Object"] + stat_header, body)
+    key_header = ["Controller", "Scenario", "Object"] + (["Disturbance"] if with_condition else [])
+    lines += _markdown_table(key_header + stat_header, body)
     summary = metrics.get("summary") or {}
     if summary:
         lines += ["", "## Per controller (all episodes pooled)", ""]
@@ -191,6 +220,8 @@ def format_table_md(metrics: Mapping[str, Any]) -> str:
         lines += _markdown_table(["Controller"] + stat_header, body)
     lines += ["", "Values: mean ± 95 % CI half-width (Student t) over episodes, fallen episodes "
               "included up to the fall; – = not applicable."]
+    if metrics.get("suite") in SUITE_NOTES:
+        lines += ["", SUITE_NOTES[metrics["suite"]]]
     return "\n".join(lines) + "\n"
 
 
@@ -210,12 +241,16 @@ def _pyplot():
     return plt
 
 
-def _plot_metric_bars(plt, rows: Sequence[Mapping[str, Any]], path: Path) -> Path | None:
-    """Grouped bars: one panel per metric, x = (scenario, object) cell, one bar per controller."""
-    keys = [key for key in METRIC_KEYS if any(r.get(key) is not None for r in rows)]
+def _cell_label(scenario: str, obj: str | None, condition: str | None) -> str:
+    return f"{scenario}\n{obj or 'none'}" + (f"\n{condition}" if condition else "")
+
+
+def _plot_metric_bars(plt, rows: Sequence[Mapping[str, Any]], path: Path, suite: str | None = None) -> Path | None:
+    """Grouped bars: one panel per table metric with a value, x = cell, one bar per controller."""
+    keys = [key for key, _, _ in _metric_columns(rows, suite) if any(r.get(key) is not None for r in rows)]
     if not keys:
         return None
-    cells = list(dict.fromkeys((r["scenario"], r["object"]) for r in rows))
+    cells = list(dict.fromkeys((r["scenario"], r["object"], r.get("condition")) for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
     by_key = {row_key(r): r for r in rows}
     width = 0.8 / len(controllers)
@@ -223,12 +258,12 @@ def _plot_metric_bars(plt, rows: Sequence[Mapping[str, Any]], path: Path) -> Pat
     x = np.arange(len(cells))
     for ax, key in zip(axes[:, 0], keys):
         for i, controller in enumerate(controllers):
-            rs = [by_key.get((controller, s, o)) for s, o in cells]
+            rs = [by_key.get((controller, *cell)) for cell in cells]
             means = [np.nan if r is None or r[key] is None else r[key] for r in rs]
             cis = [0.0 if r is None or r[key + CI_SUFFIX] is None else r[key + CI_SUFFIX] for r in rs]
             ax.bar(x + (i - (len(controllers) - 1) / 2) * width, means, width, yerr=cis, capsize=3, label=controller)
         ax.set_ylabel(key)
-        ax.set_xticks(x, [f"{s}\n{o or 'none'}" for s, o in cells])
+        ax.set_xticks(x, [_cell_label(*cell) for cell in cells])
         ax.grid(axis="y", alpha=0.3)
     axes[0, 0].legend(loc="best")
     axes[0, 0].set_title("mean ± 95 % CI over episodes")
@@ -254,7 +289,7 @@ def _plot_velocity_tracking(plt, logs: Mapping[RowKey, Mapping[str, Any]], path:
     if not panels:
         return None
     fig, axes = plt.subplots(len(panels), 1, figsize=(8.0, 2.6 * len(panels)), squeeze=False)
-    for ax, ((controller, scenario, obj), log, cmd, meas) in zip(axes[:, 0], panels):
+    for ax, ((controller, scenario, obj, *_), log, cmd, meas) in zip(axes[:, 0], panels):
         t_s = np.asarray(log["t_s"], dtype=float)
         ax.plot(t_s, _first_column(log[cmd]), label=f"commanded ({cmd}[:, 0])")
         ax.plot(t_s, _first_column(log[meas]), label=f"measured ({meas}[:, 0])", alpha=0.8)
@@ -270,18 +305,89 @@ def _plot_velocity_tracking(plt, logs: Mapping[RowKey, Mapping[str, Any]], path:
 
 
 def _plot_root_height(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path) -> Path | None:
-    """Root (pelvis) height over time of the `stand` episodes (the desk-holding drift check)."""
-    panels = [(k, log) for k, log in logs.items() if k[1] == "stand" and "t_s" in log and "root_height_m" in log]
+    """Root (pelvis) height over time of the `stand` episodes with an object (the desk-holding drift check)."""
+    panels = [(k, log) for k, log in logs.items()
+              if k[1] == "stand" and k[2] is not None and "t_s" in log and "root_height_m" in log]
     if not panels:
         return None
     fig, ax = plt.subplots(figsize=(8.0, 3.0))
-    for (controller, scenario, obj), log in panels:
+    for (controller, scenario, obj, *_), log in panels:
         t_s = np.asarray(log["t_s"], dtype=float)
         ax.plot(t_s, _first_column(log["root_height_m"]), label=f"{controller} / {obj or 'none'}")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("root height (m)")
     ax.set_title("stand: root height drift")
     ax.legend(loc="best")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _force_on(log: Mapping[str, Any]) -> np.ndarray | None:
+    if "force_disturbance_world_N" not in log:
+        return None
+    force = np.asarray(log["force_disturbance_world_N"], dtype=float).reshape(len(log["force_disturbance_world_N"]), -1)
+    return np.linalg.norm(force, axis=1)
+
+
+def speed_vs_force(log: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(|force| N, gait-averaged base speed m/s) over the samples with the force on (force-ramp curve)."""
+    magnitude_N = _force_on(log)
+    if magnitude_N is None or "base_speed_mps" not in log or not np.any(magnitude_N > 0):
+        return None
+    on = magnitude_N > 0
+    return magnitude_N[on], np.asarray(log["base_speed_mps"], dtype=float)[on]
+
+
+def root_height_over_time(log: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(t s, pelvis height m) (vertical-force curve)."""
+    if "t_s" not in log or "root_height_m" not in log:
+        return None
+    return np.asarray(log["t_s"], dtype=float), _first_column(log["root_height_m"])
+
+
+def displacement_over_time(log: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(t s, horizontal pelvis displacement along the force since its onset, m) (push curve)."""
+    magnitude_N = _force_on(log)
+    if magnitude_N is None or "t_s" not in log or "base_pos_world_m" not in log or not np.any(magnitude_N > 0):
+        return None
+    on = magnitude_N > 0
+    direction = np.asarray(log["force_disturbance_world_N"], dtype=float)[on, :2].sum(axis=0)
+    if np.linalg.norm(direction) < 1e-9:
+        return None
+    pos_xy = np.asarray(log["base_pos_world_m"], dtype=float)[:, :2]
+    along_m = (pos_xy - pos_xy[np.argmax(on)]) @ (direction / np.linalg.norm(direction))
+    return np.asarray(log["t_s"], dtype=float), along_m
+
+
+# suite -> (file name, curve of a log, x label, y label, title, horizontal reference line or None)
+SUITE_CURVES = {
+    "force-ramp": ("force_ramp.png", speed_vs_force, "disturbance force on the palms (N)",
+                   "base speed, gait-averaged (m/s)", "force ramp: base speed vs force", MOVE_SPEED_MPS),
+    "vertical-force": ("vertical_force.png", root_height_over_time, "t (s)", "pelvis height (m)",
+                       "downward force on the palms: pelvis height", None),
+    "push": ("push.png", displacement_over_time, "t (s)", "pelvis displacement along the force (m)",
+             "push on the torso vs on the palms", None),
+}
+
+
+def _plot_curves(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path, curve, xlabel: str, ylabel: str,
+                 title: str, hline: float | None) -> Path | None:
+    """One line per logged cell: `curve(log)` -> (x, y) (cells where it is None are skipped)."""
+    lines = [(key, xy) for key, log in logs.items() if (xy := curve(log)) is not None]
+    if not lines:
+        return None
+    fig, ax = plt.subplots(figsize=(8.0, 3.6))
+    for (controller, scenario, obj, condition), (x, y) in lines:
+        ax.plot(x, y, label=f"{controller}" + (f" / {condition}" if condition else ""))
+    if hline is not None:
+        ax.axhline(hline, color="k", linestyle="--", linewidth=0.8, label=f"{hline:g}")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -297,19 +403,27 @@ def write_plots(
     - `metrics_bars.png`: per metric, bars per controller and cell with 95 % CI error bars.
     - `velocity_tracking.png` (walk suite): commanded vs measured vx over time from the logs
       that have `t_s` and a key pair of `VELOCITY_PLOT_PAIRS` (column 0 = x); skipped otherwise.
-    - `root_height.png`: root height over time of `stand` episodes whose log has `root_height_m`.
+    - `root_height.png`: root height over time of `stand` episodes with an object whose log has
+      `root_height_m` (the desk drift check).
+    - disturbance suites (`SUITE_CURVES`): `force_ramp.png` base speed vs force,
+      `vertical_force.png` pelvis height over time, `push.png` displacement along the force over
+      time; one line per logged (controller, disturbance) cell.
 
     Args:
         metrics: the `metrics.json` document (`build_metrics`).
-        episode_logs: (controller, scenario, object) -> one episode's log (name -> array, time
+        episode_logs: (controller, scenario, object, condition) -> one episode's log (name -> array, time
             along axis 0), typically the first episode of each cell.
         out_dir: existing or new folder.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     plt = _pyplot()
-    written = [_plot_metric_bars(plt, metrics["rows"], out_dir / "metrics_bars.png")]
-    if metrics.get("suite") == "walk":
+    suite = metrics.get("suite")
+    written = [_plot_metric_bars(plt, metrics["rows"], out_dir / "metrics_bars.png", suite)]
+    if suite == "walk":
         written.append(_plot_velocity_tracking(plt, episode_logs, out_dir / "velocity_tracking.png"))
     written.append(_plot_root_height(plt, episode_logs, out_dir / "root_height.png"))
+    if suite in SUITE_CURVES:
+        name, curve, xlabel, ylabel, title, hline = SUITE_CURVES[suite]
+        written.append(_plot_curves(plt, episode_logs, out_dir / name, curve, xlabel, ylabel, title, hline))
     return [p for p in written if p is not None]

@@ -38,8 +38,9 @@ import numpy as np
 
 from hybrid_cola.bench import report
 from hybrid_cola.robots.g1 import RobotDescriptionError
+from hybrid_cola.sim.disturbance import ForceDisturbance
 
-SUITES = ("walk", "carry")
+SUITES = ("walk", "carry", "collab", "force-ramp", "vertical-force", "push")
 # The walk suite's scenario: no object, the seeded random goal-command schedule
 # (`hybrid_cola.sim.scenarios.make_command_schedule`), accepted by EpisodeConfig besides SCENARIOS.
 WALK_SCENARIO = "walk"
@@ -50,6 +51,29 @@ CARRY_SPEEDS_MPS = (0.2, 0.3, 0.4)  # partner speed of episode k of a cell: CARR
 DESK_OBJECT = "desk"
 DESK_SCENARIO = "stand"
 DESK_DURATION_S = 60.0
+# collab: the partner leads, every controller must follow it (see docs/suites.md for the budget).
+COLLAB_SCENARIOS = ("straight", "turn", "backward", "lateral", "squat", "slope")
+COLLAB_OBJECTS = ("box", "rod", "stretcher", "desk")
+COLLAB_SPEEDS_MPS = (0.3, 0.4, 0.5)  # partner speed of episode k of a cell: COLLAB_SPEEDS_MPS[k % 3]
+# Disturbance suites: the robot stands alone (no partner, no object) and a force acts on it.
+DISTURBANCE_SCENARIO = "stand"
+DISTURBANCE_SETTLE_S = 2.0  # the force starts here: the start-up sway (~0.05 m/s) has died out by then
+FORCE_RAMP_END_N = 40.0  # force-ramp (Fig. 5a): forward on the palms, 0 -> 40 N over 10 s
+FORCE_RAMP_DURATION_S = 10.0
+VERTICAL_FORCES_PER_PALM_N = (10.0, 20.0)  # vertical-force (Fig. 5b): downward on each palm
+PUSH_FORCE_N = 20.0  # push (Fig. 6): forward, on the torso vs on the palms, ramped in 1 s, held 5 s
+STEP_RAMP_S = 1.0  # ramp of the vertical-force and push forces
+MOVE_SPEED_MPS = report.MOVE_SPEED_MPS  # move_threshold_N: gait-averaged base speed that counts as moving
+ROOT_HEIGHT_WINDOW_S = 2.0  # root_height_drop_m: mean over the last 2 s minus the mean before the force
+# Default (controllers, episodes per cell, episode length s) of each suite; None = every controller.
+SUITE_DEFAULTS: dict[str, tuple[tuple[str, ...] | None, int, float]] = {
+    "walk": (("wbc",), 1, 20.0),
+    "carry": (("wbc",), 1, 20.0),
+    "collab": (None, 5, 10.0),
+    "force-ramp": (None, 5, DISTURBANCE_SETTLE_S + FORCE_RAMP_DURATION_S + 1.0),
+    "vertical-force": (None, 5, DISTURBANCE_SETTLE_S + STEP_RAMP_S + 5.0),
+    "push": (None, 5, DISTURBANCE_SETTLE_S + STEP_RAMP_S + 5.0),
+}
 # Root height drift: windows of DRIFT_WINDOW_S, the first one starting DRIFT_SETTLE_S after t = 0
 # (as EpisodeResult.extras["root_height_drift_m"] of hybrid_cola.sim.episode).
 DRIFT_SETTLE_S = 1.0
@@ -63,31 +87,84 @@ EpisodeFn = Callable[[Any], Any]
 
 
 @dataclass(frozen=True)
+class Cell:
+    """One (scenario, object, disturbance) cell of a suite; every controller runs every cell.
+
+    speeds_mps: partner speed of the cell's episode k is speeds_mps[k % len] (None: EpisodeConfig's).
+    randomize: EpisodeConfig.randomize (seeded domain randomisation).
+    episodes: episodes of this cell (None: the suite's `episodes`).
+    """
+
+    scenario: str
+    object: str | None
+    duration_s: float
+    disturbance: ForceDisturbance | None = None
+    speeds_mps: tuple[float, ...] | None = None
+    randomize: bool = False
+    episodes: int | None = None
+
+
+def disturbance_cells(name: str, duration_s: float) -> list[Cell]:
+    """The cells of a disturbance suite (force-ramp, vertical-force, push): robot alone, standing."""
+    forward, down = (1.0, 0.0, 0.0), (0.0, 0.0, -1.0)
+    t0 = DISTURBANCE_SETTLE_S
+    if name == "force-ramp":
+        forces = [ForceDisturbance("hands", forward, 0.0, FORCE_RAMP_END_N, t0, FORCE_RAMP_DURATION_S)]
+    elif name == "vertical-force":  # the disturbance is the TOTAL force: per palm x 2
+        forces = [ForceDisturbance("hands", down, 2.0 * f, 2.0 * f, t0, STEP_RAMP_S) for f in VERTICAL_FORCES_PER_PALM_N]
+    elif name == "push":
+        forces = [ForceDisturbance(target, forward, 0.0, PUSH_FORCE_N, t0, STEP_RAMP_S) for target in ("torso", "hands")]
+    else:
+        raise ValueError(f"suite: {name!r} is not a disturbance suite")
+    return [Cell(DISTURBANCE_SCENARIO, None, duration_s, disturbance=f, randomize=True) for f in forces]
+
+
+@dataclass(frozen=True)
 class SuiteSpec:
     """A benchmark suite: which episodes to run.
 
-    name: "walk" (no object, `WALK_SCENARIO`, seeds seed, seed + 1, ... per controller) or
-        "carry" (objects `CARRY_OBJECTS` x scenarios `CARRY_SCENARIOS`, `episodes` seeds per
-        cell, plus one `DESK_SCENARIO` episode with the `DESK_OBJECT` of `desk_duration_s`).
-    controllers: controller names, each gets every episode (same seeds: paired comparison).
-    episodes: episodes (seeds) per controller (walk) or per cell (carry), >= 1.
+    name: one of SUITES:
+        "walk": no object, `WALK_SCENARIO`, seeds seed, seed + 1, ... per controller;
+        "carry": objects `CARRY_OBJECTS` x scenarios `CARRY_SCENARIOS` (partner speed cycling
+            `CARRY_SPEEDS_MPS`, randomised), plus one `DESK_SCENARIO` episode with the `DESK_OBJECT`
+            of `desk_duration_s`;
+        "collab": objects `COLLAB_OBJECTS` x scenarios `COLLAB_SCENARIOS`, the partner leads at
+            `COLLAB_SPEEDS_MPS` (cycled over a cell's episodes), randomised;
+        "force-ramp" / "vertical-force" / "push": the robot stands alone and an external force
+            acts on its palms or torso (`disturbance_cells`), randomised (friction).
+    controllers: controller names, each gets every episode (same seeds: paired comparison);
+        None = the suite default (`SUITE_DEFAULTS`: wbc for walk / carry, every registered
+        controller, `hybrid_cola.sim.episode.CONTROLLERS`, for the others).
+    episodes: episodes (seeds) per controller (walk) or per cell, >= 1; None = suite default.
     seed: first seed.
-    duration_s: episode length (s), > 0.
+    duration_s: episode length (s), > 0; None = suite default. The disturbance suites keep their
+        force schedule (force on at DISTURBANCE_SETTLE_S) and cut or extend the hold.
     desk_duration_s: length of the carry suite's desk-holding episode (s), > 0.
+    scenarios, objects: narrow collab / carry to these (None = all of the suite's).
     """
 
     name: str
-    controllers: tuple[str, ...] = ("wbc",)
-    episodes: int = 1
+    controllers: tuple[str, ...] | None = None
+    episodes: int | None = None
     seed: int = 0
-    duration_s: float = 20.0
+    duration_s: float | None = None
     desk_duration_s: float = DESK_DURATION_S
+    scenarios: tuple[str, ...] | None = None
+    objects: tuple[str | None, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.name not in SUITES:
             raise ValueError(f"suite: unknown suite {self.name!r}; choose from {', '.join(SUITES)}")
+        default_controllers, default_episodes, default_duration_s = SUITE_DEFAULTS[self.name]
+        if self.controllers is None:
+            object.__setattr__(self, "controllers", tuple(default_controllers or _episode_module().CONTROLLERS))
+        if self.episodes is None:
+            object.__setattr__(self, "episodes", default_episodes)
+        if self.duration_s is None:
+            object.__setattr__(self, "duration_s", default_duration_s)
         if isinstance(self.controllers, str) or not self.controllers:
             raise ValueError(f"controllers: need a non-empty tuple of names, got {self.controllers!r}")
+        object.__setattr__(self, "controllers", tuple(self.controllers))
         if len(set(self.controllers)) != len(self.controllers):
             raise ValueError(f"controllers: duplicate names in {self.controllers!r}")
         if not _is_int(self.episodes) or self.episodes < 1:
@@ -98,44 +175,66 @@ class SuiteSpec:
             value = getattr(self, field)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"{field}: must be a finite number > 0 s, got {value!r}")
+        for field in ("scenarios", "objects"):
+            value = getattr(self, field)
+            if value is None:
+                continue
+            if isinstance(value, str) or not value:
+                raise ValueError(f"{field}: need a non-empty tuple of names, got {value!r}")
+            if self.name not in ("carry", "collab"):
+                raise ValueError(f"{field}: only the carry and collab suites can be narrowed, not {self.name!r}")
+            object.__setattr__(self, field, tuple(value))
 
-    def episode_cells(self) -> list[tuple[str, str | None, float]]:
-        """(scenario, object, duration_s) of each cell, in suite order (same for every controller)."""
+    def episode_cells(self) -> list[Cell]:
+        """The suite's cells, in suite order (the same for every controller)."""
         if self.name == "walk":
-            return [(WALK_SCENARIO, None, self.duration_s)]
-        return [(s, o, self.duration_s) for o in CARRY_OBJECTS for s in CARRY_SCENARIOS]
+            return [Cell(WALK_SCENARIO, None, self.duration_s)]
+        if self.name in ("carry", "collab"):
+            carry = self.name == "carry"
+            objects = self.objects or (CARRY_OBJECTS if carry else COLLAB_OBJECTS)
+            scenarios = self.scenarios or (CARRY_SCENARIOS if carry else COLLAB_SCENARIOS)
+            speeds = CARRY_SPEEDS_MPS if carry else COLLAB_SPEEDS_MPS
+            cells = [Cell(s, o, self.duration_s, speeds_mps=speeds, randomize=True) for o in objects for s in scenarios]
+            if carry:
+                cells.append(Cell(DESK_SCENARIO, DESK_OBJECT, self.desk_duration_s, episodes=1))
+            return cells
+        return disturbance_cells(self.name, self.duration_s)
 
     def episode_configs(self, config_cls: type | None = None) -> list[Any]:
         """All episode configs, controller by controller, cell by cell, seed by seed.
 
         Seeds: cell c (suite order), episode k -> seed + c * episodes + k, so every cell has its
-        own seeds and all controllers share them; the desk episode gets the next unused seed.
-        Carry episodes cycle the partner speed through CARRY_SPEEDS_MPS (0.2, 0.3, 0.4 m/s) and use
-        the seeded domain randomisation of EpisodeConfig (friction, object mass, partner gains).
+        own seeds and all controllers share them (the carry suite's single desk episode, last,
+        gets the next unused seed). Cells with partner speeds cycle them over their episodes;
+        disturbance cells pass their `ForceDisturbance` as EpisodeConfig.disturbance.
         """
         config_cls = config_cls or _episode_module().EpisodeConfig
-        cells = self.episode_cells()
         configs = []
         for controller in self.controllers:
-            for c, (scenario, obj, duration_s) in enumerate(cells):
-                for k in range(self.episodes):
-                    extra = ({"speed_mps": CARRY_SPEEDS_MPS[k % len(CARRY_SPEEDS_MPS)], "randomize": True}
-                             if self.name == "carry" else {})
+            for c, cell in enumerate(self.episode_cells()):
+                for k in range(cell.episodes or self.episodes):
+                    extra: dict[str, Any] = {}
+                    if cell.speeds_mps:
+                        extra["speed_mps"] = cell.speeds_mps[k % len(cell.speeds_mps)]
+                    if cell.randomize:
+                        extra["randomize"] = True
+                    if cell.disturbance is not None:
+                        extra["disturbance"] = cell.disturbance
                     configs.append(config_cls(
-                        controller=controller, scenario=scenario, object=obj,
-                        seed=self.seed + c * self.episodes + k, duration_s=duration_s, suite=self.name, **extra,
+                        controller=controller, scenario=cell.scenario, object=cell.object,
+                        seed=self.seed + c * self.episodes + k, duration_s=cell.duration_s, suite=self.name, **extra,
                     ))
-            if self.name == "carry":
-                configs.append(config_cls(
-                    controller=controller, scenario=DESK_SCENARIO, object=DESK_OBJECT,
-                    seed=self.seed + len(cells) * self.episodes, duration_s=self.desk_duration_s, suite=self.name,
-                ))
         return configs
 
 
-def make_suite(name: str, controllers: Sequence[str], episodes: int, seed: int, duration_s: float) -> list[Any]:
-    """The `EpisodeConfig`s of suite `name` (see `SuiteSpec`). Raises ValueError on bad input."""
-    return SuiteSpec(name, tuple(controllers), episodes, seed, duration_s).episode_configs()
+def make_suite(name: str, controllers: Sequence[str] | None = None, episodes: int | None = None, seed: int = 0,
+               duration_s: float | None = None, **narrow: Any) -> list[Any]:
+    """The `EpisodeConfig`s of suite `name` (see `SuiteSpec`; None = the suite default).
+
+    narrow: `scenarios=` / `objects=` of SuiteSpec. Raises ValueError on bad input.
+    """
+    controllers = None if controllers is None else tuple(controllers)
+    return SuiteSpec(name, controllers, episodes, seed, duration_s, **narrow).episode_configs()
 
 
 def _is_int(value: Any) -> bool:
@@ -175,6 +274,141 @@ def _log_drift_m(log: Mapping[str, Any]) -> float | None:
     return None
 
 
+def _force_magnitude_N(force_world_N: Any) -> np.ndarray:
+    force = np.asarray(force_world_N, dtype=float)
+    return np.linalg.norm(force.reshape(len(force), -1), axis=1)
+
+
+def move_threshold_N(force_world_N: np.ndarray, base_speed_mps: np.ndarray,
+                     speed_threshold_mps: float = MOVE_SPEED_MPS) -> float | None:
+    """The disturbance force (N) at which the base first moves.
+
+    Args:
+        force_world_N: applied disturbance force, shape (T, 3), N.
+        base_speed_mps: gait-averaged horizontal pelvis speed, shape (T,), m/s.
+        speed_threshold_mps: speed that counts as moving.
+
+    Returns:
+        |force| at the first sample with a non-zero force and a speed above the threshold, or None
+        if there is no such sample (the robot never moved while pushed).
+    """
+    magnitude_N = _force_magnitude_N(force_world_N)
+    speed_mps = np.asarray(base_speed_mps, dtype=float).reshape(-1)
+    if magnitude_N.shape != speed_mps.shape:
+        raise ValueError(f"force_world_N and base_speed_mps have different lengths: {magnitude_N.shape} vs {speed_mps.shape}")
+    moving = (magnitude_N > 0.0) & (speed_mps > speed_threshold_mps)
+    return float(magnitude_N[np.argmax(moving)]) if moving.any() else None
+
+
+def root_height_drop_m(t_s: np.ndarray, root_height_m: np.ndarray, force_world_N: np.ndarray,
+                       window_s: float = ROOT_HEIGHT_WINDOW_S, settle_s: float = DRIFT_SETTLE_S) -> float | None:
+    """Mean root height over the last `window_s` minus its mean before the force (m; < 0: it went down).
+
+    Args:
+        t_s: sample times, shape (T,), s, increasing.
+        root_height_m: pelvis height, shape (T,), m.
+        force_world_N: applied disturbance force, shape (T, 3), N; "before" = samples in
+            [settle_s, first non-zero force) (all samples before the force if that is empty).
+        window_s: length of the final window, s.
+
+    Returns:
+        The change, or None without a force, without a sample before it, or when the log ends less
+        than `window_s` after the force came on (the last window would include unforced samples).
+    """
+    t_s = np.asarray(t_s, dtype=float).reshape(-1)
+    h_m = np.asarray(root_height_m, dtype=float).reshape(-1)
+    on = _force_magnitude_N(force_world_N) > 0.0
+    if not on.any() or not (t_s.shape == h_m.shape == on.shape):
+        return None
+    t_on_s = t_s[np.argmax(on)]
+    before = t_s < t_on_s
+    if not before.any() or t_s[-1] - window_s < t_on_s:
+        return None
+    settled = before & (t_s >= t_s[0] + settle_s)
+    before = settled if settled.any() else before
+    last = t_s >= t_s[-1] - window_s
+    return float(h_m[last].mean() - h_m[before].mean())
+
+
+def displacement_along_force_m(base_pos_world_m: np.ndarray, force_world_N: np.ndarray) -> float | None:
+    """Horizontal pelvis displacement along the horizontal force direction (m), force onset -> end.
+
+    Args:
+        base_pos_world_m: pelvis position, shape (T, 3), m.
+        force_world_N: applied disturbance force, shape (T, 3), N; its direction is that of the sum
+            of its horizontal parts over the samples where it is on.
+
+    Returns:
+        (p_xy[-1] - p_xy[first sample with force]) . u_xy, or None without a horizontal force.
+    """
+    force = np.asarray(force_world_N, dtype=float).reshape(-1, 3)
+    pos = np.asarray(base_pos_world_m, dtype=float).reshape(-1, 3)
+    on = np.linalg.norm(force, axis=1) > 0.0
+    if not on.any() or len(pos) != len(force):
+        return None
+    direction = force[on, :2].sum(axis=0)
+    norm = float(np.linalg.norm(direction))
+    if norm < 1e-9:
+        return None
+    return float((pos[-1, :2] - pos[np.argmax(on), :2]) @ (direction / norm))
+
+
+def mean_speed_under_force_mps(base_speed_mps: np.ndarray, force_world_N: np.ndarray) -> float | None:
+    """Mean gait-averaged horizontal pelvis speed (m/s) over the samples where the force is on."""
+    on = _force_magnitude_N(force_world_N) > 0.0
+    speed_mps = np.asarray(base_speed_mps, dtype=float).reshape(-1)
+    if not on.any() or speed_mps.shape != on.shape:
+        return None
+    return float(speed_mps[on].mean())
+
+
+def rms_N(t_s: np.ndarray, error_N: np.ndarray, settle_s: float = DRIFT_SETTLE_S) -> float | None:
+    """sqrt(mean ||error||^2) over the samples at t >= t_s[0] + settle_s; error (T,) or (T, k), N."""
+    t_s = np.asarray(t_s, dtype=float).reshape(-1)
+    error = np.asarray(error_N, dtype=float)
+    error = error.reshape(len(error), -1)
+    if len(error) != len(t_s):
+        return None
+    keep = (t_s >= t_s[0] + settle_s) & np.all(np.isfinite(error), axis=1) if len(t_s) else np.zeros(0, bool)
+    if not keep.any():
+        return None
+    return float(np.sqrt(np.mean(np.sum(error[keep] ** 2, axis=1))))
+
+
+def suite_episode_metrics(log: Mapping[str, Any]) -> dict[str, float | None]:
+    """The log-derived metrics of one episode besides Table III (keys only where they apply).
+
+    - with a non-zero `force_disturbance_world_N` (T, 3): move_threshold_N (needs base_speed_mps),
+      root_height_drop_m (needs t_s, root_height_m), displacement_m (needs base_pos_world_m),
+      mean_speed_mps (needs base_speed_mps);
+    - with `force_estimate_error_N` (and t_s): force_estimation_rms_N.
+    """
+    out: dict[str, float | None] = {}
+    force = log.get("force_disturbance_world_N")
+    if force is not None and len(force) and bool(np.any(_force_magnitude_N(force) > 0.0)):
+        if "base_speed_mps" in log:
+            out["move_threshold_N"] = move_threshold_N(force, log["base_speed_mps"])
+            out["mean_speed_mps"] = mean_speed_under_force_mps(log["base_speed_mps"], force)
+        if "t_s" in log and "root_height_m" in log:
+            out["root_height_drop_m"] = root_height_drop_m(log["t_s"], log["root_height_m"], force)
+        if "base_pos_world_m" in log:
+            out["displacement_m"] = displacement_along_force_m(log["base_pos_world_m"], force)
+    if "force_estimate_error_N" in log and "t_s" in log:
+        out["force_estimation_rms_N"] = rms_N(log["t_s"], log["force_estimate_error_N"])
+    return out
+
+
+def condition_label(cfg: Any) -> str | None:
+    """The row label of an episode's disturbance (`ForceDisturbance.label`), None without one."""
+    disturbance = getattr(cfg, "disturbance", None)
+    return None if disturbance is None else disturbance.label
+
+
+def cell_key(cfg: Any) -> report.RowKey:
+    """The (controller, scenario, object, condition) row an episode config belongs to."""
+    return (cfg.controller, cfg.scenario, cfg.object, condition_label(cfg))
+
+
 def _jsonable(value: Any) -> Any:
     """Plain JSON types; NaN / inf -> None; numpy scalars and arrays -> numbers and lists."""
     if isinstance(value, Mapping):
@@ -200,14 +434,17 @@ def episode_record(index: int, cfg: Any, result: Any = None, error: str | None =
                    error_traceback: str | None = None) -> dict[str, Any]:
     """The JSON-safe `episodes.jsonl` record of one episode (result, or the error it raised).
 
-    `DESK_SCENARIO` episodes get metrics["root_height_drift_m"]: the result's
+    `DESK_SCENARIO` episodes with an object get metrics["root_height_drift_m"]: the result's
     extras["root_height_drift_m"] when it has one, else `root_height_drift_m` of its log.
+    Every episode gets the `suite_episode_metrics` of its log (disturbance responses, force
+    estimation RMS) where they apply. "condition" is the disturbance label (None without one).
     """
     record = {
         "index": int(index),
         "controller": cfg.controller,
         "scenario": cfg.scenario,
         "object": cfg.object,
+        "condition": condition_label(cfg),
         "seed": int(cfg.seed),
         "config": _config_dict(cfg),
     }
@@ -217,9 +454,10 @@ def episode_record(index: int, cfg: Any, result: Any = None, error: str | None =
         return record
     metrics = dict(result.metrics)
     extras = dict(getattr(result, "extras", None) or {})
-    if cfg.scenario == DESK_SCENARIO:
+    if cfg.scenario == DESK_SCENARIO and cfg.object is not None:
         drift_m = extras.get("root_height_drift_m")
         metrics["root_height_drift_m"] = drift_m if drift_m is not None else _log_drift_m(result.log or {})
+    metrics.update(suite_episode_metrics(result.log or {}))
     record.update(
         fell=bool(result.fell), failure_reason=result.failure_reason, error=None,
         sim_time_s=float(result.sim_time_s), wall_time_s=float(result.wall_time_s),
@@ -384,7 +622,7 @@ def run_suite(
 
     first_of_cell: dict[report.RowKey, int] = {}
     for i, cfg in enumerate(configs):
-        first_of_cell.setdefault((cfg.controller, cfg.scenario, cfg.object), i)
+        first_of_cell.setdefault(cell_key(cfg), i)
     keep = set(first_of_cell.values())
     tasks = [(i, cfg, i in keep, episode_fn) for i, cfg in enumerate(configs)]
 

@@ -130,7 +130,20 @@ class GoalFollowingController:
         return Action(command=obs.goal, hand_wrench_world=load)
 
 
-CONTROLLER_FACTORIES = {"wbc": GoalFollowingController}
+def _admittance_factory(maker: str):
+    """A zero-argument factory that imports `controllers.admittance` lazily (it imports this module)."""
+    def factory() -> Controller:
+        from hybrid_cola.controllers import admittance
+        return getattr(admittance, maker)()
+    return factory
+
+
+CONTROLLER_FACTORIES = {
+    "wbc": GoalFollowingController,
+    "locomotion": _admittance_factory("make_locomotion"),
+    "admittance": _admittance_factory("make_admittance"),
+    "admittance-ft": _admittance_factory("make_admittance_ft"),
+}
 CONTROLLERS = tuple(CONTROLLER_FACTORIES)
 
 

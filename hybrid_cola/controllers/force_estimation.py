@@ -51,11 +51,11 @@ class ForceEstimatorConfig:
     dt_s: tick used for the first update (afterwards, the difference of `t_s`).
     """
 
-    observer_gain_per_s: float = 40.0
+    observer_gain_per_s: float = 100.0
     joint_damping_Nms_per_rad: float = JOINT_DAMPING_NMS_PER_RAD
     force_regularisation: float = 1e-4
     torque_regularisation: float = 1e-3
-    estimate_torque: bool = True
+    estimate_torque: bool = False
     lowpass_s: float = 0.0
     dt_s: float = 0.005
 
@@ -86,7 +86,7 @@ def pin_state_from_proprio(proprio) -> tuple[np.ndarray, np.ndarray]:
 
 
 def wrench_from_joint_torque(J_hand_arm: np.ndarray, tau_arm_Nm: np.ndarray, force_reg: float, torque_reg: float,
-                             estimate_torque: bool = True) -> np.ndarray:
+                             estimate_torque: bool = False) -> np.ndarray:
     """Hand wrench w (6,) [force N, torque N m] with J^T w = tau, by regularised least squares.
 
     J_hand_arm: (6, n) arm-joint columns of the hand-frame Jacobian (rows: linear, angular, world axes).
@@ -112,6 +112,11 @@ class MomentumObserver:
         self.model = model
         self.data = model.createData()
         self.gain_per_s = float(gain_per_s)
+        # Pinocchio's Python `crba` returns the full matrix in recent versions, the upper triangle in
+        # older ones: check once, so that the 200 Hz loop does not pay for a triu (~20 us).
+        q_test = pin.neutral(model)
+        M_test = pin.crba(model, self.data, q_test)
+        self._symmetrise = not np.allclose(M_test, M_test.T)
         self.reset()
 
     def reset(self) -> None:
@@ -127,7 +132,8 @@ class MomentumObserver:
         """
         pin, m, d = self._pin, self.model, self.data
         M = pin.crba(m, d, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        if self._symmetrise:
+            M = np.triu(M) + np.triu(M, 1).T
         C = pin.computeCoriolisMatrix(m, d, q, v)
         g = pin.computeGeneralizedGravity(m, d, q)
         p = M @ v
@@ -179,8 +185,7 @@ class HandWrenchEstimator:
         tau[NUM_BASE_DOF:] = (np.asarray(proprio.joint_torque_applied_Nm, dtype=float)
                               - self.cfg.joint_damping_Nms_per_rad * np.asarray(proprio.joint_vel_radps, dtype=float))
         r = self.observer.update(q, v, tau, dt)
-        d = self.observer.data  # joint Jacobians of q: computed by computeCoriolisMatrix
-        pin.computeJointJacobians(m, d, q)
+        d = self.observer.data  # computeCoriolisMatrix left the joint Jacobians and placements of q here
         alpha = 1.0 if self.cfg.lowpass_s <= 0.0 else dt / (self.cfg.lowpass_s + dt)
         out = {}
         for s in SIDES:

@@ -15,11 +15,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
 
 from hybrid_cola.mathutil import cross3
+
+if TYPE_CHECKING:  # only for annotations: the suites build disturbances without importing MuJoCo
+    import mujoco
 
 TARGETS = ("hands", "torso")
 TORSO_BODY = "torso_link"

@@ -53,6 +53,11 @@ class QPGains:
     contact_width_m: float = 0.045
     contact_weight_moments: float = 1e-3
     contact_force_threshold_N: float = 20.0
+    late_foot_lowering_mps: float = 0.2  # a foot planned as support that has not touched is lowered this fast
+    late_foot_max_m: float = 0.05
+    terrain_adaptation: bool = True  # lift/pitch the swing foot onto the slope seen under the support foot
+    terrain_deadband_deg: float = 2.0
+    terrain_max_deg: float = 15.0
     torque_cost: float = 1e-5  # small: it trades task accuracy for torque (PlaCo default 1e-3)
 
 

@@ -71,6 +71,8 @@ class DynamicsQP:
             contact.weight_moments = g.contact_weight_moments
             self.foot_tasks[side], self.contacts[side] = task, contact
         self.stance = {side: True for side in SIDES}
+        self.dt_s = dt_s
+        self._late_s = {side: 0.0 for side in SIDES}
         self.T_world_stance = {side: robot.get_T_world_frame(f"{side}_foot") for side in SIDES}
         for side in SIDES:
             self._set_stance(side, True)
@@ -128,6 +130,41 @@ class DynamicsQP:
                 self.T_world_stance[side] = T_flat
                 self._set_stance(side, True)
 
+    def ground_rise(self) -> float:
+        """Slope estimate: rise per metre (tan of the pitch) of the ground along the support
+        foot's x axis, from the measured support foot orientation (blind, no height map)."""
+        if not self.gains.terrain_adaptation:
+            return 0.0
+        support = [s for s in SIDES if self.stance[s]]
+        if not support:
+            return 0.0
+        R = np.array(self.robot.get_T_world_frame(f"{support[0]}_foot"))[:3, :3]
+        rise = R[2, 0] / max(np.hypot(R[0, 0], R[1, 0]), 1e-6)
+        dead = np.tan(np.deg2rad(self.gains.terrain_deadband_deg))
+        rise = np.sign(rise) * max(abs(rise) - dead, 0.0)
+        limit = np.tan(np.deg2rad(self.gains.terrain_max_deg))
+        return float(np.clip(rise, -limit, limit))
+
+    def terrain_adapted_swing_target(self, side: str, T_planned: np.ndarray) -> np.ndarray:
+        """The planned (flat-ground, z = 0) swing foot pose put on the support foot's ground height,
+        then lifted and pitched onto the estimated slope."""
+        other = "right" if side == "left" else "left"
+        T_support = self.T_world_stance[other]
+        T = np.array(T_planned, dtype=float)
+        T[2, 3] += T_support[2, 3]  # the plan lives on z = 0: put it on the support foot's ground
+        rise = self.ground_rise()
+        if rise == 0.0:
+            return T
+        heading = T_support[:3, 0].copy()
+        heading[2] = 0.0
+        heading /= max(np.linalg.norm(heading), 1e-9)
+        along_m = float(heading @ (T_planned[:3, 3] - T_support[:3, 3]))
+        T[2, 3] += rise * along_m
+        pitch = -np.arctan(rise)  # rotation about the foot's y axis that raises its toe by atan(rise)
+        c, s_ = np.cos(pitch), np.sin(pitch)
+        T[:3, :3] = T[:3, :3] @ np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
+        return T
+
     def solve(self, targets: WalkTargets, hands: HandTargets) -> np.ndarray:
         """Return joint torques (29,) in joint order. Raises QPFailure."""
         self.com_task.target_world = targets.com_pos_m
@@ -136,13 +173,21 @@ class DynamicsQP:
         self.trunk_task.R_world_frame = targets.R_world_trunk
         planned_T = {"left": targets.T_world_left, "right": targets.T_world_right}
         planned_v = {"left": targets.v_world_left, "right": targets.v_world_right}
+        planned_support = {"left": targets.support_left, "right": targets.support_right}
         for side in SIDES:
             task = self.foot_tasks[side]
             if self.stance[side]:
+                self._late_s[side] = 0.0
                 task.T_world_frame = self.T_world_stance[side]
                 task.position().dtarget_world = np.zeros(3)
             else:
-                task.T_world_frame = planned_T[side]
+                T = self.terrain_adapted_swing_target(side, planned_T[side])
+                if planned_support[side]:
+                    # the plan says this foot should carry weight but it has not touched: lower it slowly
+                    self._late_s[side] += self.dt_s
+                    T = T.copy()
+                    T[2, 3] -= min(self.gains.late_foot_lowering_mps * self._late_s[side], self.gains.late_foot_max_m)
+                task.T_world_frame = T
                 task.position().dtarget_world = planned_v[side]
         for side in SIDES:
             self.hand_tasks[side].T_a_b = hands.T_trunk_hand[side]

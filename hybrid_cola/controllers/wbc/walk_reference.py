@@ -123,7 +123,8 @@ class WalkReference:
     def re_anchor(self, side, T_world_stance_measured: np.ndarray, with_yaw: bool = False) -> None:
         """Shift the whole plan so that its `side` foot lies on the measured one.
 
-        Translation in x, y only by default: the measured yaw of a stance foot includes yaw slip,
+        Translation in x, y only by default (the plan stays on z = 0; the controller adds the ground
+        height it sees under the support foot): the measured yaw of a stance foot includes yaw slip,
         and rotating the plan about it would move the other (real, planted) foot off the plan.
         """
         T_plan = np.array(self.trajectory.get_T_world_left(self.t_s) if side == LEFT else self.trajectory.get_T_world_right(self.t_s))
@@ -131,7 +132,7 @@ class WalkReference:
         Tm = _planar(T_world_stance_measured[0, 3], T_world_stance_measured[1, 3], _yaw_of(T_plan) + yaw)
         Tp = _planar(T_plan[0, 3], T_plan[1, 3], _yaw_of(T_plan))
         correction = Tm @ np.linalg.inv(Tp)
-        if np.linalg.norm(correction[:2, 3]) < 1e-4 and abs(_yaw_of(correction)) < 1e-4:
+        if np.linalg.norm(correction[:3, 3]) < 1e-4 and abs(_yaw_of(correction)) < 1e-4:
             return
         self.trajectory.apply_transform(correction)
         self.robot.set_T_world_fbase(correction @ self.robot.get_T_world_fbase())

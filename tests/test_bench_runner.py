@@ -103,6 +103,7 @@ def test_aggregate_rows_counts_falls_errors_and_ignores_none():
     assert straight["height_err_m"] is None
     assert straight["realtime_factor"] == pytest.approx((2.0 + 0.5 + 2.0) / 3)
     assert straight["seeds"] == [0, 1, 2, 3]
+    assert straight["condition"] is None  # no disturbance: records without a "condition"
     assert turn["partner_force_N"] == 12.0 and turn["lin_vel_err_mps_ci95"] is None
     assert turn["success_rate"] == 1.0
 
@@ -166,6 +167,7 @@ def test_run_suite_writes_after_every_episode_and_survives_a_crash(tmp_path):
     assert seen == [(0, 0), (1, 1), (2, 2), (3, 3), (4, 4)]
     records = runner.load_records(tmp_path)
     assert [r["seed"] for r in records] == [0, 1, 2, 3, 4]
+    assert all(r["condition"] is None for r in records)
     crashed = records[3]
     assert crashed["fell"] and crashed["error"] == "RuntimeError: boom" and "boom" in crashed["failure_reason"]
     assert records[2]["failure_reason"] == "pelvis below 0.3 m at t=3.2 s"

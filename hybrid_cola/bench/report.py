@@ -18,6 +18,7 @@ episode that raised) are left out; a metric no episode reports stays `None` (JSO
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -242,7 +243,10 @@ def _pyplot():
 
 
 def _cell_label(scenario: str, obj: str | None, condition: str | None) -> str:
-    return f"{scenario}\n{obj or 'none'}" + (f"\n{condition}" if condition else "")
+    """x tick label of a cell: 'scenario / object', or the (wrapped) disturbance label."""
+    if condition:
+        return textwrap.fill(condition, 22)
+    return f"{scenario}\n{obj or 'none'}"
 
 
 def _plot_metric_bars(plt, rows: Sequence[Mapping[str, Any]], path: Path, suite: str | None = None) -> Path | None:

@@ -69,7 +69,7 @@ ROOT_HEIGHT_WINDOW_S = 2.0  # root_height_drop_m: mean over the last 2 s minus t
 SUITE_DEFAULTS: dict[str, tuple[tuple[str, ...] | None, int, float]] = {
     "walk": (("wbc",), 1, 20.0),
     "carry": (("wbc",), 1, 20.0),
-    "collab": (None, 5, 10.0),
+    "collab": (None, 5, 8.0),  # 480 episodes with 4 controllers: ~8-11 min on 2 cores (docs/suites.md)
     "force-ramp": (None, 5, DISTURBANCE_SETTLE_S + FORCE_RAMP_DURATION_S + 1.0),
     "vertical-force": (None, 5, DISTURBANCE_SETTLE_S + STEP_RAMP_S + 5.0),
     "push": (None, 5, DISTURBANCE_SETTLE_S + STEP_RAMP_S + 5.0),
@@ -111,7 +111,7 @@ def disturbance_cells(name: str, duration_s: float) -> list[Cell]:
     if name == "force-ramp":
         forces = [ForceDisturbance("hands", forward, 0.0, FORCE_RAMP_END_N, t0, FORCE_RAMP_DURATION_S)]
     elif name == "vertical-force":  # the disturbance is the TOTAL force: per palm x 2
-        forces = [ForceDisturbance("hands", down, 2.0 * f, 2.0 * f, t0, STEP_RAMP_S) for f in VERTICAL_FORCES_PER_PALM_N]
+        forces = [ForceDisturbance("hands", down, 0.0, 2.0 * f, t0, STEP_RAMP_S) for f in VERTICAL_FORCES_PER_PALM_N]
     elif name == "push":
         forces = [ForceDisturbance(target, forward, 0.0, PUSH_FORCE_N, t0, STEP_RAMP_S) for target in ("torso", "hands")]
     else:
@@ -548,11 +548,16 @@ def _git_commit() -> str | None:
     return out.stdout.strip() or None
 
 
+def spec_dict(spec: SuiteSpec) -> dict[str, Any]:
+    """The JSON form of a suite spec, as config.json / metrics.json["config"]["spec"] hold it."""
+    return _jsonable(dataclasses.asdict(spec))
+
+
 def resolved_config(configs: Sequence[Any], workers: int, spec: SuiteSpec | None = None) -> dict[str, Any]:
     """What `config.json` holds (without the episode list, this is metrics.json's "config")."""
     return {
         "suite": spec.name if spec else configs[0].suite,
-        "spec": _jsonable(dataclasses.asdict(spec)) if spec else None,
+        "spec": spec_dict(spec) if spec else None,
         "seed": spec.seed if spec else min(int(c.seed) for c in configs),
         "episodes_total": len(configs),
         "workers": workers,

@@ -16,6 +16,7 @@ alone with a zero command (a follower without intent), told the same propriocept
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -51,8 +52,8 @@ class AdmittanceConfig:
     dt_s: tick used when `t_s` does not advance (first tick).
     """
 
-    mass_kg: float = 10.0
-    damping_Nspm: float = 50.0
+    mass_kg: float = 5.0  # tuned (docs/admittance.md); cola-method.md section 7 suggests 10
+    damping_Nspm: float = 35.0  # tuned; section 7 suggests 50 (0.3 m/s then costs 15 N)
     yaw_inertia_kgm2: float = 2.0
     yaw_damping_Nmsprad: float = 10.0
     speed_limit_mps: float = 0.5
@@ -88,10 +89,15 @@ class AdmittanceConfig:
 
 
 # -- pure functions ----------------------------------------------------------------------------------
+def _norm(x: np.ndarray) -> float:
+    """Euclidean norm of a small vector (np.linalg.norm costs ~4 us in a 200 Hz loop)."""
+    return math.sqrt(float(np.dot(x, x)))
+
+
 def apply_deadband(x: np.ndarray | float, width: float) -> np.ndarray:
     """Norm dead-band: x * max(0, |x| - width) / |x| (direction kept); shape of x (a scalar -> (1,))."""
     x = np.atleast_1d(np.asarray(x, dtype=float))
-    n = float(np.linalg.norm(x))
+    n = _norm(x)
     if n <= width:
         return np.zeros_like(x)
     return x * ((n - width) / n)
@@ -109,12 +115,12 @@ def admittance_step(vel: np.ndarray | float, force: np.ndarray | float, mass: fl
     v = np.atleast_1d(np.asarray(vel, dtype=float))
     f = np.atleast_1d(np.asarray(force, dtype=float))
     v_inf = f / damping
-    dv = (v_inf + (v - v_inf) * np.exp(-damping * dt_s / mass)) - v
-    dv_norm, dv_max = float(np.linalg.norm(dv)), acc_limit * dt_s
+    dv = (v_inf - v) * (1.0 - math.exp(-damping * dt_s / mass))
+    dv_norm, dv_max = _norm(dv), acc_limit * dt_s
     if dv_norm > dv_max:
         dv = dv * (dv_max / dv_norm)
     v_new = v + dv
-    speed = float(np.linalg.norm(v_new))
+    speed = _norm(v_new)
     if speed > speed_limit:
         v_new = v_new * (speed_limit / speed)
     return v_new

@@ -10,7 +10,8 @@ so the generalised momentum p = M v obeys dp/dt = S^T tau + C^T v - g + tau_ext.
 
 is a first-order low-pass (time constant 1 / K_o) of tau_ext. The feet are not downstream of the arm
 joints, so the arm rows of tau_ext hold only the hand wrenches: r_arm = J_hand,arm^T w_hand. Each
-arm's 7 rows are solved for that hand's wrench by regularised least squares.
+arm's 7 rows are solved for that hand's wrench by regularised least squares, with a weak bimanual
+prior (see `hand_wrenches_from_joint_torque`).
 
 Inputs are proprioception only: joint positions/velocities, the motor torques applied (minus the
 joints' viscous friction, which the Pinocchio model lacks), the pelvis pose, linear velocity (state
@@ -28,10 +29,12 @@ from hybrid_cola.robots.models import JOINT_DAMPING_NMS_PER_RAD, pinocchio_model
 
 SIDES = ("left", "right")
 NUM_BASE_DOF = 6
+WAIST_JOINTS = ("waist_yaw", "waist_roll", "waist_pitch")
 ARM_JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_roll", "wrist_pitch", "wrist_yaw")
 
 __all__ = ["ForceEstimatorConfig", "MomentumObserver", "HandWrenchEstimator", "pin_state_from_proprio",
-           "wrench_from_joint_torque"]
+           "hand_wrenches_from_joint_torque",
+           "solve_hand_wrenches", "wrench_penalty_matrix"]
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,8 @@ class ForceEstimatorConfig:
     force_regularisation, torque_regularisation: Tikhonov weights (N m)^2/N^2 and (N m)^2/(N m)^2 on
         the hand force and torque in the per-arm least squares (keep the solve well posed near
         singular arm postures).
+    symmetry_regularisation: weight (N m)^2/N^2 on the difference of the two hand forces (a bimanual
+        prior for the direction each arm senses poorly; see `hand_wrenches_from_joint_torque`).
     estimate_torque: also estimate the hand torque (7 arm joints, 6 unknowns); False: force only
         (the torque rows are then zero).
     lowpass_s: extra first-order low-pass on the hand wrench (0: none).
@@ -54,8 +59,9 @@ class ForceEstimatorConfig:
     observer_gain_per_s: float = 100.0
     joint_damping_Nms_per_rad: float = JOINT_DAMPING_NMS_PER_RAD
     force_regularisation: float = 1e-4
-    torque_regularisation: float = 1e-3
-    estimate_torque: bool = False
+    torque_regularisation: float = 1e-2
+    symmetry_regularisation: float = 0.0
+    estimate_torque: bool = True
     lowpass_s: float = 0.0
     dt_s: float = 0.005
 
@@ -66,7 +72,8 @@ class ForceEstimatorConfig:
             raise ValueError(f"ForceEstimatorConfig.dt_s must be > 0, got {self.dt_s}")
         if self.observer_gain_per_s * self.dt_s >= 1.0:
             raise ValueError("ForceEstimatorConfig.observer_gain_per_s * dt_s must be < 1 (discrete observer stability)")
-        for name in ("joint_damping_Nms_per_rad", "force_regularisation", "torque_regularisation", "lowpass_s"):
+        for name in ("joint_damping_Nms_per_rad", "force_regularisation", "torque_regularisation",
+                     "symmetry_regularisation", "lowpass_s"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"ForceEstimatorConfig.{name} must be >= 0, got {getattr(self, name)}")
 
@@ -85,21 +92,45 @@ def pin_state_from_proprio(proprio) -> tuple[np.ndarray, np.ndarray]:
     return q, v
 
 
-def wrench_from_joint_torque(J_hand_arm: np.ndarray, tau_arm_Nm: np.ndarray, force_reg: float, torque_reg: float,
-                             estimate_torque: bool = False) -> np.ndarray:
-    """Hand wrench w (6,) [force N, torque N m] with J^T w = tau, by regularised least squares.
+def hand_wrenches_from_joint_torque(J_hand: dict[str, np.ndarray], tau_Nm: np.ndarray, force_reg: float,
+                                    torque_reg: float, symmetry_reg: float = 0.0,
+                                    estimate_torque: bool = True) -> dict[str, np.ndarray]:
+    """Both hands' wrenches w_s (6,) [force N, torque N m] with sum_s J_s^T w_s = tau, by regularised LS.
 
-    J_hand_arm: (6, n) arm-joint columns of the hand-frame Jacobian (rows: linear, angular, world axes).
-    tau_arm_Nm: (n,) external joint torques of that arm. Solves
-    min ||J^T w - tau||^2 + force_reg ||f||^2 + torque_reg ||t||^2 (torque fixed to 0 if not estimated).
+    J_hand: side -> (6, n) columns of the hand-frame Jacobian (rows: linear, angular, world axes) for
+    the n joints that carry the hand loads and nothing else (waist + both arms: a left-arm column of
+    the right hand's Jacobian is zero); tau_Nm: (n,) external joint torques of those joints. Solves
+    min ||sum_s J_s^T w_s - tau||^2 + force_reg ||f_s||^2 + torque_reg ||t_s||^2
+        + symmetry_reg ||f_left - f_right||^2
+    (torques fixed to 0 unless estimate_torque). One arm alone has a direction in which a hand force
+    barely loads its 7 joints (singular value ~0.01-0.05 m); the waist rows see the net hand wrench
+    with long levers, which fixes the net force in that direction.
     """
-    J = np.asarray(J_hand_arm, dtype=float)
-    if not estimate_torque:
-        Jf = J[:3]
-        f = np.linalg.solve(Jf @ Jf.T + force_reg * np.eye(3), Jf @ tau_arm_Nm)
-        return np.concatenate([f, np.zeros(3)])
-    reg = np.diag([force_reg] * 3 + [torque_reg] * 3)
-    return np.linalg.solve(J @ J.T + reg, J @ tau_arm_Nm)
+    k = 6 if estimate_torque else 3
+    return solve_hand_wrenches(J_hand, tau_Nm, wrench_penalty_matrix(force_reg, torque_reg, symmetry_reg, k))
+
+
+def wrench_penalty_matrix(force_reg: float, torque_reg: float, symmetry_reg: float, k: int) -> np.ndarray:
+    """The (2k, 2k) quadratic penalty on [w_left[:k], w_right[:k]] of `hand_wrenches_from_joint_torque`."""
+    one = np.diag([force_reg] * 3 + [torque_reg] * 3)[:k, :k]
+    sym = np.diag([symmetry_reg] * 3 + [0.0] * 3)[:k, :k]
+    return np.block([[one + sym, -sym], [-sym, one + sym]])
+
+
+def solve_hand_wrenches(J_hand: dict[str, np.ndarray], tau_Nm: np.ndarray, penalty: np.ndarray) -> dict[str, np.ndarray]:
+    """min ||sum_s J_s[:k]^T w_s - tau||^2 + x^T penalty x, x = [w_left[:k], w_right[:k]], k = len(penalty) / 2.
+
+    Returns side -> (6,) (the rows past k are zero). See `hand_wrenches_from_joint_torque`.
+    """
+    k = penalty.shape[0] // 2
+    G = np.concatenate([J_hand[SIDES[0]][:k], J_hand[SIDES[1]][:k]])  # (2k, n)
+    x = np.linalg.solve(G @ G.T + penalty, G @ tau_Nm)
+    out = {}
+    for i, s in enumerate(SIDES):
+        w = np.zeros(6)
+        w[:k] = x[i * k:(i + 1) * k]
+        out[s] = w
+    return out
 
 
 class MomentumObserver:
@@ -162,9 +193,11 @@ class HandWrenchEstimator:
         self.model = model if model is not None else pinocchio_model()[0]
         self.observer = MomentumObserver(self.model, cfg.observer_gain_per_s)
         self.hand_frame_ids = {s: self.model.getFrameId(f"{s}_hand") for s in SIDES}
-        self.arm_v_idx = {
-            s: np.array([self.model.idx_vs[self.model.getJointId(f"{s}_{j}_joint")] for j in ARM_JOINTS]) for s in SIDES
-        }
+        names = list(WAIST_JOINTS) + [f"{s}_{j}" for s in SIDES for j in ARM_JOINTS]
+        # the joints between the pelvis and the hands: their rows of tau_ext hold only the hand wrenches
+        self._penalty = wrench_penalty_matrix(cfg.force_regularisation, cfg.torque_regularisation,
+                                              cfg.symmetry_regularisation, 6 if cfg.estimate_torque else 3)
+        self.load_v_idx = np.array([self.model.idx_vs[self.model.getJointId(f"{n}_joint")] for n in names])
         self.reset()
 
     def reset(self) -> None:
@@ -187,14 +220,14 @@ class HandWrenchEstimator:
         r = self.observer.update(q, v, tau, dt)
         d = self.observer.data  # computeCoriolisMatrix left the joint Jacobians and placements of q here
         alpha = 1.0 if self.cfg.lowpass_s <= 0.0 else dt / (self.cfg.lowpass_s + dt)
-        out = {}
+        idx = self.load_v_idx
+        J_load = {}
         for s in SIDES:
             fid = self.hand_frame_ids[s]
-            J = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-            idx = self.arm_v_idx[s]
-            w = wrench_from_joint_torque(J[:, idx], r[idx], self.cfg.force_regularisation,
-                                         self.cfg.torque_regularisation, self.cfg.estimate_torque)
-            out[s] = self.last_estimate_world[s] + alpha * (w - self.last_estimate_world[s])
+            J_load[s] = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, idx]
             self.last_hand_pos_world_m[s] = np.array(pin.updateFramePlacement(m, d, fid).translation)
+        c = self.cfg
+        w = solve_hand_wrenches(J_load, r[idx], self._penalty)
+        out = {s: self.last_estimate_world[s] + alpha * (w[s] - self.last_estimate_world[s]) for s in SIDES}
         self.last_estimate_world = out
         return {s: w.copy() for s, w in out.items()}

@@ -87,15 +87,20 @@ class ForceDisturbance:
 
     @property
     def label(self) -> str:
-        """A short name for tables and row keys, e.g. 'hands 20 N down (10 N/palm)', 'torso 0-40 N forward'."""
-        key = tuple(int(round(v)) if abs(abs(v) - 1.0) < 1e-9 or abs(v) < 1e-9 else None for v in self.direction_world)
+        """A short name for tables and row keys, e.g. 'hands 20 N down (10 N/palm), 1 s ramp'.
+
+        The size is end_N (start_N-end_N when start_N > 0); "hands" adds the per-palm share.
+        """
+        key = tuple(round(v) if abs(abs(v) - 1.0) < 1e-9 or abs(v) < 1e-9 else None for v in self.direction_world)
         word = _DIRECTION_WORDS.get(key, "along (" + ", ".join(f"{v:.2f}" for v in self.direction_world) + ")")
-        size = f"{self.end_N:g} N" if self.start_N == self.end_N or self.ramp_duration_s == 0.0 \
-            else f"{self.start_N:g}-{self.end_N:g} N"
-        per_palm = ""
-        if self.target == "hands":
-            per_palm = f" ({self.end_N / 2:g} N/palm)" if "-" not in size else f" ({self.start_N / 2:g}-{self.end_N / 2:g} N/palm)"
-        return f"{self.target} {size} {word}{per_palm}"
+        per_palm = f" ({self._size_text(0.5)}/palm)" if self.target == "hands" else ""
+        ramp = f", {self.ramp_duration_s:g} s ramp" if self.ramp_duration_s > 0 else ""
+        return f"{self.target} {self._size_text(1.0)} {word}{per_palm}{ramp}"
+
+    def _size_text(self, scale: float) -> str:
+        """'20 N' (end_N x scale), or '10-20 N' when a ramp starts above zero."""
+        low = f"{self.start_N * scale:g}-" if self.start_N > 0 and self.ramp_duration_s > 0 else ""
+        return f"{low}{self.end_N * scale:g} N"
 
 
 def disturbance_body_ids(model: mujoco.MjModel, target: str, hand_body_ids: tuple[int, ...]) -> tuple[int, ...]:

@@ -353,85 +353,138 @@ def score(log: dict[str, np.ndarray], cfg: EpisodeConfig) -> dict[str, float | N
     return metrics_mod.summarise_episode(smoothed, skip_s=cfg.settle_s, dt_s=cfg.log_dt_s)
 
 
+class EpisodeSim(_Episode):
+    """One episode that can be advanced physics step by physics step (run_episode's loop).
+
+    `controller` overrides the one named by `cfg.controller` (the learning env passes the object
+    that holds the policy's latest action). After `done`, `result()` gives the EpisodeResult.
+    """
+
+    def __init__(self, cfg: EpisodeConfig, controller=None, viewer=None, recorder=None, realtime: bool = False):
+        super().__init__(cfg)
+        if controller is not None:
+            self.controller = controller
+        self.viewer, self.recorder, self.realtime = viewer, recorder, realtime
+        self.n_steps = int(round(cfg.duration_s / self.scene.model.opt.timestep))
+        self.step_index = 0
+        self.reason: str | None = None
+        self.done = False
+        self.goal = self.goal_command(0.0)
+        self.partner_ref = self.scenario.reference(0.0) if self.scenario is not None else None
+        self.last_action = None
+        self.wall0 = time.perf_counter()
+
+    @property
+    def t_s(self) -> float:
+        return self.step_index * self.scene.model.opt.timestep
+
+    def control_tick(self, t: float) -> None:
+        """Controller + WBC at a control tick: sets the motor torques. Raises QPFailure."""
+        d = self.scene.data
+        self.goal = self.goal_command(t, self.partner_ref)
+        obs = Observation(
+            proprio=self.proprioception(t), goal=self.goal,
+            wrist_ft=self.wrist_ft() if self.controller.needs_wrist_ft else None,
+            privileged=self.privileged(self.partner_ref) if self.controller.needs_privileged and self.has_object else None,
+        )
+        action = self.controller.act(obs)
+        self.last_action = action
+        state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:36]), v_pin=mj_qvel_to_pin(d.qpos[:36], d.qvel[:35]),
+                              foot_force_N=self.foot_forces_N(), hand_wrench_world=common_mode(action.hand_wrench_world))
+        tau = self.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad)
+        if not np.all(np.isfinite(tau)):
+            raise QPFailure("QP returned non-finite torques")
+        d.ctrl[:29] = tau
+
+    def physics_step(self) -> bool:
+        """Advance one physics step (partner, control tick when due, disturbance, MuJoCo, log).
+
+        Returns True when the episode has ended (duration reached or a failure, see `reason`).
+        """
+        if self.done:
+            return True
+        m, d = self.scene.model, self.scene.data
+        step, t = self.step_index, self.t_s
+        try:
+            if self.partner is not None:
+                if step % self.decimation == 0:
+                    self.partner_ref = self.scenario.reference(t)  # references change slowly: once per tick
+                wrench = self.partner.step(self.partner_ref, scene_mod.partner_state(self.scene))
+                scene_mod.set_partner_wrench(self.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
+            if step % self.decimation == 0:
+                self.control_tick(t)
+            if self.disturbance is not None:
+                apply_force(d, self.disturbance_bodies, self.disturbance.force_N(t), self.disturbance_sites)
+            mujoco.mj_step(m, d)
+        except QPFailure as exc:
+            return self._end(str(exc))
+        self.step_index += 1
+        if self.partner is not None:
+            self.last_partner_force, _ = scene_mod.partner_actuator_force(self.scene)
+        if step % self.log_every == 0:
+            reason = self.failure()
+            if reason is not None:
+                return self._end(reason)
+            self.record(t, self.goal)
+            self._draw(step, t)
+        if self.step_index >= self.n_steps:
+            self.done = True
+        return self.done
+
+    def _end(self, reason: str) -> bool:
+        self.reason = f"{reason} at t={self.scene.data.time:.2f} s"
+        self.done = True
+        return True
+
+    def _draw(self, step: int, t: float) -> None:
+        if self.viewer is None and self.recorder is None:
+            return
+        d = self.scene.data
+        frame_arrows = None
+        if self.has_object:
+            frame_arrows = {"partner_force": (scene_mod.object_state(self.scene).pos_partner_end_world_m, self.last_partner_force)}
+        if self.disturbance is not None:
+            frame_arrows = dict(frame_arrows or {})
+            frame_arrows["disturbance"] = (d.xipos[self.disturbance_bodies[0]].copy(), self.disturbance.force_N(t))
+        if self.recorder is not None:
+            self.recorder.add_frame(d, d.time, frame_arrows)
+        if self.viewer is not None and step % (2 * self.log_every) == 0:
+            self.viewer.update(d, frame_arrows)
+            if self.realtime:
+                lag = d.time - (time.perf_counter() - self.wall0)
+                if lag > 0:
+                    time.sleep(lag)
+
+    def result(self) -> EpisodeResult:
+        """The EpisodeResult of what has run so far (metrics on the logged part)."""
+        cfg, d = self.cfg, self.scene.data
+        reason = self.reason
+        wall = time.perf_counter() - self.wall0
+        log = self.arrays()
+        if "vel_robot_xy_world_mps" in log:  # horizontal pelvis speed, gait-cycle averaged as in `score`
+            window = max(1, int(round(cfg.velocity_window_s / cfg.log_dt_s)))
+            log["base_speed_mps"] = np.linalg.norm(moving_average(log["vel_robot_xy_world_mps"], window), axis=1)
+        try:
+            metrics = score(log, cfg)
+        except ValueError as exc:  # e.g. NaNs in what was logged
+            metrics = {name: None for name in metrics_mod.METRIC_NAMES}
+            reason = reason or f"metrics undefined: {exc}"
+        extras = {}
+        if "root_height_m" in log and len(log["root_height_m"]) > int(2.0 / cfg.log_dt_s):
+            h = log["root_height_m"]
+            k = int(1.0 / cfg.log_dt_s)
+            extras["root_height_drift_m"] = float(abs(np.mean(h[-k:]) - np.mean(h[k:2 * k])))
+        return EpisodeResult(config=cfg, fell=reason is not None, failure_reason=reason, sim_time_s=float(d.time),
+                             wall_time_s=wall, metrics=metrics, log=log, extras=extras)
+
+
 def run_episode(cfg: EpisodeConfig, viewer=None, recorder=None, realtime: bool = False) -> EpisodeResult:
     """Run one episode; never raises for simulation failures (they end the episode with a reason).
 
-    viewer: a `viz.MeshcatViewer` (live, throttled to ~25 Hz); recorder: a `viz.Recorder`.
+    viewer: a `viz.MeshcatViewer` (live, throttled to ~25 Hz); recorder: a `viz.Recorder`;
+    realtime: pace the loop to wall-clock time (for a live view).
     """
-    ep = _Episode(cfg)
-    m, d = ep.scene.model, ep.scene.data
-    n_steps = int(round(cfg.duration_s / m.opt.timestep))
-    reason = None
-    wall0 = time.perf_counter()
-    goal = ep.goal_command(0.0)
-    step = 0
-    for step in range(n_steps):
-        t = step * m.opt.timestep
-        try:
-            if ep.partner is not None:
-                if step % ep.decimation == 0:
-                    partner_ref = ep.scenario.reference(t)  # references change slowly: once per tick
-                wrench = ep.partner.step(partner_ref, scene_mod.partner_state(ep.scene))
-                scene_mod.set_partner_wrench(ep.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
-            if step % ep.decimation == 0:
-                goal = ep.goal_command(t, partner_ref if ep.partner is not None else None)
-                obs = Observation(
-                    proprio=ep.proprioception(t), goal=goal,
-                    wrist_ft=ep.wrist_ft() if ep.controller.needs_wrist_ft else None,
-                    privileged=ep.privileged(partner_ref) if ep.controller.needs_privileged and ep.has_object else None,
-                )
-                action = ep.controller.act(obs)
-                state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:36]), v_pin=mj_qvel_to_pin(d.qpos[:36], d.qvel[:35]),
-                                      foot_force_N=ep.foot_forces_N(), hand_wrench_world=common_mode(action.hand_wrench_world))
-                tau = ep.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad)
-                if not np.all(np.isfinite(tau)):
-                    reason = "QP returned non-finite torques"
-                    break
-                d.ctrl[:29] = tau
-            if ep.disturbance is not None:
-                apply_force(d, ep.disturbance_bodies, ep.disturbance.force_N(t), ep.disturbance_sites)
-            mujoco.mj_step(m, d)
-        except QPFailure as exc:
-            reason = str(exc)
-            break
-        if ep.partner is not None:
-            ep.last_partner_force, _ = scene_mod.partner_actuator_force(ep.scene)
-        if step % ep.log_every == 0:
-            reason = ep.failure()
-            if reason is not None:
-                reason = f"{reason} at t={d.time:.2f} s"
-                break
-            ep.record(t, goal)
-            frame_arrows = None
-            if ep.has_object:
-                frame_arrows = {"partner_force": (scene_mod.object_state(ep.scene).pos_partner_end_world_m, ep.last_partner_force)}
-            if ep.disturbance is not None:
-                frame_arrows = dict(frame_arrows or {})
-                frame_arrows["disturbance"] = (d.xipos[ep.disturbance_bodies[0]].copy(), ep.disturbance.force_N(t))
-            if recorder is not None:
-                recorder.add_frame(d, d.time, frame_arrows)
-            if viewer is not None and step % (2 * ep.log_every) == 0:
-                viewer.update(d, frame_arrows)
-                if realtime:
-                    lag = d.time - (time.perf_counter() - wall0)
-                    if lag > 0:
-                        time.sleep(lag)
-    if reason is not None and "at t=" not in reason:
-        reason = f"{reason} at t={d.time:.2f} s"
-    wall = time.perf_counter() - wall0
-    log = ep.arrays()
-    if "vel_robot_xy_world_mps" in log:  # horizontal pelvis speed, gait-cycle averaged as in `score`
-        window = max(1, int(round(cfg.velocity_window_s / cfg.log_dt_s)))
-        log["base_speed_mps"] = np.linalg.norm(moving_average(log["vel_robot_xy_world_mps"], window), axis=1)
-    try:
-        metrics = score(log, cfg)
-    except ValueError as exc:  # e.g. NaNs in what was logged
-        metrics = {name: None for name in metrics_mod.METRIC_NAMES}
-        reason = reason or f"metrics undefined: {exc}"
-    extras = {}
-    if "root_height_m" in log and len(log["root_height_m"]) > int(2.0 / cfg.log_dt_s):
-        h = log["root_height_m"]
-        k = int(1.0 / cfg.log_dt_s)
-        extras["root_height_drift_m"] = float(abs(np.mean(h[-k:]) - np.mean(h[k:2 * k])))
-    return EpisodeResult(config=cfg, fell=reason is not None, failure_reason=reason, sim_time_s=float(d.time),
-                         wall_time_s=wall, metrics=metrics, log=log, extras=extras)
+    sim = EpisodeSim(cfg, viewer=viewer, recorder=recorder, realtime=realtime)
+    while not sim.physics_step():
+        pass
+    return sim.result()

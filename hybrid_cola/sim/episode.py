@@ -303,6 +303,12 @@ class _Episode:
         if self.has_object or self.disturbance is not None:
             hands = self.hand_wrench_world()
             row["force_hands_ft_world_N"] = hands["left"][:3] + hands["right"][:3]
+        estimate = getattr(self.controller, "last_estimate_world", None)
+        if estimate is not None and (self.has_object or self.disturbance is not None):
+            # the controller's hand-force estimate against the simulated wrist F/T (net force of both hands)
+            ft = self.hand_wrench_world()
+            err = sum(np.asarray(estimate[s][:3], float) - ft[s][:3] for s in SIDES)
+            row["force_estimate_error_N"] = float(np.linalg.norm(err))
         if self.has_object:
             ref = self.scenario.reference(t_s)
             obj = scene_mod.object_state(self.scene)

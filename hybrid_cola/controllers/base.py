@@ -138,11 +138,25 @@ def _admittance_factory(maker: str):
     return factory
 
 
+def _policy_factory(name: str):
+    """A zero-argument factory of a learned controller from its shipped checkpoint (imports torch lazily).
+
+    A missing or corrupt checkpoint raises `learning.policy.CheckpointError` (a ValueError) naming the file.
+    """
+    def factory() -> Controller:
+        from hybrid_cola.learning import policy
+        return policy.make_policy_controller(name)
+    return factory
+
+
 CONTROLLER_FACTORIES = {
     "wbc": GoalFollowingController,
     "locomotion": _admittance_factory("make_locomotion"),
     "admittance": _admittance_factory("make_admittance"),
     "admittance-ft": _admittance_factory("make_admittance_ft"),
+    "teacher": _policy_factory("teacher"),
+    "student": _policy_factory("student"),
+    "student-leader": _policy_factory("student-leader"),
 }
 CONTROLLERS = tuple(CONTROLLER_FACTORIES)
 

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hybrid_cola.controllers.admittance import heading_yaw_rad
+
 PROPRIO_FRAME_DIM = 29 + 29 + 3 + 3 + 33 + 4
 PRIVILEGED_FRAME_DIM = 3 + 3 + 6 + 3 + 1 + 4
 
@@ -79,3 +81,86 @@ class History:
         if not np.all(np.isfinite(frame)):
             raise ValueError("History: frame contains NaN or inf")
         return frame
+
+
+# -- frames from the controller interface's typed observations ----------------------------------------
+# The training env and the deployed policy controllers build their frames with these two functions from
+# the same `controllers.base.Proprioception` / `Privileged` objects, so that what a policy sees in
+# training is exactly what it sees in `hybrid-cola run` / `bench`.
+def proprio_frame_from(proprio, nominal_joint_pos_rad: np.ndarray, previous_action: np.ndarray,
+                       goal_command: np.ndarray) -> np.ndarray:
+    """`proprio_frame` of a `Proprioception`: joint positions relative to `nominal_joint_pos_rad` (29,).
+
+    previous_action: (33,) the policy action applied since the last policy step (clipped, unscaled);
+    goal_command: (4,) [vx, vy, wz, root height] the policy is given (zero velocity for a follower).
+    Returns (PROPRIO_FRAME_DIM,) float32.
+    """
+    return proprio_frame(np.asarray(proprio.joint_pos_rad, float) - nominal_joint_pos_rad, proprio.joint_vel_radps,
+                         proprio.gravity_root, proprio.gyro_root_radps, previous_action, goal_command)
+
+
+def privileged_frame_from(proprio, privileged) -> np.ndarray:
+    """`privileged_frame` of a `Privileged` seen from the root of a `Proprioception`.
+
+    The partner command is [vx, vy (object heading frame, m/s), yaw rate (rad/s), end height (m)].
+    `privileged` None (no object) gives zeros. Returns (PRIVILEGED_FRAME_DIM,) float32.
+    """
+    if privileged is None:
+        return np.zeros(PRIVILEGED_FRAME_DIM, dtype=np.float32)
+    command = np.array([privileged.partner_vel_cmd_object_mps[0], privileged.partner_vel_cmd_object_mps[1],
+                        privileged.partner_yaw_rate_cmd_radps, privileged.partner_end_height_cmd_m])
+    return privileged_frame(privileged.object_pos_world_m, privileged.object_vel_world_mps, privileged.object_rot_world,
+                            privileged.object_angvel_world_radps, privileged.object_mass_kg, command,
+                            proprio.base_pos_world_m, heading_yaw_rad(proprio.quat_world_root_wxyz))
+
+
+OBS_GROUPS = ("student", "teacher", "critic")
+
+
+class PolicyObserver:
+    """The observation groups of one policy, one frame per policy step, with their histories.
+
+    `student` = proprio frames, history `student_history` (25); `teacher` = `critic` = [proprio frame,
+    privileged frame], history `teacher_history` (10). `observe` pushes one frame (the first call
+    after `reset` fills the history) and returns group -> flat (length * frame_dim,) float32, oldest
+    frame first. `groups` limits what is computed (a deployed student needs no privileged frame).
+    """
+
+    def __init__(self, nominal_joint_pos_rad: np.ndarray, student_history: int = 25, teacher_history: int = 10,
+                 groups: tuple[str, ...] = OBS_GROUPS):
+        unknown = set(groups) - set(OBS_GROUPS)
+        if unknown or not groups:
+            raise ValueError(f"PolicyObserver.groups must be a non-empty subset of {OBS_GROUPS}, got {groups}")
+        self.nominal_joint_pos_rad = np.asarray(nominal_joint_pos_rad, dtype=float).copy()
+        self.groups = tuple(groups)
+        self.student = History(PROPRIO_FRAME_DIM, student_history)
+        self.teacher = History(PROPRIO_FRAME_DIM + PRIVILEGED_FRAME_DIM, teacher_history)
+        self._fresh = True
+
+    @property
+    def dims(self) -> dict[str, int]:
+        """group -> flat observation size."""
+        d_student = self.student.length * self.student.frame_dim
+        d_teacher = self.teacher.length * self.teacher.frame_dim
+        return {g: d_student if g == "student" else d_teacher for g in self.groups}
+
+    def reset(self) -> None:
+        """Forget the history: the next `observe` fills it with its frame."""
+        self._fresh = True
+
+    def observe(self, proprio, privileged, previous_action: np.ndarray, goal_command: np.ndarray) -> dict[str, np.ndarray]:
+        """Push the frame of one policy step; group -> flat history (float32)."""
+        p = proprio_frame_from(proprio, self.nominal_joint_pos_rad, previous_action, goal_command)
+        add = (lambda h, f: h.reset(f)) if self._fresh else (lambda h, f: h.push(f))
+        self._fresh = False
+        out = {}
+        if "student" in self.groups:
+            add(self.student, p)
+            out["student"] = self.student.flat()
+        if "teacher" in self.groups or "critic" in self.groups:
+            add(self.teacher, np.concatenate([p, privileged_frame_from(proprio, privileged)]))
+            flat = self.teacher.flat()
+            for g in ("teacher", "critic"):
+                if g in self.groups:
+                    out[g] = flat
+        return out

@@ -1,0 +1,325 @@
+"""One closed-loop training environment (no torch): episode sampling, policy steps, rewards, worker loop.
+
+A policy step (50 Hz) = `physics_steps_per_policy_step` (8) physics steps of an `EpisodeSim`
+(400 Hz physics, 200 Hz WBC) whose controller is a `ResidualPolicyController` holding the action.
+`CollabEnv` is one such environment; `worker_main` serves one `CollabEnv` over a
+`multiprocessing` pipe for `vec_env.CollabVecEnv`. Messages carry numpy arrays only.
+
+Episodes: `episode_config(cfg, env_index, epoch, episode)` draws scenario, object, partner speed and
+seed from numpy.random.default_rng([cfg.seed, env_index, epoch, episode]) (deterministic): the
+paper's `random` partner (Table II ranges, re-sampled every 2 s, twice the goal-command rate) with
+probability `random_fraction`, otherwise one of `carry_scenarios`; every object; domain
+randomisation on. `epoch` is set by `reset(epoch)` (the trainer resets every env at each checkpoint
+with epoch = iteration, so that a resumed run sees the same episodes as an uninterrupted one).
+"""
+
+from __future__ import annotations
+
+import os
+import traceback
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hybrid_cola.learning import rewards as rw
+from hybrid_cola.learning.observations import PolicyObserver
+from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
+from hybrid_cola.sim.objects import OBJECTS
+from hybrid_cola.sim.scenarios import SCENARIOS
+
+REWARD_TERMS = ("lin_vel_tracking", "yaw_rate_tracking", "object_vertical_velocity", "end_height_difference",
+                "partner_force", "action_rate", "joint_limits", "torques", "termination")
+# per finished episode: length (s), fell (0/1), means over its policy steps of the partner force (N),
+# the velocity tracking error ||v_robot - v_ref|| (m/s, not gait-averaged) and the end height difference (m)
+EPISODE_METRICS = ("length_s", "fell", "partner_force_N", "lin_vel_err_mps", "height_err_m")
+# the groups an env computes (critic = teacher: the vector env shares the array)
+WIRE_GROUPS = ("student", "teacher")
+# layout of the scalar array of a step message: [reward, terminated, time_out, has_episode, terms..., metrics...]
+STEP_SCALARS = 4 + len(REWARD_TERMS) + len(EPISODE_METRICS)
+
+__all__ = ["CollabEnvConfig", "CollabEnv", "StepResult", "episode_config", "reference_velocity_world_mps",
+           "reward_inputs", "safe_total_reward", "worker_main", "REWARD_TERMS", "EPISODE_METRICS"]
+
+
+@dataclass(frozen=True)
+class CollabEnvConfig:
+    """The training environment.
+
+    role: "follower" (COLA-F: the policy is given the zero goal command) or "leader" (COLA-L: the
+    oracle leader's goal command). seed: base seed of the episode draws. duration_s: episode
+    length (timeout). policy_dt_s: policy period (a multiple of the physics and WBC periods).
+    random_fraction: share of `random` (Table II) episodes; the others draw from carry_scenarios.
+    objects: carried objects (uniform). speed_range_mps: partner speed of the carry scenarios
+    (uniform). randomize: domain randomisation of `EpisodeConfig`. student_history,
+    teacher_history: frames of the observation histories. action, rewards: see `residual`, `rewards`.
+    """
+
+    role: str = "follower"
+    seed: int = 0
+    duration_s: float = 20.0
+    policy_dt_s: float = 0.02
+    random_fraction: float = 0.5
+    carry_scenarios: tuple[str, ...] = ("straight", "turn", "backward", "lateral", "squat")
+    objects: tuple[str, ...] = ("box", "rod", "stretcher", "desk")
+    speed_range_mps: tuple[float, float] = (0.2, 0.5)
+    randomize: bool = True
+    student_history: int = 25
+    teacher_history: int = 10
+    action: ResidualActionConfig = field(default_factory=ResidualActionConfig)
+    rewards: rw.RewardWeights = field(default_factory=rw.RewardWeights)
+
+    def __post_init__(self) -> None:
+        if self.role not in ROLES:
+            raise ValueError(f"CollabEnvConfig.role must be one of {ROLES}, got {self.role!r}")
+        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ValueError(f"CollabEnvConfig.seed must be an integer >= 0, got {self.seed!r}")
+        for name in ("duration_s", "policy_dt_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"CollabEnvConfig.{name} must be finite and > 0, got {value}")
+        if not 0.0 <= self.random_fraction <= 1.0:
+            raise ValueError(f"CollabEnvConfig.random_fraction must be in [0, 1], got {self.random_fraction}")
+        bad = [s for s in self.carry_scenarios if s not in SCENARIOS or s == "random"]
+        if bad or (not self.carry_scenarios and self.random_fraction < 1.0):
+            raise ValueError(f"CollabEnvConfig.carry_scenarios: unknown or empty {self.carry_scenarios}")
+        if not self.objects or any(o not in OBJECTS for o in self.objects):
+            raise ValueError(f"CollabEnvConfig.objects must be names from {tuple(OBJECTS)}, got {self.objects}")
+        lo, hi = self.speed_range_mps
+        if not (0.0 <= lo <= hi <= 1.0):
+            raise ValueError(f"CollabEnvConfig.speed_range_mps must satisfy 0 <= lo <= hi <= 1, got {self.speed_range_mps}")
+        for name in ("student_history", "teacher_history"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ValueError(f"CollabEnvConfig.{name} must be an integer >= 1, got {getattr(self, name)!r}")
+
+    @property
+    def max_episode_length(self) -> int:
+        """Policy steps of a full episode (1000 for 20 s at 50 Hz)."""
+        return int(round(self.duration_s / self.policy_dt_s))
+
+
+def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: int):
+    """The `EpisodeConfig` of episode `episode` of env `env_index` after reset epoch `epoch` (deterministic)."""
+    from hybrid_cola.sim.episode import EpisodeConfig
+
+    rng = np.random.default_rng([cfg.seed, env_index, epoch, episode])
+    scenario = "random" if rng.uniform() < cfg.random_fraction else str(rng.choice(cfg.carry_scenarios))
+    obj = str(rng.choice(cfg.objects))
+    speed = float(rng.uniform(*cfg.speed_range_mps))
+    seed = int(rng.integers(0, 2**31 - 1))
+    # controller "wbc" is a placeholder: EpisodeSim gets the ResidualPolicyController
+    return EpisodeConfig(controller="wbc", scenario=scenario, object=obj, seed=seed, duration_s=cfg.duration_s,
+                         suite="carry", speed_mps=speed, randomize=cfg.randomize)
+
+
+def _rot2(yaw_rad: float) -> np.ndarray:
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, -s], [s, c]])
+
+
+def reference_velocity_world_mps(vel_xy_object_mps: np.ndarray, yaw_rate_radps: float, object_yaw_rad: float,
+                                 root_xy_world_m: np.ndarray, partner_end_xy_world_m: np.ndarray) -> np.ndarray:
+    """The partner's commanded motion carried rigidly to the robot's root, world frame (2,) m/s.
+
+    v_ref = R(object yaw) v_cmd,object + w x (p_root - p_partner_end) (as the episode's metric log).
+    """
+    r = np.asarray(root_xy_world_m, float) - np.asarray(partner_end_xy_world_m, float)
+    return _rot2(object_yaw_rad) @ np.asarray(vel_xy_object_mps, float) + yaw_rate_radps * np.array([-r[1], r[0]])
+
+
+def reward_inputs(sim, ref, action: np.ndarray, previous_action: np.ndarray, joint_lower_rad: np.ndarray,
+                  joint_upper_rad: np.ndarray, terminated: bool) -> rw.RewardInputs:
+    """`RewardInputs` of an `EpisodeSim` with an object at its current state.
+
+    ref: the scenario's `PartnerReference` now. Velocities in the robot's heading frame (pelvis
+    yaw); the robot's yaw rate is the pelvis angular velocity about world z.
+    """
+    from hybrid_cola.robots.models import quat_wxyz_to_matrix
+    from hybrid_cola.sim.scene import object_state
+
+    d = sim.scene.data
+    R = quat_wxyz_to_matrix(d.qpos[3:7])
+    R_heading_world = _rot2(float(np.arctan2(R[1, 0], R[0, 0]))).T
+    obj = object_state(sim.scene)
+    v_ref_world = reference_velocity_world_mps(ref.vel_xy_object_mps, ref.yaw_rate_radps, obj.yaw_rad, d.qpos[0:2],
+                                               obj.pos_partner_end_world_m[:2])
+    return rw.RewardInputs(
+        vel_robot_xy_mps=R_heading_world @ d.qvel[0:2], vel_ref_xy_mps=R_heading_world @ v_ref_world,
+        yaw_rate_robot_radps=float((R @ d.qvel[3:6])[2]), yaw_rate_ref_radps=float(ref.yaw_rate_radps),
+        vel_object_z_mps=float(obj.vel_com_world_mps[2]), height_partner_end_m=float(obj.pos_partner_end_world_m[2]),
+        height_robot_end_m=float(obj.pos_robot_end_world_m[2]), force_partner_xy_N=np.array(sim.last_partner_force[:2]),
+        action=np.asarray(action, float), previous_action=np.asarray(previous_action, float),
+        joint_pos_rad=d.qpos[7:36].copy(), joint_lower_rad=joint_lower_rad, joint_upper_rad=joint_upper_rad,
+        joint_torque_Nm=np.asarray(sim.wbc.last_tau_Nm, float).copy(), terminated=bool(terminated),
+    )
+
+
+def safe_total_reward(x: rw.RewardInputs, w: rw.RewardWeights) -> tuple[float, dict[str, float]]:
+    """`total_reward`, except that a non-finite result (a diverged state) gives the termination penalty alone."""
+    total, terms = rw.total_reward(x, w)
+    if np.isfinite(total):
+        return total, terms
+    terms = {k: 0.0 for k in terms}
+    terms["termination"] = -w.termination
+    return -w.termination, terms
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One policy step of one env. obs: WIRE_GROUPS -> flat observation (of the NEW episode after a done).
+
+    terms: (len(REWARD_TERMS),) weighted reward terms. episode: (len(EPISODE_METRICS),) metrics of
+    the episode that ended at this step, or None.
+    """
+
+    obs: dict[str, np.ndarray]
+    reward: float
+    terminated: bool
+    time_out: bool
+    terms: np.ndarray
+    episode: np.ndarray | None
+
+    def scalars(self) -> np.ndarray:
+        """The pipe layout: [reward, terminated, time_out, has_episode, terms..., metrics...] (STEP_SCALARS,)."""
+        ep = self.episode if self.episode is not None else np.zeros(len(EPISODE_METRICS))
+        return np.concatenate([[self.reward, self.terminated, self.time_out, self.episode is not None], self.terms, ep])
+
+
+class CollabEnv:
+    """One training environment: an `EpisodeSim` stepped at the policy rate, auto-reset on done.
+
+    Counters: `epoch` (set by `reset(epoch)`), `episode` (episodes started in this epoch),
+    `episodes_total` (all episodes started, for logging).
+    """
+
+    def __init__(self, cfg: CollabEnvConfig, env_index: int = 0):
+        from hybrid_cola.robots.g1 import load_g1
+
+        self.cfg, self.env_index = cfg, int(env_index)
+        g1 = load_g1()
+        self.joint_lower_rad, self.joint_upper_rad = g1.lower_limits_rad, g1.upper_limits_rad
+        self.controller = ResidualPolicyController(cfg.role, cfg.action)
+        self.observer = PolicyObserver(g1.nominal_joint_pos_rad(), cfg.student_history, cfg.teacher_history,
+                                       groups=WIRE_GROUPS)
+        self.epoch, self.episode, self.episodes_total = 0, 0, 0
+        self.sim = None
+        self._physics_per_policy: int | None = None
+
+    @property
+    def dims(self) -> dict[str, int]:
+        """Observation group -> size."""
+        return self.observer.dims
+
+    def counters(self) -> np.ndarray:
+        """[epoch, episode, episodes_total] (int64)."""
+        return np.array([self.epoch, self.episode, self.episodes_total], dtype=np.int64)
+
+    def set_counters(self, counters: np.ndarray) -> None:
+        """Restore `counters()` (takes effect at the next episode start)."""
+        self.epoch, self.episode, self.episodes_total = (int(c) for c in counters)
+
+    def reset(self, epoch: int | None = None) -> dict[str, np.ndarray]:
+        """Start a new episode (with `epoch`: start reset epoch `epoch` at its episode 0); its first observation."""
+        from hybrid_cola.sim.episode import EpisodeSim
+
+        if epoch is not None:
+            self.epoch, self.episode = int(epoch), 0
+        ep_cfg = episode_config(self.cfg, self.env_index, self.epoch, self.episode)
+        self.episode += 1
+        self.episodes_total += 1
+        self.controller.reset()
+        self.sim = EpisodeSim(ep_cfg, controller=self.controller)
+        if self._physics_per_policy is None:
+            self._physics_per_policy = self._steps_per_policy_step()
+        self.observer.reset()
+        self.previous_action = np.zeros(ACTION_DIM)
+        self._sums = np.zeros(3)  # partner force, velocity error, height error over the episode's steps
+        self._steps = 0
+        return self._observe()
+
+    def _steps_per_policy_step(self) -> int:
+        dt = self.sim.scene.model.opt.timestep
+        n = int(round(self.cfg.policy_dt_s / dt))
+        if n < 1 or abs(n * dt - self.cfg.policy_dt_s) > 1e-9 or n % self.sim.decimation != 0:
+            raise ValueError(f"CollabEnvConfig.policy_dt_s {self.cfg.policy_dt_s} s must be a multiple of the WBC "
+                             f"period {self.sim.decimation * dt} s")
+        return n
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        sim = self.sim
+        t = sim.t_s
+        ref = sim.scenario.reference(t)
+        goal = policy_goal(self.cfg.role, sim.goal_command(t, ref)).as_array()
+        return self.observer.observe(sim.proprioception(t), sim.privileged(ref), self.previous_action, goal)
+
+    def step(self, action: np.ndarray) -> StepResult:
+        """Apply `action` (33,) for one policy step; on done, report it and start the next episode."""
+        a = self.controller.set_action(action)
+        sim = self.sim
+        for _ in range(self._physics_per_policy):
+            if sim.physics_step():
+                break
+        fell = sim.reason is not None
+        x = reward_inputs(sim, sim.scenario.reference(sim.t_s), a, self.previous_action, self.joint_lower_rad,
+                          self.joint_upper_rad, terminated=fell)
+        reward, terms = safe_total_reward(x, self.cfg.rewards)
+        self.previous_action = a
+        step_metrics = np.array([rw.partner_force(x.force_partner_xy_N),
+                                 float(np.linalg.norm(x.vel_robot_xy_mps - x.vel_ref_xy_mps)),
+                                 rw.end_height_difference(x.height_partner_end_m, x.height_robot_end_m)])
+        if np.all(np.isfinite(step_metrics)):
+            self._sums += step_metrics
+            self._steps += 1
+        terms_array = np.array([terms[k] for k in REWARD_TERMS])
+        if not sim.done:
+            return StepResult(self._observe(), reward, False, False, terms_array, None)
+        episode = np.concatenate([[sim.t_s, float(fell)], self._sums / max(self._steps, 1)])
+        obs = self.reset()
+        return StepResult(obs, reward, fell, not fell, terms_array, episode)
+
+
+# -- worker process ----------------------------------------------------------------------------------
+def worker_main(conn, cfg: CollabEnvConfig, env_index: int) -> None:
+    """Serve one `CollabEnv` over `conn` until "close".
+
+    Requests (cmd, arg): ("reset", epoch) -> ("ok", obs arrays...); ("step", action (33,)) ->
+    ("ok", obs arrays..., scalars (STEP_SCALARS,)); ("get_counters", None) -> ("ok", counters);
+    ("set_counters", counters) -> ("ok",); ("close", None) -> exits. Obs arrays in `env.dims`
+    order. Any exception is sent back as ("error", "Type: message", traceback text).
+    """
+    env = None
+    while True:
+        try:
+            cmd, arg = conn.recv()
+        except (EOFError, KeyboardInterrupt):
+            return
+        try:
+            if cmd == "close":
+                conn.send(("ok",))
+                return
+            if env is None:
+                env = CollabEnv(cfg, env_index)
+            if cmd == "reset":
+                obs = env.reset(int(arg))
+                conn.send(("ok", *(obs[g] for g in env.dims)))
+            elif cmd == "step":
+                result = env.step(arg)
+                conn.send(("ok", *(result.obs[g] for g in env.dims), result.scalars()))
+            elif cmd == "get_counters":
+                conn.send(("ok", env.counters()))
+            elif cmd == "set_counters":
+                env.set_counters(arg)
+                conn.send(("ok",))
+            else:
+                raise ValueError(f"unknown worker command {cmd!r}")
+        except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises
+            conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+
+
+def single_thread_env() -> dict[str, str]:
+    """Environment variables that keep BLAS/OpenMP single-threaded in a worker (one env per core)."""
+    return {var: "1" for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")}
+
+
+def default_num_envs() -> int:
+    """One env per core."""
+    return max(1, os.cpu_count() or 1)

@@ -1,0 +1,216 @@
+"""Policy files (the shipped checkpoints), their loading, ONNX export, and the deployed policy controllers.
+
+A policy file is a plain dict saved with `torch.save` and loaded with `torch.load(weights_only=True)`:
+
+    {"format": "hybrid-cola-policy-v1", "obs_group": "student" | "teacher", "obs_dim": int,
+     "action_dim": 33, "hidden_dims": [...], "activation": "elu", "obs_normalization": bool,
+     "role": "follower" | "leader", "history": frames of the observation history,
+     "policy_dt_s": 0.02, "action_scale": {"joint_scale_rad", "cmd_scale", "clip"} (`ResidualActionConfig`),
+     "state_dict": the rsl_rl actor's state dict (observation normaliser, MLP, action-noise std)}
+
+`export_policy_checkpoint` writes one from a training checkpoint (`train.py`). `PolicyNetwork` is the
+deterministic actor (normaliser + MLP, no noise). `PolicyController` runs it at the policy rate on
+top of the WBC (a `ResidualPolicyController`), building its observation with the same
+`observations.PolicyObserver` as the training env. The registered controllers `teacher`,
+`student`, `student-leader` load `hybrid_cola/checkpoints/{teacher,student,student_leader}.pt`.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from rsl_rl.modules import MLP, EmpiricalNormalization
+
+from hybrid_cola.controllers.base import Action, Observation
+from hybrid_cola.learning.observations import PolicyObserver
+from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
+
+POLICY_FORMAT = "hybrid-cola-policy-v1"
+CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
+POLICY_GROUPS = ("student", "teacher")
+SHIPPED = {"teacher": "teacher.pt", "student": "student.pt", "student-leader": "student_leader.pt",
+           "teacher-leader": "teacher_leader.pt"}
+
+__all__ = ["CheckpointError", "PolicyMeta", "PolicyNetwork", "save_policy_file", "load_policy_file",
+           "export_policy_checkpoint", "export_onnx", "PolicyController", "make_policy_controller", "CHECKPOINT_DIR"]
+
+
+class CheckpointError(ValueError):
+    """A missing, corrupt or incompatible checkpoint; the message names the file."""
+
+
+@dataclass(frozen=True)
+class PolicyMeta:
+    """What a policy file says about its network (see the module docstring)."""
+
+    obs_group: str
+    obs_dim: int
+    action_dim: int
+    hidden_dims: tuple[int, ...]
+    activation: str
+    obs_normalization: bool
+    role: str
+    history: int
+    policy_dt_s: float
+    action: ResidualActionConfig
+
+    def to_dict(self) -> dict:
+        """The file's header fields."""
+        return {"obs_group": self.obs_group, "obs_dim": int(self.obs_dim), "action_dim": int(self.action_dim),
+                "hidden_dims": [int(h) for h in self.hidden_dims], "activation": self.activation,
+                "obs_normalization": bool(self.obs_normalization), "role": self.role, "history": int(self.history),
+                "policy_dt_s": float(self.policy_dt_s),
+                "action_scale": {"joint_scale_rad": float(self.action.joint_scale_rad),
+                                 "cmd_scale": [float(c) for c in self.action.cmd_scale], "clip": float(self.action.clip)}}
+
+
+class PolicyNetwork(torch.nn.Module):
+    """Deterministic actor: obs (B, obs_dim) float32 -> action (B, action_dim) = MLP(normalise(obs))."""
+
+    def __init__(self, meta: PolicyMeta):
+        super().__init__()
+        self.meta = meta
+        self.obs_normalizer = EmpiricalNormalization(meta.obs_dim) if meta.obs_normalization else torch.nn.Identity()
+        self.mlp = MLP(meta.obs_dim, meta.action_dim, list(meta.hidden_dims), meta.activation)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.obs_normalizer(obs))
+
+
+def save_policy_file(path: str | Path, meta: PolicyMeta, actor_state_dict: dict) -> Path:
+    """Write a policy file atomically (tmp + os.replace); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format": POLICY_FORMAT, **meta.to_dict(),
+               "state_dict": {k: v.detach().cpu().clone() for k, v in actor_state_dict.items()}}
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def _meta_from(payload: dict, path: Path) -> PolicyMeta:
+    try:
+        meta = PolicyMeta(obs_group=str(payload["obs_group"]), obs_dim=int(payload["obs_dim"]),
+                          action_dim=int(payload["action_dim"]), hidden_dims=tuple(int(h) for h in payload["hidden_dims"]),
+                          activation=str(payload["activation"]), obs_normalization=bool(payload["obs_normalization"]),
+                          role=str(payload["role"]), history=int(payload["history"]),
+                          policy_dt_s=float(payload["policy_dt_s"]),
+                          action=ResidualActionConfig(float(payload["action_scale"]["joint_scale_rad"]),
+                                                      tuple(float(c) for c in payload["action_scale"]["cmd_scale"]),
+                                                      float(payload["action_scale"]["clip"])))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint {path}: missing or bad field {exc}") from None
+    if meta.obs_group not in POLICY_GROUPS or meta.role not in ROLES or meta.action_dim != ACTION_DIM:
+        raise CheckpointError(f"checkpoint {path}: unsupported obs_group {meta.obs_group!r}, role {meta.role!r} "
+                              f"or action_dim {meta.action_dim}")
+    return meta
+
+
+def load_policy_file(path: str | Path) -> PolicyNetwork:
+    """Load a policy file (weights_only) into an eval-mode `PolicyNetwork`; CheckpointError naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} not found (train one: see docs/learning.md)")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is a corrupt checkpoint
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a policy file: {type(exc).__name__}: {exc}") from None
+    if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
+        found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise CheckpointError(f"checkpoint {path}: expected format {POLICY_FORMAT!r}, got {found!r}")
+    meta = _meta_from(payload, path)
+    net = PolicyNetwork(meta)
+    state = {k: v for k, v in payload["state_dict"].items() if k.startswith(("obs_normalizer.", "mlp."))}
+    try:
+        net.load_state_dict(state, strict=True)
+    except RuntimeError as exc:
+        raise CheckpointError(f"checkpoint {path}: state dict does not match its network: {exc}") from None
+    return net.eval()
+
+
+def export_policy_checkpoint(run_checkpoint: str | Path, out_path: str | Path) -> Path:
+    """Write the policy file of a training checkpoint (`train.py`): the teacher's or the student's actor."""
+    from hybrid_cola.learning.train import load_training_checkpoint, policy_meta_of
+
+    ckpt = load_training_checkpoint(run_checkpoint)
+    meta, state = policy_meta_of(ckpt)
+    return save_policy_file(out_path, meta, state)
+
+
+def export_onnx(policy_path: str | Path, out_path: str | Path) -> Path:
+    """Write the policy of a policy file as ONNX: input "obs" (batch, obs_dim), output "actions" (batch, 33)."""
+    net = load_policy_file(policy_path)
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    example = (torch.zeros(2, net.meta.obs_dim),)
+    batch = torch.export.Dim("batch", min=1)
+    program = torch.onnx.export(net, example, dynamic_shapes=({0: batch},), input_names=["obs"],
+                                output_names=["actions"], opset_version=18, dynamo=True, verbose=False)
+    program.save(str(out_path))
+    return out_path
+
+
+class PolicyController(ResidualPolicyController):
+    """A trained policy on top of the WBC: every `policy_every_ticks` WBC ticks (50 Hz) it observes,
+    runs the network and holds the new action (`ResidualPolicyController` applies it every tick).
+
+    The observation is the training env's (`PolicyObserver`, previous action, goal of the role); a
+    teacher also reads `Observation.privileged` (zeros without an object).
+    """
+
+    def __init__(self, name: str, net: PolicyNetwork, control_dt_s: float | None = None):
+        from hybrid_cola.controllers.wbc.config import WBCConfig
+        from hybrid_cola.robots.g1 import load_g1
+
+        meta = net.meta
+        control_dt_s = WBCConfig().control_dt_s if control_dt_s is None else control_dt_s
+        ticks = int(round(meta.policy_dt_s / control_dt_s))
+        if ticks < 1 or abs(ticks * control_dt_s - meta.policy_dt_s) > 1e-9:
+            raise ValueError(f"{name}: policy period {meta.policy_dt_s} s is not a multiple of the WBC's {control_dt_s} s")
+        self.net = net
+        self.policy_every_ticks = ticks
+        group = meta.obs_group
+        self.needs_privileged = group == "teacher"
+        self.observer = PolicyObserver(load_g1().nominal_joint_pos_rad(), meta.history, meta.history, groups=(group,))
+        if self.observer.dims[group] != meta.obs_dim:
+            raise ValueError(f"{name}: the network expects {meta.obs_dim} observations, the {group} history of "
+                             f"{meta.history} frames gives {self.observer.dims[group]}")
+        super().__init__(meta.role, meta.action, name=name)
+
+    def reset(self) -> None:
+        super().reset()
+        self.observer.reset()
+        self._ticks = 0
+
+    def policy_action(self, obs: Observation) -> np.ndarray:
+        """Observe `obs` (one policy step) and return the network's raw action (33,) (not clipped)."""
+        goal = policy_goal(self.role, obs.goal).as_array()
+        x = self.observer.observe(obs.proprio, obs.privileged, self.action, goal)[self.net.meta.obs_group]
+        with torch.inference_mode():
+            return self.net(torch.from_numpy(x).unsqueeze(0))[0].double().numpy()
+
+    def act(self, obs: Observation) -> Action:
+        if self._ticks % self.policy_every_ticks == 0:
+            self.set_action(self.policy_action(obs))
+        self._ticks += 1
+        return super().act(obs)
+
+
+def make_policy_controller(name: str, path: str | Path | None = None) -> PolicyController:
+    """The registered controller `name` (teacher, student, student-leader, teacher-leader) from its
+    shipped checkpoint (or `path`); CheckpointError (a ValueError) naming the file if it is missing or bad."""
+    if name not in SHIPPED:
+        raise ValueError(f"no shipped checkpoint for {name!r}; choose from {', '.join(SHIPPED)}")
+    path = Path(path) if path is not None else CHECKPOINT_DIR / SHIPPED[name]
+    net = load_policy_file(path)
+    want_group = "teacher" if name.startswith("teacher") else "student"
+    want_role = "leader" if name.endswith("leader") else "follower"
+    if (net.meta.obs_group, net.meta.role) != (want_group, want_role):
+        raise CheckpointError(f"checkpoint {path}: holds a {net.meta.role} {net.meta.obs_group}, "
+                              f"{name!r} needs a {want_role} {want_group}")
+    return PolicyController(name, net)

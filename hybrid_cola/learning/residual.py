@@ -1,0 +1,119 @@
+"""The residual action of the learned controllers and the controller that applies it to the QP WBC.
+
+A policy action a (33,) in [-1, 1] (clipped) is two corrections on top of the WBC:
+
+- a[:29]: joint-target correction dq = joint_scale_rad * a[:29] (rad), which the WBC turns into the
+  torque K dq with K = 2 x effort limit per rad (0.05 rad -> up to 14 N m on the 139 N m knee);
+- a[29:33]: correction of the WBC command [vx, vy, wz, root height] = goal + cmd_scale * a[29:33]
+  (a QP WBC commanded zero velocity does not step because its joint targets are nudged: the
+  command channel is how the policy makes it walk with the partner).
+
+goal: the follower (COLA-F) gets the zero command (`RobotCommand()`: zero velocity, nominal root
+height), the leader (COLA-L) the goal command of the episode (the partner's commanded motion as an
+oracle leader would give it, `Observation.goal`). A zero action is the WBC alone with that goal.
+The hand load the WBC is told is the proprioceptive estimate (`HandWrenchEstimator`), as for
+`admittance` and `locomotion`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybrid_cola.controllers.admittance import EstimatedWrenchSource
+from hybrid_cola.controllers.base import Action, Observation
+from hybrid_cola.sim.types import RobotCommand
+
+NUM_JOINTS = 29
+COMMAND_DIM = 4
+ACTION_DIM = NUM_JOINTS + COMMAND_DIM
+ROLES = ("follower", "leader")
+
+__all__ = ["ACTION_DIM", "ROLES", "ResidualActionConfig", "residual_command", "residual_joint_targets_rad",
+           "policy_goal", "ResidualPolicyController"]
+
+
+@dataclass(frozen=True)
+class ResidualActionConfig:
+    """Scales of the residual action (see the module docstring).
+
+    joint_scale_rad: rad per unit action of the joint-target correction.
+    cmd_scale: (vx m/s, vy m/s, wz rad/s, root height m) per unit action of the command correction.
+    clip: the action is clipped to [-clip, clip] before scaling.
+    """
+
+    joint_scale_rad: float = 0.05
+    cmd_scale: tuple[float, float, float, float] = (0.3, 0.15, 0.4, 0.05)
+    clip: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.joint_scale_rad) and self.joint_scale_rad >= 0.0):
+            raise ValueError(f"ResidualActionConfig.joint_scale_rad must be finite and >= 0, got {self.joint_scale_rad}")
+        if len(self.cmd_scale) != COMMAND_DIM or not all(np.isfinite(c) and c >= 0.0 for c in self.cmd_scale):
+            raise ValueError(f"ResidualActionConfig.cmd_scale must be 4 finite values >= 0, got {self.cmd_scale}")
+        if not (np.isfinite(self.clip) and self.clip > 0.0):
+            raise ValueError(f"ResidualActionConfig.clip must be finite and > 0, got {self.clip}")
+
+
+def clip_action(action: np.ndarray, cfg: ResidualActionConfig) -> np.ndarray:
+    """The action (33,) as float64, clipped to [-cfg.clip, cfg.clip]; ValueError on a bad shape or NaN."""
+    a = np.asarray(action, dtype=float)
+    if a.shape != (ACTION_DIM,):
+        raise ValueError(f"residual action must have shape ({ACTION_DIM},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("residual action contains NaN or inf")
+    return np.clip(a, -cfg.clip, cfg.clip)
+
+
+def policy_goal(role: str, goal: RobotCommand) -> RobotCommand:
+    """The goal the policy builds on: `RobotCommand()` for a follower, `goal` for a leader."""
+    if role not in ROLES:
+        raise ValueError(f"role must be one of {ROLES}, got {role!r}")
+    return RobotCommand() if role == "follower" else goal
+
+
+def residual_command(goal: RobotCommand, action: np.ndarray, cfg: ResidualActionConfig) -> RobotCommand:
+    """goal + cmd_scale * action[29:33] as a RobotCommand; action (33,) already clipped."""
+    return RobotCommand.from_array(goal.as_array() + np.asarray(cfg.cmd_scale) * action[NUM_JOINTS:])
+
+
+def residual_joint_targets_rad(action: np.ndarray, cfg: ResidualActionConfig) -> np.ndarray:
+    """joint_scale_rad * action[:29] (rad), shape (29,); action already clipped."""
+    return cfg.joint_scale_rad * action[:NUM_JOINTS]
+
+
+class ResidualPolicyController:
+    """Applies the latest policy action (set with `set_action`) at every WBC tick.
+
+    `action` holds the clipped action (33,) (zeros after `reset`). `last_estimate_world`: side ->
+    (6,) the hand-wrench estimate of the last tick (logged by the episode against the F/T sensors).
+    """
+
+    needs_wrist_ft = False
+    needs_privileged = False
+
+    def __init__(self, role: str = "follower", cfg: ResidualActionConfig = ResidualActionConfig(),
+                 name: str = "residual"):
+        policy_goal(role, RobotCommand())  # validates the role
+        self.name, self.role, self.cfg = name, role, cfg
+        self.source = EstimatedWrenchSource()
+        self.reset()
+
+    def reset(self) -> None:
+        self.source.reset()
+        self.action = np.zeros(ACTION_DIM)
+        self.last_estimate_world = {s: np.zeros(6) for s in ("left", "right")}
+
+    def set_action(self, action: np.ndarray) -> np.ndarray:
+        """Hold `action` (33,) (clipped) until the next call; returns the clipped action."""
+        self.action = clip_action(action, self.cfg)
+        return self.action.copy()
+
+    def act(self, obs: Observation) -> Action:
+        loads = self.source.update(obs)
+        self.last_estimate_world = loads.wrench_world
+        goal = policy_goal(self.role, obs.goal)
+        return Action(command=residual_command(goal, self.action, self.cfg),
+                      dq_residual_rad=residual_joint_targets_rad(self.action, self.cfg),
+                      hand_wrench_world={s: w.copy() for s, w in loads.wrench_world.items()})

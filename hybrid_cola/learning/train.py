@@ -1,0 +1,533 @@
+"""Training: the residual teacher (rsl_rl PPO) and the proprioceptive student (rsl_rl Distillation).
+
+`train(cfg, run_dir)` builds the `CollabVecEnv`, rsl_rl's `OnPolicyRunner` (teacher) or
+`DistillationRunner` (student) from the typed configs below (`ppo_runner_cfg`, `distillation_runner_cfg`
+give the rsl_rl dicts), and drives the iterations itself (rollout, update, log: the body of
+`OnPolicyRunner.learn`) so that it can checkpoint:
+
+- every `checkpoint_every_s` of wall time and after the last iteration, atomically (tmp +
+  os.replace) to `run_dir/checkpoints/model_<iteration>.pt` (the last `keep_checkpoints` kept):
+  runner state (models with their observation normalisers, optimiser), iteration, torch / numpy /
+  python RNG states, the envs' episode counters; plus `run_dir/policy.pt`, the policy file of the
+  trained actor (`policy.save_policy_file`, what `hybrid_cola/checkpoints/` ships);
+- after each checkpoint every env is reset deterministically (reset epoch = iteration), in the
+  uninterrupted run as in a resumed one, so `resume=True` continues exactly: the same parameters
+  and losses as if the run had not been stopped. A killed run loses at most one interval.
+
+`run_dir` also gets `config.json` (the resolved config and the rsl_rl dicts), TensorBoard event
+files (rsl_rl's logger), `train_log.txt` (rsl_rl's per-iteration printout) and, on the terminal,
+a progress bar with ETA. `iterations` is the TOTAL: resuming with the same command finishes the run.
+
+Student: the student acts (DAgger), the teacher labels each visited state with its action;
+the behaviour-cloning loss is ||a_student - a_teacher||^2. The WBC's part of A_collab = A_wbc +
+A_teacher is the same frozen controller under both, so cloning the teacher's residual action is
+cloning A_collab.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import random
+import re
+import time
+import typing
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_cola.learning.env import CollabEnvConfig, default_num_envs
+from hybrid_cola.learning.policy import CheckpointError, PolicyMeta, load_policy_file, save_policy_file
+from hybrid_cola.learning.residual import ACTION_DIM
+
+TRAIN_FORMAT = "hybrid-cola-train-v1"
+KINDS = ("teacher", "student")
+CHECKPOINT_RE = re.compile(r"^model_(\d+)\.pt$")
+# config fields a resumed run may change (the others must match the run's)
+RESUMABLE_OVERRIDES = ("iterations", "checkpoint_every_s", "keep_checkpoints")
+
+__all__ = ["NetworkConfig", "PPOConfig", "DistillationConfig", "TeacherTrainConfig", "StudentTrainConfig",
+           "ppo_runner_cfg", "distillation_runner_cfg", "train", "TrainSummary", "latest_checkpoint",
+           "load_training_checkpoint", "policy_meta_of", "config_to_dict", "config_from_dict"]
+
+
+def _check_positive(owner: str, name: str, value, integer: bool = False) -> None:
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool) if integer else np.isfinite(value)
+    if not ok or value <= 0:
+        raise ValueError(f"{owner}.{name} must be {'an integer' if integer else 'finite and'} > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """An rsl_rl `MLPModel`.
+
+    init_std: initial action-noise std (stochastic actors only). output_init_scale: the last layer's
+    weights and bias are multiplied by this at initialisation (PPO actor), so that the initial
+    actions are ~0: the policy starts as the WBC alone.
+    """
+
+    hidden_dims: tuple[int, ...] = (512, 256, 128)
+    activation: str = "elu"
+    obs_normalization: bool = True
+    init_std: float = 0.3
+    output_init_scale: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not self.hidden_dims or not all(isinstance(h, int) and h > 0 for h in self.hidden_dims):
+            raise ValueError(f"NetworkConfig.hidden_dims must be positive integers, got {self.hidden_dims}")
+        _check_positive("NetworkConfig", "init_std", self.init_std)
+        if not (np.isfinite(self.output_init_scale) and self.output_init_scale >= 0):
+            raise ValueError(f"NetworkConfig.output_init_scale must be finite and >= 0, got {self.output_init_scale}")
+
+    def rsl_rl(self, stochastic: bool) -> dict:
+        """The rsl_rl model dict (class MLPModel; Gaussian output with a learned scalar std if stochastic)."""
+        d = {"class_name": "MLPModel", "hidden_dims": list(self.hidden_dims), "activation": self.activation,
+             "obs_normalization": self.obs_normalization}
+        if stochastic:
+            d["distribution_cfg"] = {"class_name": "GaussianDistribution", "init_std": self.init_std, "std_type": "scalar"}
+        return d
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """rsl_rl PPO (cola-method.md section 4: the release's values)."""
+
+    learning_rate: float = 1e-4
+    schedule: str = "adaptive"
+    desired_kl: float = 0.01
+    entropy_coef: float = 0.005
+    clip_param: float = 0.2
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    gamma: float = 0.99
+    lam: float = 0.95
+    value_loss_coef: float = 1.0
+    max_grad_norm: float = 1.0
+    use_clipped_value_loss: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("learning_rate", "desired_kl", "clip_param", "gamma", "lam", "max_grad_norm"):
+            _check_positive("PPOConfig", name, getattr(self, name))
+        for name in ("num_learning_epochs", "num_mini_batches"):
+            _check_positive("PPOConfig", name, getattr(self, name), integer=True)
+        if self.schedule not in ("adaptive", "fixed"):
+            raise ValueError(f"PPOConfig.schedule must be 'adaptive' or 'fixed', got {self.schedule!r}")
+
+
+@dataclass(frozen=True)
+class DistillationConfig:
+    """rsl_rl Distillation (cola-method.md section 4)."""
+
+    learning_rate: float = 1e-3
+    num_learning_epochs: int = 2
+    gradient_length: int = 15
+    loss_type: str = "mse"
+    max_grad_norm: float | None = None
+
+    def __post_init__(self) -> None:
+        _check_positive("DistillationConfig", "learning_rate", self.learning_rate)
+        for name in ("num_learning_epochs", "gradient_length"):
+            _check_positive("DistillationConfig", name, getattr(self, name), integer=True)
+        if self.loss_type not in ("mse", "huber"):
+            raise ValueError(f"DistillationConfig.loss_type must be 'mse' or 'huber', got {self.loss_type!r}")
+
+
+@dataclass(frozen=True)
+class _RunConfig:
+    """Fields shared by both trainings.
+
+    iterations: TOTAL learning iterations. num_envs: worker processes (default one per core).
+    num_steps_per_env: policy steps per env and iteration. seed: torch / numpy / python seed (the
+    env's episode draws use env.seed). checkpoint_every_s: wall time between checkpoints (one is
+    always written after the last iteration). keep_checkpoints: newest checkpoints kept.
+    torch_threads: intra-op threads of the learner (the workers use the other cores).
+    """
+
+    iterations: int = 1000
+    num_envs: int = field(default_factory=default_num_envs)
+    num_steps_per_env: int = 24
+    seed: int = 0
+    checkpoint_every_s: float = 300.0
+    keep_checkpoints: int = 3
+    torch_threads: int = 1
+    env: CollabEnvConfig = field(default_factory=CollabEnvConfig)
+
+    def __post_init__(self) -> None:
+        name = type(self).__name__
+        for f in ("iterations", "num_envs", "num_steps_per_env", "keep_checkpoints", "torch_threads"):
+            _check_positive(name, f, getattr(self, f), integer=True)
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"{name}.seed must be an integer >= 0, got {self.seed!r}")
+        if not (np.isfinite(self.checkpoint_every_s) and self.checkpoint_every_s >= 0):
+            raise ValueError(f"{name}.checkpoint_every_s must be finite and >= 0, got {self.checkpoint_every_s}")
+
+
+@dataclass(frozen=True)
+class TeacherTrainConfig(_RunConfig):
+    """PPO teacher: actor on the `teacher` group, critic on `critic` (`env.role` gives COLA-F / COLA-L)."""
+
+    actor: NetworkConfig = field(default_factory=NetworkConfig)
+    critic: NetworkConfig = field(default_factory=NetworkConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+
+@dataclass(frozen=True)
+class StudentTrainConfig(_RunConfig):
+    """Distilled student on the `student` group; teacher: a teacher policy file (its role = env.role).
+
+    student.init_std: the noise of the student's actions during the rollouts.
+    """
+
+    teacher: str = ""
+    student: NetworkConfig = field(default_factory=lambda: NetworkConfig(init_std=0.1))
+    distillation: DistillationConfig = field(default_factory=DistillationConfig)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.teacher:
+            raise ValueError("StudentTrainConfig.teacher must name a teacher policy file")
+
+
+TrainConfig = typing.Union[TeacherTrainConfig, StudentTrainConfig]
+
+
+def _kind(cfg: TrainConfig) -> str:
+    return "teacher" if isinstance(cfg, TeacherTrainConfig) else "student"
+
+
+# -- config <-> dict ---------------------------------------------------------------------------------
+def config_to_dict(cfg) -> dict:
+    """A dataclass config as JSON-compatible nested dicts (tuples become lists)."""
+    return json.loads(json.dumps(asdict(cfg)))
+
+
+def config_from_dict(cls, data: dict):
+    """Inverse of `config_to_dict` for the dataclass `cls` (nested dataclasses and tuples restored)."""
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        value, hint = data[f.name], hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            value = config_from_dict(hint, value)
+        elif typing.get_origin(hint) is tuple and value is not None:
+            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+# -- rsl_rl dicts ------------------------------------------------------------------------------------
+def ppo_runner_cfg(cfg: TeacherTrainConfig) -> dict:
+    """The rsl_rl `OnPolicyRunner` train_cfg of a teacher config."""
+    return {
+        "num_steps_per_env": cfg.num_steps_per_env,
+        "save_interval": cfg.iterations + 1,  # unused: this module checkpoints
+        "obs_groups": {"actor": ["teacher"], "critic": ["critic"]},
+        "algorithm": {"class_name": "PPO", **asdict(cfg.ppo), "rnd_cfg": None, "symmetry_cfg": None},
+        "actor": cfg.actor.rsl_rl(stochastic=True),
+        "critic": cfg.critic.rsl_rl(stochastic=False),
+        "check_for_nan": True,
+        "logger": "tensorboard",
+    }
+
+
+def distillation_runner_cfg(cfg: StudentTrainConfig, teacher: PolicyMeta) -> dict:
+    """The rsl_rl `DistillationRunner` train_cfg of a student config and its teacher's policy file header."""
+    teacher_net = NetworkConfig(hidden_dims=tuple(teacher.hidden_dims), activation=teacher.activation,
+                                obs_normalization=teacher.obs_normalization)
+    return {
+        "num_steps_per_env": cfg.num_steps_per_env,
+        "save_interval": cfg.iterations + 1,
+        "obs_groups": {"student": ["student"], "teacher": ["teacher"]},
+        "algorithm": {"class_name": "Distillation", **asdict(cfg.distillation)},
+        "student": cfg.student.rsl_rl(stochastic=True),
+        "teacher": teacher_net.rsl_rl(stochastic=True),  # its std is loaded (unused: the teacher labels with its mean)
+        "check_for_nan": True,
+        "logger": "tensorboard",
+    }
+
+
+# -- checkpoints -------------------------------------------------------------------------------------
+def latest_checkpoint(run_dir: str | Path) -> Path | None:
+    """The newest `checkpoints/model_<iteration>.pt` of a run folder, or None."""
+    folder = Path(run_dir) / "checkpoints"
+    if not folder.is_dir():
+        return None
+    found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := CHECKPOINT_RE.match(p.name))]
+    return max(found)[1] if found else None
+
+
+def load_training_checkpoint(path: str | Path) -> dict:
+    """A training checkpoint written by `train` (trusted file: full pickle); CheckpointError naming the file."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"training checkpoint {path} not found")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001
+        raise CheckpointError(f"training checkpoint {path} is corrupt: {type(exc).__name__}: {exc}") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != TRAIN_FORMAT:
+        raise CheckpointError(f"training checkpoint {path}: not a {TRAIN_FORMAT!r} file")
+    return ckpt
+
+
+def policy_meta_of(ckpt: dict) -> tuple[PolicyMeta, dict]:
+    """(header, actor state dict) of the policy a training checkpoint trains."""
+    kind = ckpt["kind"]
+    cls = TeacherTrainConfig if kind == "teacher" else StudentTrainConfig
+    cfg = config_from_dict(cls, ckpt["config"])
+    net = cfg.actor if kind == "teacher" else cfg.student
+    state = ckpt["runner"]["actor_state_dict" if kind == "teacher" else "student_state_dict"]
+    history = cfg.env.teacher_history if kind == "teacher" else cfg.env.student_history
+    meta = PolicyMeta(obs_group=kind, obs_dim=int(state["mlp.0.weight"].shape[1]), action_dim=ACTION_DIM,
+                      hidden_dims=tuple(net.hidden_dims), activation=net.activation,
+                      obs_normalization=net.obs_normalization, role=cfg.env.role, history=history,
+                      policy_dt_s=cfg.env.policy_dt_s, action=cfg.env.action)
+    return meta, state
+
+
+def _atomic_torch_save(obj, path: Path) -> None:
+    import torch
+
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+# -- the run -----------------------------------------------------------------------------------------
+@dataclass
+class TrainSummary:
+    """What a `train` call did. losses: iteration -> rsl_rl loss dict of that iteration."""
+
+    run_dir: Path
+    start_iteration: int
+    end_iteration: int
+    checkpoints: list[Path]
+    losses: dict[int, dict[str, float]]
+    policy_path: Path
+
+
+def _check_resumable(saved: dict, cfg: TrainConfig, path: Path) -> None:
+    now = config_to_dict(cfg)
+    diff = sorted(k for k in set(saved) | set(now) if k not in RESUMABLE_OVERRIDES and saved.get(k) != now.get(k))
+    if diff:
+        raise ValueError(f"cannot resume from {path}: the config differs in {', '.join(diff)} "
+                         f"(only {', '.join(RESUMABLE_OVERRIDES)} may change)")
+
+
+def _scale_output_layer(model, scale: float) -> None:
+    import torch
+
+    last = [m for m in model.mlp.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.mul_(scale)
+        last.bias.mul_(scale)
+
+
+def _rng_state() -> dict:
+    import torch
+
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+
+
+def _set_rng_state(state: dict) -> None:
+    import torch
+
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+
+
+class _Run:
+    """One training run (see `train`): the runner, its env and the checkpoint bookkeeping."""
+
+    def __init__(self, cfg: TrainConfig, run_dir: Path, env, log_file):
+        import torch
+        from rsl_rl.runners import DistillationRunner, OnPolicyRunner
+
+        self.cfg, self.run_dir, self.env, self.kind = cfg, run_dir, env, _kind(cfg)
+        self.ckpt_dir = run_dir / "checkpoints"
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        random.seed(cfg.seed)
+        if self.kind == "teacher":
+            self.train_cfg = ppo_runner_cfg(cfg)
+            runner_cls = OnPolicyRunner
+        else:
+            teacher = load_policy_file(cfg.teacher)
+            if teacher.meta.obs_group != "teacher" or teacher.meta.role != cfg.env.role:
+                raise CheckpointError(f"teacher {cfg.teacher}: holds a {teacher.meta.role} {teacher.meta.obs_group}, "
+                                      f"the student needs a {cfg.env.role} teacher")
+            self.teacher_meta = teacher.meta
+            self.train_cfg = distillation_runner_cfg(cfg, teacher.meta)
+            runner_cls = DistillationRunner
+        with contextlib.redirect_stdout(log_file):
+            self.runner = runner_cls(env, self.train_cfg, log_dir=str(run_dir), device="cpu")
+        self.alg = self.runner.alg
+
+    def initialise(self) -> None:
+        """Fresh run: near-zero initial actions (teacher) or the teacher's weights (student)."""
+        import torch
+
+        if self.kind == "teacher":
+            _scale_output_layer(self.alg.actor, self.cfg.actor.output_init_scale)
+        else:
+            payload = torch.load(self.cfg.teacher, map_location="cpu", weights_only=True)
+            self.alg.load({"actor_state_dict": payload["state_dict"]}, {"teacher": True}, strict=True)
+
+    def restore(self, ckpt: dict) -> int:
+        """Load a training checkpoint's runner state, RNGs and env counters; returns its iteration."""
+        self.alg.load(ckpt["runner"], None, strict=True)
+        self.env.set_counters(ckpt["env_counters"])
+        self.runner.logger.tot_timesteps = ckpt["logger"]["tot_timesteps"]
+        self.runner.logger.tot_time = ckpt["logger"]["tot_time"]
+        _set_rng_state(ckpt["rng"])
+        return int(ckpt["iteration"])
+
+    def save(self, iteration: int) -> Path:
+        """Checkpoint after `iteration` iterations (atomic), prune old ones, write policy.pt."""
+        ckpt = {"format": TRAIN_FORMAT, "kind": self.kind, "iteration": iteration, "runner": self.alg.save(),
+                "rng": _rng_state(), "env_counters": self.env.counters(), "config": config_to_dict(self.cfg),
+                "logger": {"tot_timesteps": self.runner.logger.tot_timesteps, "tot_time": self.runner.logger.tot_time}}
+        path = self.ckpt_dir / f"model_{iteration:06d}.pt"
+        _atomic_torch_save(ckpt, path)
+        meta, state = policy_meta_of(ckpt)
+        save_policy_file(self.run_dir / "policy.pt", meta, state)
+        found = sorted((int(m.group(1)), p) for p in self.ckpt_dir.iterdir() if (m := CHECKPOINT_RE.match(p.name)))
+        for _, old in found[:-self.cfg.keep_checkpoints]:
+            old.unlink()
+        return path
+
+    def restart_envs(self, epoch: int):
+        """Deterministic reset of every env (reset epoch = `epoch`) and of the logger's running sums."""
+        obs = self.env.reset_all(epoch)
+        self.runner.logger.cur_reward_sum.zero_()
+        self.runner.logger.cur_episode_length.zero_()
+        return obs
+
+    def iteration(self, obs, it: int, start_it: int, log_file):
+        """One learning iteration (rollout, returns, update, log); returns (obs, loss dict)."""
+        import torch
+        from rsl_rl.utils import check_nan
+
+        alg, env, logger = self.alg, self.env, self.runner.logger
+        t0 = time.time()
+        with torch.inference_mode():
+            for _ in range(self.cfg.num_steps_per_env):
+                actions = alg.act(obs)
+                obs, rewards, dones, extras = env.step(actions)
+                check_nan(obs, rewards, dones)
+                alg.process_env_step(obs, rewards, dones, extras)
+                logger.process_env_step(rewards, dones, extras, None)
+            collect_s = time.time() - t0
+            alg.compute_returns(obs)
+        t1 = time.time()
+        losses = alg.update()
+        learn_s = time.time() - t1
+        self.runner.current_learning_iteration = it
+        with contextlib.redirect_stdout(log_file):
+            logger.log(it=it, start_it=start_it, total_it=self.cfg.iterations, collect_time=collect_s,
+                       learn_time=learn_s, loss_dict=losses, learning_rate=alg.learning_rate,
+                       action_std=alg.get_policy().output_std, rnd_weight=None)
+        return obs, losses
+
+
+def _progress_bar(total: int, initial: int, enabled: bool, kind: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, disable=not enabled, desc=f"train {kind}", unit="it", dynamic_ncols=True)
+
+
+def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=None, progress: bool = True,
+          store_code_state: bool = True) -> TrainSummary:
+    """Train a teacher (`TeacherTrainConfig`) or a student (`StudentTrainConfig`) up to `cfg.iterations`.
+
+    run_dir: the run folder (see the module docstring). resume: continue from the newest checkpoint
+    of run_dir (ValueError if there is none or the config differs beyond RESUMABLE_OVERRIDES).
+    env: an existing `CollabVecEnv` with `cfg.env` and `cfg.num_envs` (not closed here; default: one
+    is built and closed). store_code_state: let rsl_rl's logger write the git state to run_dir/git.
+    """
+    from hybrid_cola.learning.vec_env import CollabVecEnv
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    ckpt = None
+    if resume:
+        path = latest_checkpoint(run_dir)
+        if path is None:
+            raise ValueError(f"--resume: no checkpoint in {run_dir / 'checkpoints'}")
+        ckpt = load_training_checkpoint(path)
+        if ckpt["kind"] != _kind(cfg):
+            raise ValueError(f"cannot resume from {path}: it is a {ckpt['kind']} run")
+        _check_resumable(ckpt["config"], cfg, path)
+    if env is not None and (env.num_envs != cfg.num_envs or env.env_cfg != cfg.env):
+        raise ValueError("train: the given env does not match cfg.env / cfg.num_envs")
+    own_env = env is None
+    if own_env:
+        env = CollabVecEnv(cfg.env, cfg.num_envs)
+    checkpoints, losses = [], {}
+    with open(run_dir / "train_log.txt", "a") as log_file:
+        try:
+            run = _Run(cfg, run_dir, env, log_file)
+            if ckpt is None:
+                run.initialise()
+                start_it = 0
+            else:
+                start_it = run.restore(ckpt)
+            _atomic_write_text(run_dir / "config.json", json.dumps(
+                {"kind": run.kind, "config": config_to_dict(cfg), "rsl_rl": run.train_cfg,
+                 "resumed_from_iteration": start_it if resume else None}, indent=2, default=str))
+            obs = run.restart_envs(start_it)
+            if not store_code_state:
+                run.runner.logger.git_status_repos = []
+            with contextlib.redirect_stdout(log_file), _env_var("GIT_OPTIONAL_LOCKS", "0"):
+                run.runner.logger.init_logging_writer()
+            run.alg.train_mode()
+            if start_it >= cfg.iterations:
+                checkpoints.append(run.save(start_it))
+            last_ckpt_s = time.monotonic()
+            with _progress_bar(cfg.iterations, start_it, progress, run.kind) as bar:
+                for it in range(start_it, cfg.iterations):
+                    obs, losses[it] = run.iteration(obs, it, start_it, log_file)
+                    bar.update(1)
+                    bar.set_postfix({k: f"{v:.3g}" for k, v in losses[it].items()}, refresh=False)
+                    done_it = it + 1
+                    if done_it == cfg.iterations or time.monotonic() - last_ckpt_s >= cfg.checkpoint_every_s:
+                        checkpoints.append(run.save(done_it))
+                        obs = run.restart_envs(done_it)
+                        last_ckpt_s = time.monotonic()
+        finally:
+            writer = getattr(locals().get("run"), "runner", None)
+            writer = getattr(getattr(writer, "logger", None), "writer", None)
+            if writer is not None and hasattr(writer, "close"):
+                writer.close()
+            if own_env:
+                env.close()
+    return TrainSummary(run_dir, start_it, cfg.iterations, checkpoints, losses, run_dir / "policy.pt")
+
+
+@contextlib.contextmanager
+def _env_var(name: str, value: str):
+    saved = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = saved

@@ -1,0 +1,184 @@
+"""`CollabVecEnv`: rsl_rl's `VecEnv` over `CollabEnv`s stepped in worker processes (one per core).
+
+Each worker (spawn context, single-threaded BLAS) owns one `env.CollabEnv`; a step sends each worker
+its action row and gathers the replies (numpy arrays through pipes). Observation groups (float32):
+`student` (N, 25 x 101), `teacher` and `critic` (N, 10 x 121; the same tensor). rewards (N,)
+float32, dones (N,) long (fall or timeout), extras["time_outs"] (N,) bool (timeouts, for PPO's
+bootstrap), extras["log"]: "/reward/<term>" (N,) the weighted terms of this step, and for the
+episodes that ended at this step "/episode/<metric>" (env.EPISODE_METRICS). A Python exception in
+a worker (a failed QP or a fall is NOT one: it ends the episode) closes the env and raises
+`RuntimeError` naming the env index and the exception.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from dataclasses import asdict
+
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from hybrid_cola.learning.env import (
+    EPISODE_METRICS, REWARD_TERMS, WIRE_GROUPS, CollabEnvConfig, default_num_envs, single_thread_env, worker_main,
+)
+from hybrid_cola.learning.residual import ACTION_DIM
+
+__all__ = ["CollabVecEnv", "WorkerError"]
+
+
+class WorkerError(RuntimeError):
+    """A worker raised (or died). `env_index`, `worker_traceback` (the worker's traceback text, or "")."""
+
+    def __init__(self, message: str, env_index: int, worker_traceback: str = ""):
+        super().__init__(message)
+        self.env_index, self.worker_traceback = env_index, worker_traceback
+
+
+class CollabVecEnv(VecEnv):
+    """N `CollabEnv`s in N worker processes, as an rsl_rl `VecEnv` (CPU tensors).
+
+    cfg: the env config; num_envs: workers (default: one per core). `reset_all(epoch)` restarts
+    every env at episode 0 of `epoch` (deterministic); `counters()` / `set_counters()` read and
+    restore each env's episode counters (N, 3) [epoch, episode, episodes_total].
+    """
+
+    def __init__(self, cfg: CollabEnvConfig = CollabEnvConfig(), num_envs: int | None = None, device: str = "cpu"):
+        num_envs = default_num_envs() if num_envs is None else int(num_envs)
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.env_cfg = cfg
+        self.cfg = asdict(cfg)
+        self.num_envs = num_envs
+        self.num_actions = ACTION_DIM
+        self.max_episode_length = cfg.max_episode_length
+        self.device = device
+        self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=device)
+        self._conns, self._procs = [], []
+        self._closed = False
+        ctx = multiprocessing.get_context("spawn")
+        saved = {k: os.environ.get(k) for k in single_thread_env()}
+        os.environ.update(single_thread_env())
+        try:
+            for i in range(num_envs):
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=worker_main, args=(child, cfg, i), daemon=True, name=f"collab-env-{i}")
+                proc.start()
+                child.close()
+                self._conns.append(parent)
+                self._procs.append(proc)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        self._obs = self._reset_all_workers(0)
+
+    # -- worker messaging --------------------------------------------------------------------------
+    def _request(self, messages: list[tuple]) -> list[tuple]:
+        """Send message i to worker i, then gather every reply; WorkerError (env closed) on a failure."""
+        if self._closed:
+            raise RuntimeError("CollabVecEnv is closed")
+        for conn, msg in zip(self._conns, messages):
+            conn.send(msg)
+        replies, failure = [], None
+        for i, conn in enumerate(self._conns):
+            try:
+                reply = conn.recv()
+            except (EOFError, OSError):
+                code = self._procs[i].exitcode
+                reply = ("error", f"worker process died (exit code {code})", "")
+            if reply[0] == "error" and failure is None:
+                failure = WorkerError(f"learning env {i} failed: {reply[1]}", i, reply[2])
+            replies.append(reply)
+        if failure is not None:
+            self.close()
+            raise failure
+        return replies
+
+    def _obs_from(self, replies: list[tuple]) -> TensorDict:
+        groups = {g: torch.from_numpy(np.stack([r[1 + k] for r in replies])).to(self.device)
+                  for k, g in enumerate(WIRE_GROUPS)}
+        groups["critic"] = groups["teacher"]
+        return TensorDict(groups, batch_size=[self.num_envs], device=self.device)
+
+    def _reset_all_workers(self, epoch: int) -> TensorDict:
+        return self._obs_from(self._request([("reset", int(epoch))] * self.num_envs))
+
+    # -- VecEnv ------------------------------------------------------------------------------------
+    def get_observations(self) -> TensorDict:
+        """The current observations (TensorDict with groups student, teacher, critic)."""
+        return self._obs
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """One policy step of every env; actions (N, 33). See the module docstring for the outputs."""
+        a = actions.detach().to("cpu", torch.float64).numpy()
+        if a.shape != (self.num_envs, self.num_actions):
+            raise ValueError(f"actions must have shape ({self.num_envs}, {self.num_actions}), got {a.shape}")
+        replies = self._request([("step", a[i].copy()) for i in range(self.num_envs)])
+        self._obs = self._obs_from(replies)
+        scalars = np.stack([r[1 + len(WIRE_GROUPS)] for r in replies])
+        rewards = torch.tensor(scalars[:, 0], dtype=torch.float32, device=self.device)
+        terminated, time_outs = scalars[:, 1] > 0.5, scalars[:, 2] > 0.5
+        done = terminated | time_outs
+        dones = torch.tensor(done, dtype=torch.long, device=self.device)
+        self.episode_length_buf += 1
+        self.episode_length_buf[torch.from_numpy(done).to(self.device)] = 0
+        n_terms = len(REWARD_TERMS)
+        log = {f"/reward/{k}": torch.tensor(scalars[:, 4 + j], dtype=torch.float32) for j, k in enumerate(REWARD_TERMS)}
+        ended = scalars[:, 3] > 0.5
+        if ended.any():
+            for j, k in enumerate(EPISODE_METRICS):
+                log[f"/episode/{k}"] = torch.tensor(scalars[ended, 4 + n_terms + j], dtype=torch.float32)
+        extras = {"time_outs": torch.tensor(time_outs, device=self.device), "log": log}
+        return self._obs, rewards, dones, extras
+
+    # -- resets and counters -----------------------------------------------------------------------
+    def reset_all(self, epoch: int) -> TensorDict:
+        """Restart every env at episode 0 of reset epoch `epoch` (deterministic); the new observations."""
+        self._obs = self._reset_all_workers(epoch)
+        self.episode_length_buf.zero_()
+        return self._obs
+
+    def counters(self) -> np.ndarray:
+        """(N, 3) int64 [epoch, episode, episodes_total] of each env."""
+        return np.stack([r[1] for r in self._request([("get_counters", None)] * self.num_envs)])
+
+    def set_counters(self, counters: np.ndarray) -> None:
+        """Restore `counters()` (effective from the next episode start, e.g. after `reset_all`)."""
+        counters = np.asarray(counters, dtype=np.int64)
+        if counters.shape != (self.num_envs, 3):
+            raise ValueError(f"counters must have shape ({self.num_envs}, 3), got {counters.shape}")
+        self._request([("set_counters", c) for c in counters])
+
+    def close(self) -> None:
+        """Stop the workers (idempotent): ask them to exit, then terminate any that did not."""
+        if self._closed:
+            return
+        self._closed = True
+        for conn in self._conns:
+            try:
+                conn.send(("close", None))
+            except (OSError, BrokenPipeError):
+                pass
+        for proc, conn in zip(self._procs, self._conns):
+            proc.join(timeout=2.0)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout=2.0)
+            conn.close()
+
+    def __enter__(self) -> "CollabVecEnv":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass

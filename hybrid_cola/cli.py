@@ -1,4 +1,4 @@
-"""`hybrid-cola` command line: `run` one episode, `bench` a suite.
+"""`hybrid-cola` command line: `run` one episode, `bench` a suite, `train` a policy, `export-onnx`.
 
 Exit codes: 0 success (`run`: the robot did not fall), 1 the `run` episode fell, 2 bad input
 (unknown name, bad number, unwritable output, missing robot description), 3 unexpected error,
@@ -91,9 +91,9 @@ def _name_list(text: str) -> tuple[str, ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The `hybrid-cola` argument parser (subcommands `run`, `bench`)."""
+    """The `hybrid-cola` argument parser (subcommands `run`, `bench`, `train`, `export-onnx`)."""
     parser = _Parser(prog=PROG, description="Human-humanoid collaborative carrying with the Unitree G1 (MuJoCo).")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,bench}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,bench,train,export-onnx}")
 
     run = sub.add_parser("run", help="run one episode and print its metrics")
     run.add_argument("--controller", default="wbc", help="controller name (default wbc)")
@@ -122,7 +122,40 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: CPU count)")
     bench.add_argument("--no-progress", action="store_true", help="no progress bar")
     bench.set_defaults(handler=_cmd_bench)
+    _add_train_parsers(sub)
+
+    export = sub.add_parser("export-onnx", help="write a policy file (e.g. a student) as ONNX")
+    export.add_argument("--checkpoint", type=Path, required=True, metavar="POLICY.pt",
+                        help="policy file: hybrid_cola/checkpoints/*.pt or a run folder's policy.pt")
+    export.add_argument("--out", type=Path, required=True, metavar="OUT.onnx", help="ONNX file to write")
+    export.set_defaults(handler=_cmd_export_onnx)
     return parser
+
+
+def _add_train_parsers(sub) -> None:
+    """`train teacher` (PPO) and `train student` (distillation); options default to the typed configs."""
+    train = sub.add_parser("train", help="train a residual teacher (PPO) or distil a student (see docs/learning.md)")
+    kinds = train.add_subparsers(dest="kind", required=True, metavar="{teacher,student}")
+    for kind, text in (("teacher", "PPO teacher on privileged observations"),
+                       ("student", "proprioceptive student distilled from a teacher (DAgger)")):
+        p = kinds.add_parser(kind, help=text)
+        if kind == "student":
+            p.add_argument("--teacher", type=Path, default=None, metavar="POLICY.pt",
+                           help="teacher policy file (a teacher run's policy.pt); required unless --resume")
+        p.add_argument("--role", choices=("follower", "leader"), default=None,
+                       help="COLA-F (zero goal command) or COLA-L (goal command); default follower "
+                            "(student: the teacher's role)")
+        p.add_argument("--iterations", type=_positive_int, default=None,
+                       help="TOTAL learning iterations (a resumed run finishes the same total; default 1000)")
+        p.add_argument("--num-envs", type=_positive_int, default=None, help="env worker processes (default: CPU count)")
+        p.add_argument("--seed", type=_nonnegative_int, default=None, help="seed of the run and its episodes (default 0)")
+        p.add_argument("--checkpoint-every", type=_positive_seconds, default=None, metavar="SECONDS",
+                       help="wall time between checkpoints (default 300)")
+        p.add_argument("--run-dir", type=Path, required=True, metavar="DIR",
+                       help="run folder: checkpoints, policy.pt, config.json, TensorBoard logs")
+        p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --run-dir")
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+        p.set_defaults(handler=_cmd_train)
 
 
 def _parse_object(text: str | None, scenario: str) -> str | None:
@@ -254,6 +287,69 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     metrics = runner.run_suite(configs, args.out, args.workers, spec=spec, progress=not args.no_progress)
     print(report.format_table_md(metrics), end="")
     print(f"results in {args.out}/ (metrics.json, episodes.jsonl, table.md, plots)")
+    return EXIT_OK
+
+
+def train_config_from_args(args: argparse.Namespace):
+    """The Teacher/StudentTrainConfig of `train` arguments (on --resume: the run's, with the given overrides)."""
+    from dataclasses import replace
+
+    from hybrid_cola.learning import train
+
+    cls = train.TeacherTrainConfig if args.kind == "teacher" else train.StudentTrainConfig
+    top = {k: v for k, v in (("iterations", args.iterations), ("num_envs", args.num_envs), ("seed", args.seed),
+                             ("checkpoint_every_s", args.checkpoint_every)) if v is not None}
+    env_fields = {k: v for k, v in (("role", args.role), ("seed", args.seed)) if v is not None}
+    teacher = getattr(args, "teacher", None)
+    if teacher is not None:
+        top["teacher"] = str(teacher)
+    if args.resume:
+        path = train.latest_checkpoint(args.run_dir)
+        if path is None:
+            raise UsageError(f"--resume: no checkpoint in {args.run_dir / 'checkpoints'}")
+        base = train.config_from_dict(cls, train.load_training_checkpoint(path)["config"])
+        return replace(base, **top, env=replace(base.env, **env_fields))
+    if args.kind == "student":
+        if teacher is None:
+            raise UsageError("train student: --teacher is required (unless --resume)")
+        from hybrid_cola.learning.policy import load_policy_file
+
+        env_fields.setdefault("role", load_policy_file(teacher).meta.role)
+    from hybrid_cola.learning.env import CollabEnvConfig
+
+    return cls(**top, env=CollabEnvConfig(**env_fields))
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from hybrid_cola.learning import train
+
+    try:  # the typed configs check every number and name; a bad teacher file is a CheckpointError
+        cfg = train_config_from_args(args)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    ensure_writable_dir(args.run_dir, "--run-dir")
+    try:
+        summary = train.train(cfg, args.run_dir, resume=args.resume, progress=not args.no_progress)
+    except ValueError as exc:  # resume mismatch, bad checkpoint
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        last = train.latest_checkpoint(args.run_dir)
+        _error(f"interrupted; continue with --resume (newest checkpoint: {last or 'none yet'})")
+        return EXIT_INTERRUPTED
+    print(f"trained {args.kind} iterations {summary.start_iteration} -> {summary.end_iteration} in {args.run_dir}/; "
+          f"policy file {summary.policy_path}")
+    return EXIT_OK
+
+
+def _cmd_export_onnx(args: argparse.Namespace) -> int:
+    from hybrid_cola.learning.policy import export_onnx
+
+    ensure_writable_dir(args.out.parent if str(args.out.parent) else Path("."), "--out folder")
+    try:
+        out = export_onnx(args.checkpoint, args.out)
+    except ValueError as exc:  # CheckpointError names the file
+        raise UsageError(str(exc)) from None
+    print(f"ONNX policy {out}")
     return EXIT_OK
 
 

@@ -15,6 +15,7 @@ with epoch = iteration, so that a resumed run sees the same episodes as an unint
 
 from __future__ import annotations
 
+import ctypes
 import os
 import traceback
 from dataclasses import dataclass, field
@@ -109,6 +110,19 @@ def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: in
     # controller "wbc" is a placeholder: EpisodeSim gets the ResidualPolicyController
     return EpisodeConfig(controller="wbc", scenario=scenario, object=obj, seed=seed, duration_s=cfg.duration_s,
                          suite="carry", speed_mps=speed, randomize=cfg.randomize)
+
+
+def seed_c_rand(seed: int) -> None:
+    """Seed the C library's rand() (`srand`), which PlaCo's solvers draw from.
+
+    Without it, an episode depends on how many rand() draws earlier episodes of the same process
+    made (the WBC's initial pose differs by ~1e-15 and contact dynamics amplify it); with it, an
+    episode is a function of its config alone. No-op where libc cannot be loaded.
+    """
+    try:
+        ctypes.CDLL(None).srand(ctypes.c_uint(int(seed) & 0xFFFFFFFF))
+    except (OSError, AttributeError, TypeError):
+        pass
 
 
 def _rot2(yaw_rad: float) -> np.ndarray:
@@ -227,6 +241,7 @@ class CollabEnv:
         self.episode += 1
         self.episodes_total += 1
         self.controller.reset()
+        seed_c_rand(ep_cfg.seed)
         self.sim = EpisodeSim(ep_cfg, controller=self.controller)
         if self._physics_per_policy is None:
             self._physics_per_policy = self._steps_per_policy_step()

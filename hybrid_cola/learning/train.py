@@ -319,9 +319,20 @@ class TrainSummary:
     policy_path: Path
 
 
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def _check_resumable(saved: dict, cfg: TrainConfig, path: Path) -> None:
-    now = config_to_dict(cfg)
-    diff = sorted(k for k in set(saved) | set(now) if k not in RESUMABLE_OVERRIDES and saved.get(k) != now.get(k))
+    """ValueError naming the config fields (dotted) in which `cfg` differs from the run's `saved` one."""
+    old, now = _flatten(saved), _flatten(config_to_dict(cfg))
+    diff = sorted(k for k in set(old) | set(now) if k not in RESUMABLE_OVERRIDES and old.get(k) != now.get(k))
     if diff:
         raise ValueError(f"cannot resume from {path}: the config differs in {', '.join(diff)} "
                          f"(only {', '.join(RESUMABLE_OVERRIDES)} may change)")

@@ -164,7 +164,8 @@ class QPWholeBodyController:
         # the CoM-to-pelvis offset changes with the posture: close the loop on the measured pelvis height
         self._height_i_m = float(clamp(self._height_i_m + c.root_height_ki_per_s * dt * (self._cmd[3] - (state.q_pin[2] - ground_z)),
                                          -c.root_height_i_max_m, c.root_height_i_max_m))
-        com_dz = self._cmd[3] - self.root_height0_m + self._height_i_m + ground_z  # the plan lives on z = 0
+        ground_offset = ground_z if c.gains.terrain_adaptation else 0.0  # the plan lives on z = 0
+        com_dz = self._cmd[3] - self.root_height0_m + self._height_i_m + ground_offset
         targets = self.walk.advance(dt, self._cmd[0], self._cmd[1], self._cmd[2], com_z_offset_m=com_dz,
                                     com_xy_offset_m=self._lean_xy_m, T_world_feet_measured=feet_measured if c.re_anchor_plan else None)
         self.last_targets = targets

@@ -19,6 +19,20 @@ from hybrid_cola.controllers.wbc.walk_reference import WalkTargets
 SIDES = ("left", "right")
 
 
+# Sole corners in the foot frame (the URDF's contact spheres' lowest points, see robots/g1.py).
+SOLE_CORNERS_FOOT_M = np.array([[-0.085, 0.025, 0.0], [-0.085, -0.025, 0.0], [0.085, 0.03, 0.0], [0.085, -0.03, 0.0]])
+
+
+def sole_ground_height_m(T_world_foot: np.ndarray) -> float:
+    """Ground height under a foot that touches down: the lowest sole corner (m).
+
+    At a heel- or toe-first touchdown the foot frame (sole centre) is above the ground; the lowest
+    corner is on it.
+    """
+    corners = T_world_foot[:3, :3] @ SOLE_CORNERS_FOOT_M.T + T_world_foot[:3, 3:4]
+    return float(np.min(corners[2]))
+
+
 class QPFailure(RuntimeError):
     """The QP had no solution at this tick."""
 
@@ -126,7 +140,7 @@ class DynamicsQP:
                 # hold the foot where it touched down (measured, flattened to the ground)
                 T = np.array(self.robot.get_T_world_frame(f"{side}_foot"))
                 T_flat = np.array(placo.flatten_on_floor(T))
-                T_flat[2, 3] = T[2, 3]
+                T_flat[2, 3] = sole_ground_height_m(T)
                 self.T_world_stance[side] = T_flat
                 self._set_stance(side, True)
 
@@ -151,7 +165,8 @@ class DynamicsQP:
         other = "right" if side == "left" else "left"
         T_support = self.T_world_stance[other]
         T = np.array(T_planned, dtype=float)
-        T[2, 3] += T_support[2, 3]  # the plan lives on z = 0: put it on the support foot's ground
+        if self.gains.terrain_adaptation:
+            T[2, 3] += T_support[2, 3]  # the plan lives on z = 0: put it on the support foot's ground
         rise = self.ground_rise()
         if rise == 0.0:
             return T

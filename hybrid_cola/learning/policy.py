@@ -17,7 +17,11 @@ top of the WBC (a `ResidualPolicyController`), building its observation with the
 
 from __future__ import annotations
 
+import contextlib
+import io
+import logging
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -149,9 +153,19 @@ def export_onnx(policy_path: str | Path, out_path: str | Path) -> Path:
     out_path.parent.mkdir(parents=True, exist_ok=True)
     example = (torch.zeros(2, net.meta.obs_dim),)
     batch = torch.export.Dim("batch", min=1)
-    program = torch.onnx.export(net, example, dynamic_shapes=({0: batch},), input_names=["obs"],
-                                output_names=["actions"], opset_version=18, dynamo=True, verbose=False)
-    program.save(str(out_path))
+    onnx_logger = logging.getLogger("torch.onnx")
+    level = onnx_logger.level
+    onnx_logger.setLevel(logging.ERROR)  # "torchvision is not installed" notices
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():  # the exporter's progress lines
+            warnings.simplefilter("ignore")
+            program = torch.onnx.export(net, example, dynamic_shapes=({0: batch},), input_names=["obs"],
+                                        output_names=["actions"], opset_version=18, dynamo=True, verbose=False)
+    finally:
+        onnx_logger.setLevel(level)
+    tmp = out_path.with_name(out_path.name + f".tmp{os.getpid()}")
+    program.save(str(tmp))
+    os.replace(tmp, out_path)
     return out_path
 
 

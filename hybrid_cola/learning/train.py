@@ -361,6 +361,15 @@ def _set_rng_state(state: dict) -> None:
     random.setstate(state["python"])
 
 
+def check_teacher(cfg: StudentTrainConfig) -> PolicyMeta:
+    """The teacher policy file's header; CheckpointError unless it is a teacher of the student's role."""
+    meta = load_policy_file(cfg.teacher).meta
+    if meta.obs_group != "teacher" or meta.role != cfg.env.role:
+        raise CheckpointError(f"teacher {cfg.teacher}: holds a {meta.role} {meta.obs_group}, "
+                              f"the student needs a {cfg.env.role} teacher")
+    return meta
+
+
 class _Run:
     """One training run (see `train`): the runner, its env and the checkpoint bookkeeping."""
 
@@ -379,20 +388,18 @@ class _Run:
             self.train_cfg = ppo_runner_cfg(cfg)
             runner_cls = OnPolicyRunner
         else:
-            teacher = load_policy_file(cfg.teacher)
-            if teacher.meta.obs_group != "teacher" or teacher.meta.role != cfg.env.role:
-                raise CheckpointError(f"teacher {cfg.teacher}: holds a {teacher.meta.role} {teacher.meta.obs_group}, "
-                                      f"the student needs a {cfg.env.role} teacher")
-            self.teacher_meta = teacher.meta
-            self.train_cfg = distillation_runner_cfg(cfg, teacher.meta)
+            self.teacher_meta = check_teacher(cfg)
+            self.train_cfg = distillation_runner_cfg(cfg, self.teacher_meta)
             runner_cls = DistillationRunner
         with contextlib.redirect_stdout(log_file):
             self.runner = runner_cls(env, self.train_cfg, log_dir=str(run_dir), device="cpu")
         self.alg = self.runner.alg
 
     def initialise(self) -> None:
-        """Fresh run: near-zero initial actions (teacher) or the teacher's weights (student)."""
+        """Fresh run: episode counters at zero, near-zero initial actions (teacher) or the teacher's weights (student)."""
         import torch
+
+        self.env.set_counters(np.zeros((self.env.num_envs, 3), dtype=np.int64))
 
         if self.kind == "teacher":
             _scale_output_layer(self.alg.actor, self.cfg.actor.output_init_scale)
@@ -485,6 +492,8 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
         if ckpt["kind"] != _kind(cfg):
             raise ValueError(f"cannot resume from {path}: it is a {ckpt['kind']} run")
         _check_resumable(ckpt["config"], cfg, path)
+    if isinstance(cfg, StudentTrainConfig):
+        check_teacher(cfg)
     if env is not None and (env.num_envs != cfg.num_envs or env.env_cfg != cfg.env):
         raise ValueError("train: the given env does not match cfg.env / cfg.num_envs")
     own_env = env is None

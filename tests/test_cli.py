@@ -166,7 +166,7 @@ def test_run_builds_viewer_and_recorder_from_the_episode_model(loop, tmp_path, c
     (["bench", "--duration", "-1", "--out", "{tmp}/o"], "--duration: must be a finite number of seconds > 0"),
     (["bench", "--suite", "walk"], "the following arguments are required: --out"),
     (["bench", "--out", "{tmp}/a_file/sub"], "--out '{tmp}/a_file/sub' is not writable"),
-    ([], "the following arguments are required: {run,bench}"),
+    ([], "the following arguments are required: {run,bench,train,export-onnx}"),
 ])
 def test_bad_input_gives_one_line_and_exit_2(loop, capsys, tmp_path, argv, problem):
     (tmp_path / "a_file").write_text("a regular file, not a folder")

@@ -13,9 +13,18 @@ from hybrid_cola.controllers.base import Observation, Proprioception
 from hybrid_cola.learning import env as env_mod
 from hybrid_cola.learning import observations as obs_mod
 from hybrid_cola.learning import rewards as rw
-from hybrid_cola.learning.env import CollabEnv, CollabEnvConfig, episode_config, reference_velocity_world_mps
+from hybrid_cola.learning.env import (
+    CollabEnv,
+    CollabEnvConfig,
+    episode_config,
+    reference_velocity_world_mps,
+)
 from hybrid_cola.learning.residual import (
-    ACTION_DIM, ResidualActionConfig, ResidualPolicyController, residual_command, residual_joint_targets_rad,
+    ACTION_DIM,
+    ResidualActionConfig,
+    ResidualPolicyController,
+    residual_command,
+    residual_joint_targets_rad,
 )
 from hybrid_cola.robots.g1 import load_g1
 from hybrid_cola.sim.types import RobotCommand
@@ -37,7 +46,7 @@ def test_residual_command_and_joint_targets_hand_computed():
     a[0], a[3] = 1.0, -0.5
     a[29:33] = [1.0, -1.0, 0.5, 1.0]
     cmd = residual_command(RobotCommand(), a, cfg)
-    np.testing.assert_allclose(cmd.as_array(), [0.3, -0.15, 0.2, 0.72 + 0.05])
+    np.testing.assert_allclose(cmd.as_array(), [0.5, -0.3, 0.3, 0.72 + 0.15])  # cmd_scale (0.5, 0.3, 0.6, 0.15)
     dq = residual_joint_targets_rad(a, cfg)
     assert dq.shape == (29,) and dq[0] == pytest.approx(0.05) and dq[3] == pytest.approx(-0.025)
     assert np.count_nonzero(dq) == 2
@@ -58,12 +67,12 @@ def test_controller_clips_scales_and_uses_the_role_goal(role):
     ctrl = ResidualPolicyController(role)
     a = np.zeros(ACTION_DIM)
     a[5] = 3.0  # clipped to 1 -> 0.05 rad
-    a[29] = 0.5  # +0.15 m/s
+    a[29] = 0.5  # +0.25 m/s
     ctrl.set_action(a)
     goal = RobotCommand(0.4, 0.1, -0.2, 0.65)  # the episode's oracle goal: only the leader builds on it
     out = ctrl.act(_nominal_observation(goal))
     base = goal.as_array() if role == "leader" else RobotCommand().as_array()
-    np.testing.assert_allclose(out.command.as_array(), base + [0.15, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(out.command.as_array(), base + [0.25, 0.0, 0.0, 0.0])
     assert out.dq_residual_rad[5] == pytest.approx(0.05) and np.count_nonzero(out.dq_residual_rad) == 1
     assert set(out.hand_wrench_world) == {"left", "right"}  # the proprioceptive estimate
     with pytest.raises(ValueError, match="NaN"):

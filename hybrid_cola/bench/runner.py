@@ -134,7 +134,8 @@ class SuiteSpec:
             acts on its palms or torso (`disturbance_cells`), randomised (friction).
     controllers: controller names, each gets every episode (same seeds: paired comparison);
         None = the suite default (`SUITE_DEFAULTS`: wbc for walk / carry, every registered
-        controller, `hybrid_cola.sim.episode.CONTROLLERS`, for the others).
+        controller, `controllers.base.available_controllers()` (those that can be built here: the
+        learned ones need their checkpoint) for the others).
     episodes: episodes (seeds) per controller (walk) or per cell, >= 1; None = suite default.
     seed: first seed.
     duration_s: episode length (s), > 0; None = suite default. The disturbance suites keep their
@@ -157,7 +158,12 @@ class SuiteSpec:
             raise ValueError(f"suite: unknown suite {self.name!r}; choose from {', '.join(SUITES)}")
         default_controllers, default_episodes, default_duration_s = SUITE_DEFAULTS[self.name]
         if self.controllers is None:
-            object.__setattr__(self, "controllers", tuple(default_controllers or _episode_module().CONTROLLERS))
+            if not default_controllers:
+                from hybrid_cola.controllers.base import available_controllers
+
+                buildable = available_controllers()
+                default_controllers = tuple(c for c in _episode_module().CONTROLLERS if c in buildable)
+            object.__setattr__(self, "controllers", tuple(default_controllers))
         if self.episodes is None:
             object.__setattr__(self, "episodes", default_episodes)
         if self.duration_s is None:

@@ -167,3 +167,16 @@ def make_controller(name: str) -> Controller:
         return CONTROLLER_FACTORIES[name]()
     except KeyError:
         raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}") from None
+
+
+def available_controllers() -> tuple[str, ...]:
+    """The registered controllers that can be built here (the learned ones need their shipped
+    checkpoint file); the default controller set of the benchmark suites."""
+    names = []
+    for name in CONTROLLERS:
+        try:
+            make_controller(name)
+        except ValueError:  # e.g. a learned controller whose checkpoint is missing
+            continue
+        names.append(name)
+    return tuple(names)

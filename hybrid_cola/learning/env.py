@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import signal
 import traceback
 from dataclasses import dataclass, field
 
@@ -24,7 +25,13 @@ import numpy as np
 
 from hybrid_cola.learning import rewards as rw
 from hybrid_cola.learning.observations import PolicyObserver
-from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
+from hybrid_cola.learning.residual import (
+    ACTION_DIM,
+    ROLES,
+    ResidualActionConfig,
+    ResidualPolicyController,
+    policy_goal,
+)
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import SCENARIOS
 
@@ -95,7 +102,7 @@ class CollabEnvConfig:
     @property
     def max_episode_length(self) -> int:
         """Policy steps of a full episode (1000 for 20 s at 50 Hz)."""
-        return int(round(self.duration_s / self.policy_dt_s))
+        return round(self.duration_s / self.policy_dt_s)
 
 
 def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: int):
@@ -112,17 +119,7 @@ def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: in
                          suite="carry", speed_mps=speed, randomize=cfg.randomize)
 
 
-def seed_c_rand(seed: int) -> None:
-    """Seed the C library's rand() (`srand`), which PlaCo's solvers draw from.
-
-    Without it, an episode depends on how many rand() draws earlier episodes of the same process
-    made (the WBC's initial pose differs by ~1e-15 and contact dynamics amplify it); with it, an
-    episode is a function of its config alone. No-op where libc cannot be loaded.
-    """
-    try:
-        ctypes.CDLL(None).srand(ctypes.c_uint(int(seed) & 0xFFFFFFFF))
-    except (OSError, AttributeError, TypeError):
-        pass
+from hybrid_cola.sim.episode import seed_c_rand  # noqa: E402  (re-exported for the env)
 
 
 def _rot2(yaw_rad: float) -> np.ndarray:
@@ -253,7 +250,7 @@ class CollabEnv:
 
     def _steps_per_policy_step(self) -> int:
         dt = self.sim.scene.model.opt.timestep
-        n = int(round(self.cfg.policy_dt_s / dt))
+        n = round(self.cfg.policy_dt_s / dt)
         if n < 1 or abs(n * dt - self.cfg.policy_dt_s) > 1e-9 or n % self.sim.decimation != 0:
             raise ValueError(f"CollabEnvConfig.policy_dt_s {self.cfg.policy_dt_s} s must be a multiple of the WBC "
                              f"period {self.sim.decimation * dt} s")
@@ -273,6 +270,10 @@ class CollabEnv:
         for _ in range(self._physics_per_policy):
             if sim.physics_step():
                 break
+        if not sim.done:  # the episode checks falls every 8 physics steps: check the state the policy will see
+            reason = sim.failure()
+            if reason is not None:
+                sim._end(reason)
         fell = sim.reason is not None
         x = reward_inputs(sim, sim.scenario.reference(sim.t_s), a, self.previous_action, self.joint_lower_rad,
                           self.joint_upper_rad, terminated=fell)
@@ -301,6 +302,7 @@ def worker_main(conn, cfg: CollabEnvConfig, env_index: int) -> None:
     ("set_counters", counters) -> ("ok",); ("close", None) -> exits. Obs arrays in `env.dims`
     order. Any exception is sent back as ("error", "Type: message", traceback text).
     """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it closes the workers
     env = None
     while True:
         try:

@@ -31,7 +31,13 @@ from rsl_rl.modules import MLP, EmpiricalNormalization
 
 from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.learning.observations import PolicyObserver
-from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
+from hybrid_cola.learning.residual import (
+    ACTION_DIM,
+    ROLES,
+    ResidualActionConfig,
+    ResidualPolicyController,
+    policy_goal,
+)
 
 POLICY_FORMAT = "hybrid-cola-policy-v1"
 CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
@@ -121,7 +127,9 @@ def load_policy_file(path: str | Path) -> PolicyNetwork:
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} not found (train one: see docs/learning.md)")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns about the pickle protocol of a garbage file
+            warnings.simplefilter("ignore")
+            payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unreadable file is a corrupt checkpoint
         raise CheckpointError(f"checkpoint {path} is corrupt or not a policy file: {type(exc).__name__}: {exc}") from None
     if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
@@ -183,7 +191,7 @@ class PolicyController(ResidualPolicyController):
 
         meta = net.meta
         control_dt_s = WBCConfig().control_dt_s if control_dt_s is None else control_dt_s
-        ticks = int(round(meta.policy_dt_s / control_dt_s))
+        ticks = round(meta.policy_dt_s / control_dt_s)
         if ticks < 1 or abs(ticks * control_dt_s - meta.policy_dt_s) > 1e-9:
             raise ValueError(f"{name}: policy period {meta.policy_dt_s} s is not a multiple of the WBC's {control_dt_s} s")
         self.net = net
@@ -203,8 +211,13 @@ class PolicyController(ResidualPolicyController):
 
     def policy_action(self, obs: Observation) -> np.ndarray:
         """Observe `obs` (one policy step) and return the network's raw action (33,) (not clipped)."""
+        from hybrid_cola.controllers.wbc.controller import QPFailure
+
         goal = policy_goal(self.role, obs.goal).as_array()
-        x = self.observer.observe(obs.proprio, obs.privileged, self.action, goal)[self.net.meta.obs_group]
+        try:
+            x = self.observer.observe(obs.proprio, obs.privileged, self.action, goal)[self.net.meta.obs_group]
+        except ValueError as exc:  # a diverged state: end the episode as a failure, as a failed QP does
+            raise QPFailure(f"{self.name}: {exc}") from None
         with torch.inference_mode():
             return self.net(torch.from_numpy(x).unsqueeze(0))[0].double().numpy()
 

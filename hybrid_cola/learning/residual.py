@@ -44,7 +44,7 @@ class ResidualActionConfig:
     """
 
     joint_scale_rad: float = 0.05
-    cmd_scale: tuple[float, float, float, float] = (0.3, 0.15, 0.4, 0.05)
+    cmd_scale: tuple[float, float, float, float] = (0.5, 0.3, 0.6, 0.15)  # reach the partner's 0.5 m/s and a 0.2 m squat
     clip: float = 1.0
 
     def __post_init__(self) -> None:

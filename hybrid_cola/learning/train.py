@@ -34,13 +34,19 @@ import random
 import re
 import time
 import typing
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from hybrid_cola.learning.env import CollabEnvConfig, default_num_envs
-from hybrid_cola.learning.policy import CheckpointError, PolicyMeta, load_policy_file, save_policy_file
+from hybrid_cola.learning.policy import (
+    CheckpointError,
+    PolicyMeta,
+    load_policy_file,
+    save_policy_file,
+)
 from hybrid_cola.learning.residual import ACTION_DIM
 
 TRAIN_FORMAT = "hybrid-cola-train-v1"
@@ -191,7 +197,7 @@ class StudentTrainConfig(_RunConfig):
             raise ValueError("StudentTrainConfig.teacher must name a teacher policy file")
 
 
-TrainConfig = typing.Union[TeacherTrainConfig, StudentTrainConfig]
+TrainConfig = TeacherTrainConfig | StudentTrainConfig
 
 
 def _kind(cfg: TrainConfig) -> str:
@@ -269,7 +275,9 @@ def load_training_checkpoint(path: str | Path) -> dict:
     if not path.is_file():
         raise CheckpointError(f"training checkpoint {path} not found")
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ckpt = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # noqa: BLE001
         raise CheckpointError(f"training checkpoint {path} is corrupt: {type(exc).__name__}: {exc}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != TRAIN_FORMAT:
@@ -499,7 +507,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
     own_env = env is None
     if own_env:
         env = CollabVecEnv(cfg.env, cfg.num_envs)
-    checkpoints, losses = [], {}
+    checkpoints, losses, run = [], {}, None
     with open(run_dir / "train_log.txt", "a") as log_file:
         try:
             run = _Run(cfg, run_dir, env, log_file)
@@ -531,9 +539,8 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
                         obs = run.restart_envs(done_it)
                         last_ckpt_s = time.monotonic()
         finally:
-            writer = getattr(locals().get("run"), "runner", None)
-            writer = getattr(getattr(writer, "logger", None), "writer", None)
-            if writer is not None and hasattr(writer, "close"):
+            writer = run.runner.logger.writer if run is not None else None
+            if writer is not None and hasattr(writer, "close"):  # TensorBoard's SummaryWriter
                 writer.close()
             if own_env:
                 env.close()

@@ -22,7 +22,13 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from hybrid_cola.learning.env import (
-    EPISODE_METRICS, REWARD_TERMS, WIRE_GROUPS, CollabEnvConfig, default_num_envs, single_thread_env, worker_main,
+    EPISODE_METRICS,
+    REWARD_TERMS,
+    WIRE_GROUPS,
+    CollabEnvConfig,
+    default_num_envs,
+    single_thread_env,
+    worker_main,
 )
 from hybrid_cola.learning.residual import ACTION_DIM
 
@@ -45,7 +51,8 @@ class CollabVecEnv(VecEnv):
     restore each env's episode counters (N, 3) [epoch, episode, episodes_total].
     """
 
-    def __init__(self, cfg: CollabEnvConfig = CollabEnvConfig(), num_envs: int | None = None, device: str = "cpu"):
+    def __init__(self, cfg: CollabEnvConfig | None = None, num_envs: int | None = None, device: str = "cpu"):
+        cfg = CollabEnvConfig() if cfg is None else cfg
         num_envs = default_num_envs() if num_envs is None else int(num_envs)
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
@@ -171,7 +178,7 @@ class CollabVecEnv(VecEnv):
                 proc.join(timeout=2.0)
             conn.close()
 
-    def __enter__(self) -> "CollabVecEnv":
+    def __enter__(self) -> CollabVecEnv:
         return self
 
     def __exit__(self, *exc) -> None:

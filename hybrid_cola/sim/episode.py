@@ -11,6 +11,7 @@ never raises. Metrics are computed on what was logged before the end.
 
 from __future__ import annotations
 
+import ctypes
 import time
 from dataclasses import asdict, dataclass, field, replace
 
@@ -125,6 +126,19 @@ def _yaw(R: np.ndarray) -> float:
 def _rot2(yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s], [s, c]])
+
+
+def seed_c_rand(seed: int) -> None:
+    """Seed the C library's rand() (`srand`), which PlaCo's solvers draw from.
+
+    Without it, an episode depends on how many rand() draws earlier episodes of the same process
+    made (the WBC's initial pose differs by ~1e-15 and contact dynamics amplify it); with it, an
+    episode is a function of its config alone. No-op where libc cannot be loaded.
+    """
+    try:
+        ctypes.CDLL(None).srand(ctypes.c_uint(int(seed) & 0xFFFFFFFF))
+    except (OSError, AttributeError, TypeError):
+        pass
 
 
 def moving_average(x: np.ndarray, window: int) -> np.ndarray:
@@ -367,6 +381,7 @@ class EpisodeSim(_Episode):
     """
 
     def __init__(self, cfg: EpisodeConfig, controller=None, viewer=None, recorder=None, realtime: bool = False):
+        seed_c_rand(cfg.seed)  # an episode is a function of its config, whatever ran before in the process
         super().__init__(cfg)
         if controller is not None:
             self.controller = controller

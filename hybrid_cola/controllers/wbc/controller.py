@@ -145,7 +145,8 @@ class QPWholeBodyController:
                 self.qp.T_world_stance[side] = np.array(self.robot.get_T_world_frame(f"{side}_foot"))
             self.walk.re_anchor(LEFT, self.qp.T_world_stance["left"])
             self._anchored = True
-        feet_measured = {s: np.array(self.robot.get_T_world_frame(f"{s}_foot")) for s in SIDES}
+        def feet_measured() -> dict[str, np.ndarray]:  # read only at a replan
+            return {s: np.array(self.robot.get_T_world_frame(f"{s}_foot")) for s in SIDES}
         beta = dt / (c.hand_load_filter_s + dt)
         for s in SIDES:
             w = np.asarray(state.hand_wrench_world[s], dtype=float)

@@ -142,8 +142,9 @@ class WalkReference:
                 com_xy_offset_m: np.ndarray | None = None, T_world_feet_measured: dict | None = None) -> WalkTargets:
         """Advance the plan by `dt_s` with the given command and return the references.
 
-        T_world_feet_measured: optional {"left": (4,4), "right": (4,4)} measured foot poses; at each
-        replan the plan is shifted onto the measured support foot, so that drift does not build up.
+        T_world_feet_measured: optional {"left": (4,4), "right": (4,4)} measured foot poses (or a
+        function returning them, called only at a replan); at each replan the plan is shifted onto
+        the measured support foot, so that drift does not build up.
         """
         self.t_s += dt_s
         t = self.t_s
@@ -154,8 +155,9 @@ class WalkReference:
         early_swing = (not traj0.support_is_both(t)) and t - traj0.get_part_t_start(t) < 0.15 * self.cfg.walk.single_support_duration_s
         if early_swing and self.walk.can_replan_supports(traj0, t) and t - self._last_replan_s > 0.5 * self.step_period_s:
             if T_world_feet_measured is not None:
+                feet = T_world_feet_measured() if callable(T_world_feet_measured) else T_world_feet_measured
                 support = traj0.support_side(t)
-                self.re_anchor(support, T_world_feet_measured["left" if support == LEFT else "right"])
+                self.re_anchor(support, feet["left" if support == LEFT else "right"])
             self.planner.configure(float(step_cmd[0]), float(step_cmd[1]), float(step_cmd[2]), self.cfg.walk.planned_steps)
             supports = self.walk.replan_supports(self.planner, self.trajectory, t, self._last_replan_s)
             self.trajectory = self.walk.replan(supports, self.trajectory, t)

@@ -10,7 +10,7 @@ from hybrid_cola.controllers.admittance import (
     AdmittanceConfig, AdmittanceController, HandLoads, admittance_step, apply_deadband, heading_yaw_rad,
     interaction_wrench, root_height_offset_m,
 )
-from hybrid_cola.controllers.base import CONTROLLERS, Observation, Proprioception, WristFT, make_controller
+from hybrid_cola.controllers.base import CONTROLLERS, Observation, Proprioception, make_controller
 from hybrid_cola.sim.types import RobotCommand
 
 DT = 0.005

@@ -6,13 +6,14 @@ import json
 import math
 import sys
 import types
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 from hybrid_cola.bench import report, runner
 from hybrid_cola.robots.g1 import RobotDescriptionError
+from fakes import FakeResult
 
 T_975_DOF2 = 4.302652729911275  # Student t 97.5 % quantile, 2 degrees of freedom (tables)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -28,17 +29,6 @@ class FakeConfig:
     suite: str = "carry"
     speed_mps: float = 0.3
     randomize: bool = False
-
-
-@dataclass
-class FakeResult:
-    config: FakeConfig
-    fell: bool
-    failure_reason: str | None
-    sim_time_s: float
-    wall_time_s: float
-    metrics: dict
-    log: dict = field(default_factory=dict)
 
 
 def fake_episode(cfg: FakeConfig) -> FakeResult:

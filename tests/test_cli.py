@@ -6,24 +6,13 @@ import importlib
 import json
 import sys
 import types
-from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
 
 from hybrid_cola import cli
 from hybrid_cola.robots.g1 import RobotDescriptionError
-
-
-@dataclass
-class FakeResult:
-    config: object
-    fell: bool
-    failure_reason: str | None
-    sim_time_s: float
-    wall_time_s: float
-    metrics: dict
-    log: dict = field(default_factory=dict)
+from fakes import FakeResult
 
 
 class FakeLoop:

@@ -15,7 +15,6 @@ with epoch = iteration, so that a resumed run sees the same episodes as an unint
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import traceback

@@ -1,0 +1,18 @@
+"""Stand-ins shared by the CLI / bench tests (no simulation)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class FakeResult:
+    """The fields of `hybrid_cola.sim.episode.EpisodeResult` that the bench and CLI read."""
+
+    config: object
+    fell: bool
+    failure_reason: str | None
+    sim_time_s: float
+    wall_time_s: float
+    metrics: dict
+    log: dict = field(default_factory=dict)

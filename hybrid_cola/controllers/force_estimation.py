@@ -226,7 +226,6 @@ class HandWrenchEstimator:
             fid = self.hand_frame_ids[s]
             J_load[s] = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, idx]
             self.last_hand_pos_world_m[s] = np.array(pin.updateFramePlacement(m, d, fid).translation)
-        c = self.cfg
         w = solve_hand_wrenches(J_load, r[idx], self._penalty)
         out = {s: self.last_estimate_world[s] + alpha * (w[s] - self.last_estimate_world[s]) for s in SIDES}
         self.last_estimate_world = out

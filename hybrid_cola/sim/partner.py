@@ -17,6 +17,7 @@ lifts the object; a positive `yaw_torque_Nm` turns it counter-clockwise seen fro
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -135,11 +136,6 @@ class PartnerWrench:
         return self.force_world_N[:2].copy()
 
 
-def _clip_norm(vec: np.ndarray, max_norm: float) -> np.ndarray:
-    norm = float(np.linalg.norm(vec))
-    return vec if norm <= max_norm else vec * (max_norm / norm)
-
-
 class PartnerController:
     """Height PD + horizontal velocity PID + yaw PD partner (see module docstring).
 
@@ -201,18 +197,28 @@ class PartnerController:
         return clamp(force_N, -g.height_force_max_N, g.height_force_max_N)
 
     def _horizontal_force_N(self, vel_xy_object_mps: np.ndarray, state: PartnerState) -> np.ndarray:
-        g = self.gains
-        vel_ref_world_mps = yaw_rotation_2d(state.yaw_object_rad) @ np.asarray(vel_xy_object_mps, dtype=float)
-        err_mps = vel_ref_world_mps - state.vel_end_world_mps[:2]
-        self._vel_integral_N = np.clip(self._vel_integral_N + g.vel_ki_Npm * err_mps * self.dt_s,
-                                       -g.vel_integral_max_N, g.vel_integral_max_N)
+        # scalar arithmetic: this runs at 400 Hz and numpy's overhead on 2-vectors dominates it
+        g, dt = self.gains, self.dt_s
+        c, s = math.cos(state.yaw_object_rad), math.sin(state.yaw_object_rad)
+        vx, vy = float(vel_xy_object_mps[0]), float(vel_xy_object_mps[1])
+        ex = c * vx - s * vy - float(state.vel_end_world_mps[0])
+        ey = s * vx + c * vy - float(state.vel_end_world_mps[1])
+        lim = g.vel_integral_max_N
+        ix = clamp(float(self._vel_integral_N[0]) + g.vel_ki_Npm * ex * dt, -lim, lim)
+        iy = clamp(float(self._vel_integral_N[1]) + g.vel_ki_Npm * ey * dt, -lim, lim)
+        self._vel_integral_N = np.array([ix, iy])
         if self._vel_err_prev_mps is None:
-            err_rate_mps2 = np.zeros(2)
+            rx = ry = 0.0
         else:
-            err_rate_mps2 = (err_mps - self._vel_err_prev_mps) / self.dt_s
-        self._vel_err_prev_mps = err_mps
-        force_N = g.vel_kp_Nspm * err_mps + self._vel_integral_N + g.vel_kd_Ns2pm * err_rate_mps2
-        return _clip_norm(force_N, g.vel_force_max_N)
+            rx = (ex - float(self._vel_err_prev_mps[0])) / dt
+            ry = (ey - float(self._vel_err_prev_mps[1])) / dt
+        self._vel_err_prev_mps = np.array([ex, ey])
+        fx = g.vel_kp_Nspm * ex + ix + g.vel_kd_Ns2pm * rx
+        fy = g.vel_kp_Nspm * ey + iy + g.vel_kd_Ns2pm * ry
+        norm = math.hypot(fx, fy)
+        if norm > g.vel_force_max_N:
+            fx, fy = fx * g.vel_force_max_N / norm, fy * g.vel_force_max_N / norm
+        return np.array([fx, fy])
 
     def _yaw_torque_Nm(self, yaw_rate_ref_radps: float, state: PartnerState) -> float:
         g = self.gains

@@ -195,6 +195,7 @@ class _Episode:
         self.foot_bodies = {s: m.body(f"{s}_ankle_roll_link").id for s in SIDES}
         self.imu_gyro_adr = int(m.sensor_adr[m.sensor("imu_gyro").id])
         self.hand_mass_kg = {s: float(m.body_subtreemass[b]) for s, b in zip(SIDES, self.scene.hand_body_ids)}
+        self.ft_site_ids = tuple(m.site(f"{s}_ft").id for s in SIDES)
         self.log: dict[str, list] = {}
         self.disturbance = cfg.disturbance
         if self.disturbance is not None:
@@ -229,16 +230,15 @@ class _Episode:
         """
         d = self.scene.data
         out = {}
-        for s, fadr, tadr, site, hand_site in zip(SIDES, self.scene.wrist_force_adr, self.scene.wrist_torque_adr,
-                                                  ("left_ft", "right_ft"), self.scene.hand_site_ids):
+        for s, fadr, tadr, ft_site, hand_site in zip(SIDES, self.scene.wrist_force_adr, self.scene.wrist_torque_adr,
+                                                     self.ft_site_ids, self.scene.hand_site_ids):
             if not self.has_object and self.disturbance is None:
                 out[s] = np.zeros(6)
                 continue
-            sensor = d.site(site)
-            R = sensor.xmat.reshape(3, 3)
-            weight = np.array([0.0, 0.0, -self.hand_mass_kg[s] * 9.81])
-            force = -(R @ d.sensordata[fadr:fadr + 3]) - weight
-            torque = -(R @ d.sensordata[tadr:tadr + 3]) + cross3(sensor.xpos - d.site_xpos[hand_site], force)
+            R = d.site_xmat[ft_site].reshape(3, 3)
+            force = -(R @ d.sensordata[fadr:fadr + 3])
+            force[2] += self.hand_mass_kg[s] * 9.81  # remove the hand's own weight
+            torque = -(R @ d.sensordata[tadr:tadr + 3]) + cross3(d.site_xpos[ft_site] - d.site_xpos[hand_site], force)
             out[s] = np.concatenate([force, torque])
         return out
 

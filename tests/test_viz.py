@@ -282,11 +282,11 @@ def record_page(model, data, path: Path, cfg: ViewerConfig) -> Path:
         return rec.save_html(path)
 
 
-def screenshot(page: Path, tmp_path: Path, timeout_s: float = 120.0, attempts: int = 2) -> np.ndarray:
+def screenshot(page: Path, tmp_path: Path, timeout_s: float = 60.0, attempts: int = 3) -> np.ndarray:
     """Screenshot (H, W, 3) in [0, 1] of a page by headless Chromium (software WebGL).
 
     Software WebGL on a loaded 2-core machine can stall: each attempt is bounded by `timeout_s`
-    (the browser is killed), and a stalled attempt is retried once with a fresh profile.
+    (the browser is killed), and a stalled attempt is retried with a fresh profile (twice at most).
     """
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     if exe is None:

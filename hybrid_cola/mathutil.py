@@ -13,3 +13,9 @@ def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def clamp(x: float, lo: float, hi: float) -> float:
     """min(max(x, lo), hi) for scalars."""
     return float(lo if x < lo else hi if x > hi else x)
+
+
+def yaw_rotation_2d(yaw_rad: float) -> np.ndarray:
+    """2x2 rotation matrix R_world_heading about z by `yaw_rad`."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, -s], [s, c]])

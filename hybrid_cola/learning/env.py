@@ -31,6 +31,8 @@ from hybrid_cola.learning.residual import (
     ResidualPolicyController,
     policy_goal,
 )
+from hybrid_cola.mathutil import yaw_rotation_2d
+from hybrid_cola.sim.episode import reference_velocity_world_mps, seed_c_rand  # noqa: F401  (re-exported)
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import SCENARIOS
 
@@ -118,22 +120,6 @@ def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: in
                          suite="carry", speed_mps=speed, randomize=cfg.randomize)
 
 
-from hybrid_cola.sim.episode import seed_c_rand  # noqa: E402  (re-exported for the env)
-
-
-def _rot2(yaw_rad: float) -> np.ndarray:
-    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-    return np.array([[c, -s], [s, c]])
-
-
-def reference_velocity_world_mps(vel_xy_object_mps: np.ndarray, yaw_rate_radps: float, object_yaw_rad: float,
-                                 root_xy_world_m: np.ndarray, partner_end_xy_world_m: np.ndarray) -> np.ndarray:
-    """The partner's commanded motion carried rigidly to the robot's root, world frame (2,) m/s.
-
-    v_ref = R(object yaw) v_cmd,object + w x (p_root - p_partner_end) (as the episode's metric log).
-    """
-    r = np.asarray(root_xy_world_m, float) - np.asarray(partner_end_xy_world_m, float)
-    return _rot2(object_yaw_rad) @ np.asarray(vel_xy_object_mps, float) + yaw_rate_radps * np.array([-r[1], r[0]])
 
 
 def reward_inputs(sim, ref, action: np.ndarray, previous_action: np.ndarray, joint_lower_rad: np.ndarray,
@@ -148,7 +134,7 @@ def reward_inputs(sim, ref, action: np.ndarray, previous_action: np.ndarray, joi
 
     d = sim.scene.data
     R = quat_wxyz_to_matrix(d.qpos[3:7])
-    R_heading_world = _rot2(float(np.arctan2(R[1, 0], R[0, 0]))).T
+    R_heading_world = yaw_rotation_2d(float(np.arctan2(R[1, 0], R[0, 0]))).T
     obj = object_state(sim.scene)
     v_ref_world = reference_velocity_world_mps(ref.vel_xy_object_mps, ref.yaw_rate_radps, obj.yaw_rad, d.qpos[0:2],
                                                obj.pos_partner_end_world_m[:2])

@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from hybrid_cola.bench import metrics as metrics_mod
-from hybrid_cola.mathutil import cross3
+from hybrid_cola.mathutil import cross3, yaw_rotation_2d
 from hybrid_cola.controllers.base import (
     CONTROLLERS, Observation, Privileged, Proprioception, WristFT, make_controller,
 )
@@ -123,9 +123,15 @@ def _yaw(R: np.ndarray) -> float:
     return float(np.arctan2(R[1, 0], R[0, 0]))
 
 
-def _rot2(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s], [s, c]])
+def reference_velocity_world_mps(vel_xy_object_mps: np.ndarray, yaw_rate_radps: float, object_yaw_rad: float,
+                                 root_xy_world_m: np.ndarray, partner_end_xy_world_m: np.ndarray) -> np.ndarray:
+    """The partner's commanded motion carried rigidly to the robot's root, world frame (2,) m/s.
+
+    v_ref = R(object yaw) v_cmd,object + w x (p_root - p_partner_end): the reference of the
+    velocity metric (the object point under the pelvis) and of the learning env's reward.
+    """
+    r = np.asarray(root_xy_world_m, float) - np.asarray(partner_end_xy_world_m, float)
+    return yaw_rotation_2d(object_yaw_rad) @ np.asarray(vel_xy_object_mps, float) + yaw_rate_radps * np.array([-r[1], r[0]])
 
 
 def seed_c_rand(seed: int) -> None:
@@ -317,19 +323,16 @@ class _Episode:
         if self.has_object or self.disturbance is not None:
             hands = self.hand_wrench_world()
             row["force_hands_ft_world_N"] = hands["left"][:3] + hands["right"][:3]
-        estimate = getattr(self.controller, "last_estimate_world", None)
-        if estimate is not None and (self.has_object or self.disturbance is not None):
-            # the controller's hand-force estimate against the simulated wrist F/T (net force of both hands)
-            ft = self.hand_wrench_world()
-            err = sum(np.asarray(estimate[s][:3], float) - ft[s][:3] for s in SIDES)
-            row["force_estimate_error_N"] = float(np.linalg.norm(err))
+            estimate = getattr(self.controller, "last_estimate_world", None)
+            if estimate is not None:
+                # the controller's hand-force estimate against the simulated wrist F/T (net force of both hands)
+                err = sum(np.asarray(estimate[s][:3], float) - hands[s][:3] for s in SIDES)
+                row["force_estimate_error_N"] = float(np.linalg.norm(err))
         if self.has_object:
             ref = self.scenario.reference(t_s)
             obj = scene_mod.object_state(self.scene)
-            # the partner's commanded motion, carried rigidly to the robot's root (the object point
-            # under the pelvis): v_ref = R(yaw) v_cmd + w x (p_root - p_partner_end)
-            r_xy = d.qpos[0:2] - obj.pos_partner_end_world_m[:2]
-            row["vel_ref_xy_world_mps"] = _rot2(obj.yaw_rad) @ ref.vel_xy_object_mps + ref.yaw_rate_radps * np.array([-r_xy[1], r_xy[0]])
+            row["vel_ref_xy_world_mps"] = reference_velocity_world_mps(
+                ref.vel_xy_object_mps, ref.yaw_rate_radps, obj.yaw_rad, d.qpos[0:2], obj.pos_partner_end_world_m[:2])
             row["yaw_rate_ref_radps"] = ref.yaw_rate_radps
             row["end_height_partner_m"] = float(obj.pos_partner_end_world_m[2])
             row["end_height_robot_m"] = float(obj.pos_robot_end_world_m[2])
@@ -337,7 +340,7 @@ class _Episode:
             row["force_partner_z_N"] = float(self.last_partner_force[2])
             row["partner_pos_world_m"] = obj.pos_partner_end_world_m.copy()
         else:
-            row["vel_ref_xy_world_mps"] = _rot2(yaw) @ goal.as_array()[:2]
+            row["vel_ref_xy_world_mps"] = yaw_rotation_2d(yaw) @ goal.as_array()[:2]
             row["yaw_rate_ref_radps"] = goal.wz_radps
         for k, v in row.items():
             self.log.setdefault(k, []).append(v)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_cola.mathutil import clamp
+from hybrid_cola.mathutil import clamp, yaw_rotation_2d  # noqa: F401  (yaw_rotation_2d: part of this module's API)
 
 from hybrid_cola.sim.types import PartnerReference
 
@@ -32,12 +32,6 @@ GRAVITY_MPS2 = 9.81
 def wrap_angle_rad(angle_rad: float) -> float:
     """Wrap an angle to [-pi, pi)."""
     return float((angle_rad + np.pi) % (2.0 * np.pi) - np.pi)
-
-
-def yaw_rotation_2d(yaw_rad: float) -> np.ndarray:
-    """2x2 rotation matrix R_world_heading about z by `yaw_rad`."""
-    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
-    return np.array([[c, -s], [s, c]])
 
 
 @dataclass(frozen=True)

@@ -16,14 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_cola.sim.types import PartnerReference, RobotCommand
+from hybrid_cola.sim.types import NOMINAL_ROOT_HEIGHT_M, PartnerReference, RobotCommand
 
 SCENARIOS = ("stand", "straight", "backward", "lateral", "turn", "squat", "slope", "random")
 TERRAINS = ("flat", "slope")
 
 SETTLE_S = 1.0
 NOMINAL_END_HEIGHT_M = 0.75  # height of the robot's hands (the object's ends) at the nominal posture
-NOMINAL_ROOT_HEIGHT_M = 0.72  # pelvis height at the nominal posture
 ORACLE_ROOT_HEIGHT_RANGE_M = (0.55, 0.76)
 
 TURN_YAW_RATE_RADPS = 0.3

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 
+NOMINAL_ROOT_HEIGHT_M = 0.72  # pelvis height the WBC stands and walks at by default
+
+
 @dataclass(frozen=True)
 class PartnerReference:
     """What the scenario asks the partner to do at one instant.
@@ -33,7 +36,7 @@ class RobotCommand:
     vx_mps: float = 0.0
     vy_mps: float = 0.0
     wz_radps: float = 0.0
-    root_height_m: float = 0.72
+    root_height_m: float = NOMINAL_ROOT_HEIGHT_M
 
     def as_array(self) -> np.ndarray:
         """[vx, vy, wz, root height], shape (4,)."""

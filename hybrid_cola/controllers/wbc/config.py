@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from hybrid_cola.sim.types import NOMINAL_ROOT_HEIGHT_M
+
 
 @dataclass(frozen=True)
 class WalkConfig:
@@ -87,7 +89,7 @@ class WBCConfig:
     lean_filter_s: float = 0.3
     lean_max_m: float = 0.06
     residual_kp_Nm_per_rad: tuple[float, ...] = ()  # empty = default per-joint stiffness (see residual_stiffness)
-    nominal_root_height_m: float = 0.72
+    nominal_root_height_m: float = NOMINAL_ROOT_HEIGHT_M
 
     def __post_init__(self) -> None:
         if not 0.0005 <= self.control_dt_s <= 0.02:

@@ -74,10 +74,12 @@ class QPWholeBodyController:
             s: np.linalg.inv(T_world_trunk0) @ np.array(self.walk.robot.get_T_world_frame(f"{s}_hand")) for s in SIDES
         }
         self.com_minus_root_m = float(self.walk.robot.com_world()[2]) - self.root_height0_m
-        self.reset()
+        self._init_state()
 
     # -- public API -------------------------------------------------------------------------------
-    def reset(self) -> None:
+    def _init_state(self) -> None:
+        # Only the command/filter state: the walk plan cannot be rewound, so an episode builds its
+        # own controller (a public reset() that left the plan running would be a trap).
         self._cmd = np.array([0.0, 0.0, 0.0, self.root_height0_m])
         self._lean_xy_m = np.zeros(2)
         self._hand_load = {s: np.zeros(6) for s in SIDES}

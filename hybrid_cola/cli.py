@@ -142,6 +142,9 @@ def _add_train_parsers(sub) -> None:
         if kind == "student":
             p.add_argument("--teacher", type=Path, default=None, metavar="POLICY.pt",
                            help="teacher policy file (a teacher run's policy.pt); required unless --resume")
+        if kind == "teacher":
+            p.add_argument("--bc-iterations", type=_nonnegative_int, default=None,
+                           help="first iterations that clone the privileged expert before PPO (default 700; 0: PPO only)")
         p.add_argument("--role", choices=("follower", "leader"), default=None,
                        help="COLA-F (zero goal command) or COLA-L (goal command); default follower "
                             "(student: the teacher's role)")
@@ -300,6 +303,8 @@ def train_config_from_args(args: argparse.Namespace):
     top = {k: v for k, v in (("iterations", args.iterations), ("num_envs", args.num_envs), ("seed", args.seed),
                              ("checkpoint_every_s", args.checkpoint_every)) if v is not None}
     env_fields = {k: v for k, v in (("role", args.role), ("seed", args.seed)) if v is not None}
+    if getattr(args, "bc_iterations", None) is not None:
+        top["bc_iterations"] = args.bc_iterations
     teacher = getattr(args, "teacher", None)
     if teacher is not None:
         top["teacher"] = str(teacher)

@@ -110,23 +110,24 @@ def _proprio(value: float):
 
 def test_policy_observer_history_order_shapes_and_groups():
     observer = obs_mod.PolicyObserver(np.full(29, 0.5), student_history=25, teacher_history=10)
-    assert observer.dims == {"student": 2525, "teacher": 1210, "critic": 1210}
+    assert observer.dims == {"student": 2675, "teacher": 1290, "critic": 1290}
     prev, goal = np.zeros(33), np.array([0, 0, 0, 0.72])
     for v in (1.0, 2.0, 3.0):
         out = observer.observe(_proprio(v), None, prev, goal)
-    frames = out["student"].reshape(25, 101)
+    frames = out["student"].reshape(25, 107)
     # joint positions relative to the nominal 0.5: the first frame (1.0) filled the history at reset,
     # then 2.0 and 3.0 were pushed: oldest first, newest last
     np.testing.assert_allclose(frames[:23, 0], 0.5)
     np.testing.assert_allclose(frames[23:, 0], [1.5, 2.5])
     np.testing.assert_allclose(frames[-1, 29:58], 6.0)  # joint velocities of the newest frame
-    np.testing.assert_allclose(frames[-1, -4:], goal)
-    teacher = out["teacher"].reshape(10, 121)
-    np.testing.assert_array_equal(teacher[:, :101], frames[-10:])  # same proprio frames, last 10
-    np.testing.assert_array_equal(teacher[:, 101:], 0.0)  # no object: zero privileged frame
+    np.testing.assert_allclose(frames[-1, -10:-6], goal)
+    np.testing.assert_array_equal(frames[:, -6:], 0.0)  # no hand-wrench estimate given: zero forces
+    teacher = out["teacher"].reshape(10, 129)
+    np.testing.assert_array_equal(teacher[:, :107], frames[-10:])  # same proprio frames, last 10
+    np.testing.assert_array_equal(teacher[:, 107:], 0.0)  # no object: zero privileged frame
     np.testing.assert_array_equal(out["critic"], out["teacher"])
     observer.reset()
-    again = observer.observe(_proprio(7.0), None, prev, goal)["student"].reshape(25, 101)
+    again = observer.observe(_proprio(7.0), None, prev, goal)["student"].reshape(25, 107)
     np.testing.assert_allclose(again[:, 0], 6.5)  # a reset refills the whole history
 
 
@@ -139,7 +140,7 @@ def short_env():
 def test_env_rewards_from_the_sim_and_timeout(short_env):
     env = short_env
     obs = env.reset(0)
-    assert {k: v.shape for k, v in obs.items()} == {"student": (2525,), "teacher": (1210,)}
+    assert {k: v.shape for k, v in obs.items()} == {"student": (2675,), "teacher": (1290,), "expert": (33,)}
     results = [env.step(np.zeros(ACTION_DIM)) for _ in range(10)]
     assert all(not r.terminated and not r.time_out for r in results[:9])
     last = results[-1]
@@ -170,7 +171,7 @@ def test_deployed_controller_sees_what_the_training_env_saw(short_env):
     from hybrid_cola.sim.episode import EpisodeSim
 
     torch.manual_seed(0)
-    meta = PolicyMeta("student", 2525, ACTION_DIM, (16,), "elu", True, "follower", 25, 0.02, ResidualActionConfig())
+    meta = PolicyMeta("student", 2675, ACTION_DIM, (16,), "elu", True, "follower", 25, 0.02, ResidualActionConfig())
     net = PolicyNetwork(meta).eval()
     env = short_env
     obs = env.reset(5)
@@ -208,8 +209,8 @@ def test_vec_env_contract_shapes_dones_and_counters(vec_env):
     assert env.num_envs == 2 and env.num_actions == 33 and env.max_episode_length == 10
     obs = env.reset_all(0)
     assert obs.batch_size == torch.Size([2])
-    assert {k: tuple(v.shape) for k, v in obs.items()} == {"student": (2, 2525), "teacher": (2, 1210),
-                                                           "critic": (2, 1210)}
+    assert {k: tuple(v.shape) for k, v in obs.items()} == {"student": (2, 2675), "teacher": (2, 1290),
+                                                           "expert": (2, 33), "critic": (2, 1290)}
     assert obs["student"].dtype == torch.float32 and torch.equal(obs["critic"], obs["teacher"])
     torch.testing.assert_close(env.get_observations()["student"], obs["student"])
     for k in range(10):

@@ -64,14 +64,22 @@ def test_history_order_and_reset():
 
 
 def test_frames_shapes_and_heading_frame():
-    f = obs.proprio_frame(np.zeros(29), np.zeros(29), np.array([0, 0, -1.0]), np.zeros(3), np.zeros(33), np.zeros(4))
-    assert f.shape == (obs.PROPRIO_FRAME_DIM,) == (101,)
+    f = obs.proprio_frame(np.zeros(29), np.zeros(29), np.array([0, 0, -1.0]), np.zeros(3), np.zeros(33), np.zeros(4),
+                          np.arange(6.0))
+    assert f.shape == (obs.PROPRIO_FRAME_DIM,) == (107,)
+    np.testing.assert_array_equal(f[-6:], np.arange(6.0))  # the hand forces close the frame
     with pytest.raises(ValueError, match="expected a \\(29,\\) part"):
-        obs.proprio_frame(np.zeros(28), np.zeros(29), np.zeros(3), np.zeros(3), np.zeros(33), np.zeros(4))
+        obs.proprio_frame(np.zeros(28), np.zeros(29), np.zeros(3), np.zeros(3), np.zeros(33), np.zeros(4), np.zeros(6))
+    # hand forces into the heading frame: robot facing +y, a 10 N pull along world +y on the left hand is +x ahead
+    wrench = {"left": np.array([0.0, 10.0, -5.0, 0, 0, 0]), "right": np.array([3.0, 0.0, 0.0, 0, 0, 0])}
+    np.testing.assert_allclose(obs.hand_force_heading(wrench, np.pi / 2), [10.0, 0.0, -5.0, 0.0, -3.0, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(obs.hand_force_heading(None, 0.3), np.zeros(6))
     # robot at (1, 0) facing +y (yaw pi/2); object at (1, 2): 2 m straight ahead -> (2, 0, 0) in heading frame
     p = obs.privileged_frame(np.array([1.0, 2.0, 0.7]), np.array([0.0, 0.5, 0.0]), np.eye(3), np.zeros(3), 5.0,
-                             np.array([0.3, 0.0, 0.0, 0.75]), np.array([1.0, 0.0, 0.7]), np.pi / 2)
-    assert p.shape == (obs.PRIVILEGED_FRAME_DIM,) == (20,)
+                             np.array([0.3, 0.0, 0.0, 0.75]), np.array([1.0, 0.0, 0.7]), np.pi / 2,
+                             np.array([0.0, 4.0, 30.0]))
+    assert p.shape == (obs.PRIVILEGED_FRAME_DIM,) == (22,)
+    np.testing.assert_allclose(p[-2:], [4.0, 0.0], atol=1e-6)  # the partner pulls forward (world +y = ahead)
     np.testing.assert_allclose(p[:3], [2.0, 0.0, 0.0], atol=1e-6)
     np.testing.assert_allclose(p[3:6], [0.5, 0.0, 0.0], atol=1e-6)  # moving forward in the heading frame
     np.testing.assert_allclose(p[6:9], [0.0, -1.0, 0.0], atol=1e-6)  # object x axis = world x = heading -y

@@ -14,7 +14,7 @@ from hybrid_cola.learning.residual import ResidualActionConfig
 def _student_file(path, role="follower"):
     """A tiny student policy file with random weights and a non-trivial observation normaliser."""
     torch.manual_seed(3)
-    meta = policy_mod.PolicyMeta("student", 2525, 33, (32, 16), "elu", True, role, 25, 0.02,
+    meta = policy_mod.PolicyMeta("student", 2675, 33, (32, 16), "elu", True, role, 25, 0.02,
                                  ResidualActionConfig(joint_scale_rad=0.04))
     net = policy_mod.PolicyNetwork(meta)
     norm = net.obs_normalizer
@@ -34,7 +34,7 @@ def test_policy_file_round_trip_and_registered_role_checks(student, tmp_path):
     path, net = student
     loaded = policy_mod.load_policy_file(path)
     assert loaded.meta == net.meta and not loaded.training
-    x = torch.randn(4, 2525)
+    x = torch.randn(4, 2675)
     torch.testing.assert_close(loaded(x), net(x), rtol=0, atol=0)
     ctrl = policy_mod.make_policy_controller("student", path)
     assert ctrl.role == "follower" and not ctrl.needs_privileged and ctrl.policy_every_ticks == 4
@@ -67,7 +67,7 @@ def test_onnx_runtime_reproduces_the_torch_actions(student, tmp_path, capsys):
     assert [i.name for i in session.get_inputs()] == ["obs"] and [o.name for o in session.get_outputs()] == ["actions"]
     rng = np.random.default_rng(0)
     for batch in (1, 64):  # the batch dimension is dynamic
-        x = rng.normal(0.0, 2.0, size=(batch, 2525)).astype(np.float32)
+        x = rng.normal(0.0, 2.0, size=(batch, 2675)).astype(np.float32)
         got = session.run(None, {"obs": x})[0]
         with torch.no_grad():
             want = net(torch.from_numpy(x)).numpy()

@@ -18,7 +18,7 @@ from hybrid_cola.learning.env import CollabEnvConfig
 ENV = CollabEnvConfig(duration_s=0.3)  # 15 policy steps: the rollouts cross episode ends
 TINY = tr.NetworkConfig(hidden_dims=(16,))
 TEACHER = tr.TeacherTrainConfig(iterations=2, num_envs=2, num_steps_per_env=4, checkpoint_every_s=0.0, env=ENV,
-                                actor=TINY, critic=TINY)
+                                actor=TINY, critic=TINY, ppo=tr.PPOConfig(), bc_iterations=0)
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def _state(run_dir):
 
 # -- configs -----------------------------------------------------------------------------------------
 def test_rsl_rl_dicts_carry_the_release_values():
-    cfg = tr.TeacherTrainConfig(num_envs=2)
+    cfg = tr.TeacherTrainConfig(num_envs=2, ppo=tr.PPOConfig(), num_steps_per_env=24, actor=tr.NetworkConfig())
     d = tr.ppo_runner_cfg(cfg)
     alg = d["algorithm"]
     assert (alg["class_name"], alg["learning_rate"], alg["schedule"], alg["desired_kl"]) == ("PPO", 1e-4, "adaptive", 0.01)
@@ -52,7 +52,7 @@ def test_rsl_rl_dicts_carry_the_release_values():
     assert d["num_steps_per_env"] == 24 and d["obs_groups"] == {"actor": ["teacher"], "critic": ["critic"]}
     assert d["actor"]["hidden_dims"] == [512, 256, 128] and d["actor"]["activation"] == "elu"
     assert d["actor"]["distribution_cfg"]["init_std"] == 0.3 and "distribution_cfg" not in d["critic"]
-    meta = policy_mod.PolicyMeta("teacher", 1210, 33, (64,), "elu", True, "follower", 10, 0.02,
+    meta = policy_mod.PolicyMeta("teacher", 1290, 33, (64,), "elu", True, "follower", 10, 0.02,
                                  CollabEnvConfig().action)
     s = tr.distillation_runner_cfg(tr.StudentTrainConfig(num_envs=2, teacher="t.pt"), meta)
     assert (s["algorithm"]["class_name"], s["algorithm"]["learning_rate"], s["algorithm"]["num_learning_epochs"],
@@ -79,7 +79,7 @@ def test_two_iteration_ppo_run_writes_checkpoints_logs_and_a_policy(vec_env, tmp
     assert ckpt["iteration"] == 2 and ckpt["env_counters"].shape == (2, 3)
     assert int(ckpt["runner"]["actor_state_dict"]["obs_normalizer.count"]) == 2 * 2 * 4  # 2 updates x 8 samples
     net = policy_mod.load_policy_file(summary.policy_path)
-    assert (net.meta.obs_group, net.meta.obs_dim, net.meta.role, net.meta.history) == ("teacher", 1210, "follower", 10)
+    assert (net.meta.obs_group, net.meta.obs_dim, net.meta.role, net.meta.history) == ("teacher", 1290, "follower", 10)
     # the output layer starts at 1 % of its default scale: the policy begins as the WBC alone
     with torch.no_grad():
         actions = net(torch.from_numpy(np.stack([vec_env.get_observations()["teacher"][i].numpy() for i in range(2)])))
@@ -130,6 +130,21 @@ def test_export_policy_checkpoint_equals_the_run_policy(teacher_run, tmp_path):
     assert a.keys() == b.keys() and all(torch.equal(v, b["state_dict"][k]) for k, v in a["state_dict"].items())
 
 
+# -- behaviour-cloning start -------------------------------------------------------------------------
+def test_bc_start_clones_the_expert_then_ppo_and_resumes_exactly_across_the_switch(vec_env, tmp_path):
+    cfg = replace(TEACHER, iterations=3, bc_iterations=2)
+    full = tr.train(cfg, tmp_path / "full", env=vec_env, progress=False, store_code_state=False)
+    assert set(full.losses[0]) == set(full.losses[1]) == {"behaviour_cloning", "value"}
+    assert "surrogate" in full.losses[2] and "behaviour_cloning" not in full.losses[2]  # PPO from iteration 2
+    # the BC iterations ran at the BC learning rate, PPO at its own (they share one optimiser)
+    lr = _state(tmp_path / "full")["runner"]["optimizer_state_dict"]["param_groups"][0]["lr"]
+    assert lr <= 1.5e-4 < tr.BCConfig().learning_rate  # PPO's adaptive lr (1e-4, one KL step), not BC's 1e-3
+    # killed after the first BC iteration, resumed: the same PPO iteration bit for bit
+    tr.train(replace(cfg, iterations=1), tmp_path / "cut", env=vec_env, progress=False, store_code_state=False)
+    resumed = tr.train(cfg, tmp_path / "cut", env=vec_env, resume=True, progress=False, store_code_state=False)
+    assert resumed.losses[1] == full.losses[1] and resumed.losses[2] == full.losses[2]
+
+
 # -- distillation ------------------------------------------------------------------------------------
 def test_two_iteration_distillation_clones_the_teacher(vec_env, teacher_run, tmp_path):
     run_dir, _ = teacher_run
@@ -147,7 +162,7 @@ def test_two_iteration_distillation_clones_the_teacher(vec_env, teacher_run, tmp
     teacher_state = torch.load(teacher_file, weights_only=True)["state_dict"]
     assert all(torch.equal(v, ckpt["runner"]["teacher_state_dict"][k]) for k, v in teacher_state.items())
     student = policy_mod.load_policy_file(summary.policy_path)
-    assert (student.meta.obs_group, student.meta.obs_dim, student.meta.history) == ("student", 2525, 25)
+    assert (student.meta.obs_group, student.meta.obs_dim, student.meta.history) == ("student", 2675, 25)
     with torch.no_grad():  # the target is the teacher's action on the state the student visits
         target = teacher(obs["teacher"])
         err = float(((student(obs["student"]) - target) ** 2).mean())
@@ -184,7 +199,9 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     cfg = cli.train_config_from_args(args)
     assert isinstance(cfg, tr.TeacherTrainConfig)
     assert (cfg.iterations, cfg.num_envs, cfg.seed, cfg.env.seed, cfg.env.role) == (7, 3, 4, 4, "leader")
-    assert cfg.actor.hidden_dims == (512, 256, 128) and cfg.checkpoint_every_s == 300.0
+    assert cfg.actor.hidden_dims == (256, 128, 64) and cfg.checkpoint_every_s == 300.0 and cfg.bc_iterations == 700
+    args = parser.parse_args(["train", "teacher", "--bc-iterations", "0", "--run-dir", str(tmp_path)])
+    assert cli.train_config_from_args(args).bc_iterations == 0
     args = parser.parse_args(["train", "teacher", "--iterations", "9", "--run-dir", str(run_dir), "--resume"])
     cfg = cli.train_config_from_args(args)  # the run's config, with the new total
     assert cfg == replace(TEACHER, iterations=9)

@@ -12,7 +12,7 @@ What it may observe is split by type, so that no controller can read what it sho
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -68,6 +68,7 @@ class Privileged:
     partner_vel_cmd_object_mps: np.ndarray
     partner_yaw_rate_cmd_radps: float
     partner_end_height_cmd_m: float
+    partner_force_world_N: np.ndarray = field(default_factory=lambda: np.zeros(3))  # the partner's force on the object
 
 
 @dataclass(frozen=True)

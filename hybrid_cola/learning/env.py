@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hybrid_cola.learning import rewards as rw
+from hybrid_cola.learning.expert import ExpertConfig, PrivilegedExpert
+from hybrid_cola.controllers.admittance import heading_yaw_rad
 from hybrid_cola.learning.observations import PolicyObserver
 from hybrid_cola.learning.residual import (
     ACTION_DIM,
@@ -41,8 +43,9 @@ REWARD_TERMS = ("lin_vel_tracking", "yaw_rate_tracking", "object_vertical_veloci
 # per finished episode: length (s), fell (0/1), means over its policy steps of the partner force (N),
 # the velocity tracking error ||v_robot - v_ref|| (m/s, not gait-averaged) and the end height difference (m)
 EPISODE_METRICS = ("length_s", "fell", "partner_force_N", "lin_vel_err_mps", "height_err_m")
-# the groups an env computes (critic = teacher: the vector env shares the array)
-WIRE_GROUPS = ("student", "teacher")
+# the groups an env computes (critic = teacher: the vector env shares the array). "expert": the privileged
+# expert's action (33,) for the current state, the label of the teacher's behaviour-cloning start (train.py)
+WIRE_GROUPS = ("student", "teacher", "expert")
 # layout of the scalar array of a step message: [reward, terminated, time_out, has_episode, terms..., metrics...]
 STEP_SCALARS = 4 + len(REWARD_TERMS) + len(EPISODE_METRICS)
 
@@ -61,6 +64,7 @@ class CollabEnvConfig:
     objects: carried objects (uniform). speed_range_mps: partner speed of the carry scenarios
     (uniform). randomize: domain randomisation of `EpisodeConfig`. student_history,
     teacher_history: frames of the observation histories. action, rewards: see `residual`, `rewards`.
+    expert: the privileged expert whose action every step reports (`expert`, obs group "expert").
     """
 
     role: str = "follower"
@@ -76,6 +80,7 @@ class CollabEnvConfig:
     teacher_history: int = 10
     action: ResidualActionConfig = field(default_factory=ResidualActionConfig)
     rewards: rw.RewardWeights = field(default_factory=rw.RewardWeights)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
 
     def __post_init__(self) -> None:
         if self.role not in ROLES:
@@ -195,15 +200,16 @@ class CollabEnv:
         self.joint_lower_rad, self.joint_upper_rad = g1.lower_limits_rad, g1.upper_limits_rad
         self.controller = ResidualPolicyController(cfg.role, cfg.action)
         self.observer = PolicyObserver(g1.nominal_joint_pos_rad(), cfg.student_history, cfg.teacher_history,
-                                       groups=WIRE_GROUPS)
+                                       groups=("student", "teacher"))
+        self.expert = PrivilegedExpert(cfg.expert, cfg.action)
         self.epoch, self.episode, self.episodes_total = 0, 0, 0
         self.sim = None
         self._physics_per_policy: int | None = None
 
     @property
     def dims(self) -> dict[str, int]:
-        """Observation group -> size."""
-        return self.observer.dims
+        """Observation group -> size, in WIRE_GROUPS order."""
+        return {**self.observer.dims, "expert": ACTION_DIM}
 
     def counters(self) -> np.ndarray:
         """[epoch, episode, episodes_total] (int64)."""
@@ -223,6 +229,7 @@ class CollabEnv:
         self.episode += 1
         self.episodes_total += 1
         self.controller.reset()
+        self.expert.reset()
         seed_c_rand(ep_cfg.seed)
         self.sim = EpisodeSim(ep_cfg, controller=self.controller)
         if self._physics_per_policy is None:
@@ -245,8 +252,15 @@ class CollabEnv:
         sim = self.sim
         t = sim.t_s
         ref = sim.scenario.reference(t)
-        goal = policy_goal(self.cfg.role, sim.goal_command(t, ref)).as_array()
-        return self.observer.observe(sim.proprioception(t), sim.privileged(ref), self.previous_action, goal)
+        oracle = sim.goal_command(t, ref)
+        goal = policy_goal(self.cfg.role, oracle)
+        proprio = sim.proprioception(t)
+        obs = self.observer.observe(proprio, sim.privileged(ref), self.previous_action, goal.as_array(),
+                                    self.controller.last_estimate_world)
+        obs["expert"] = self.expert.action(goal, oracle, sim.last_partner_force[:2],
+                                           heading_yaw_rad(proprio.quat_world_root_wxyz),
+                                           self.cfg.policy_dt_s).astype(np.float32)
+        return obs
 
     def step(self, action: np.ndarray) -> StepResult:
         """Apply `action` (33,) for one policy step; on done, report it and start the next episode."""

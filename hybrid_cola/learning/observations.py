@@ -3,10 +3,15 @@
 Per frame (one policy step, 50 Hz):
 - `proprio_frame`: joint positions relative to the nominal posture (29), joint velocities (29),
   gravity in the root frame (3), root angular velocity (3), previous actions (33), goal command
-  (4) -> 101 numbers. This is all the student may see.
+  (4), the proprioceptive hand-force estimate of both hands in the heading frame (left xyz,
+  right xyz: 6; the generalised-momentum observer the WBC already runs on the commanded torques
+  and joint states, `force_estimation`) -> 107 numbers. This is all the student may see. The force
+  estimate is proprioceptive (no wrist sensor); it is given explicitly because the torque-level
+  WBC holds the hands stiffly, so the partner's pull barely shows in the joint positions.
 - `privileged_frame`: object position and velocity in the robot's heading frame (3 + 3), object
   orientation (the first two columns of R_heading_object, 6), angular velocity (3), mass (1),
-  the partner's command (vx, vy, wz, end height: 4) -> 20 numbers (teacher and critic only).
+  the partner's command (vx, vy, wz, end height: 4), the partner's true horizontal force on the
+  object (heading frame, 2) -> 22 numbers (teacher and critic only).
 
 `History` keeps the last `length` frames, oldest first, newest last, flattened; a reset fills the
 whole history with the first frame (so a new episode does not start with zeros).
@@ -18,8 +23,8 @@ import numpy as np
 
 from hybrid_cola.controllers.admittance import heading_yaw_rad
 
-PROPRIO_FRAME_DIM = 29 + 29 + 3 + 3 + 33 + 4
-PRIVILEGED_FRAME_DIM = 3 + 3 + 6 + 3 + 1 + 4
+PROPRIO_FRAME_DIM = 29 + 29 + 3 + 3 + 33 + 4 + 6
+PRIVILEGED_FRAME_DIM = 3 + 3 + 6 + 3 + 1 + 4 + 2
 
 
 def heading_rotation(yaw_rad: float) -> np.ndarray:
@@ -29,10 +34,12 @@ def heading_rotation(yaw_rad: float) -> np.ndarray:
 
 
 def proprio_frame(joint_pos_rel_rad: np.ndarray, joint_vel_radps: np.ndarray, gravity_root: np.ndarray,
-                  gyro_root_radps: np.ndarray, previous_action: np.ndarray, goal_command: np.ndarray) -> np.ndarray:
-    """One proprioceptive frame, shape (PROPRIO_FRAME_DIM,) = (101,)."""
-    parts = (joint_pos_rel_rad, joint_vel_radps, gravity_root, gyro_root_radps, previous_action, goal_command)
-    sizes = (29, 29, 3, 3, 33, 4)
+                  gyro_root_radps: np.ndarray, previous_action: np.ndarray, goal_command: np.ndarray,
+                  hand_force_heading_N: np.ndarray) -> np.ndarray:
+    """One proprioceptive frame, shape (PROPRIO_FRAME_DIM,) = (107,); hand_force_heading_N (6,) [left, right]."""
+    parts = (joint_pos_rel_rad, joint_vel_radps, gravity_root, gyro_root_radps, previous_action, goal_command,
+             hand_force_heading_N)
+    sizes = (29, 29, 3, 3, 33, 4, 6)
     for part, size in zip(parts, sizes):
         if np.shape(part) != (size,):
             raise ValueError(f"proprio_frame: expected a ({size},) part, got shape {np.shape(part)}")
@@ -41,15 +48,17 @@ def proprio_frame(joint_pos_rel_rad: np.ndarray, joint_vel_radps: np.ndarray, gr
 
 def privileged_frame(object_pos_world_m: np.ndarray, object_vel_world_mps: np.ndarray, R_world_object: np.ndarray,
                      object_angvel_world_radps: np.ndarray, object_mass_kg: float, partner_command: np.ndarray,
-                     root_pos_world_m: np.ndarray, root_yaw_rad: float) -> np.ndarray:
-    """One privileged frame, shape (PRIVILEGED_FRAME_DIM,) = (20,), expressed in the robot's heading frame."""
+                     root_pos_world_m: np.ndarray, root_yaw_rad: float,
+                     partner_force_world_N: np.ndarray = np.zeros(3)) -> np.ndarray:
+    """One privileged frame, shape (PRIVILEGED_FRAME_DIM,) = (22,), expressed in the robot's heading frame."""
     R_hw = heading_rotation(root_yaw_rad).T  # world -> heading
     pos = R_hw @ (np.asarray(object_pos_world_m, float) - np.asarray(root_pos_world_m, float))
     vel = R_hw @ np.asarray(object_vel_world_mps, float)
     R_ho = R_hw @ np.asarray(R_world_object, float)
     angvel = R_hw @ np.asarray(object_angvel_world_radps, float)
+    force = (R_hw @ np.asarray(partner_force_world_N, float))[:2]
     return np.concatenate([pos, vel, R_ho[:, 0], R_ho[:, 1], angvel, [object_mass_kg],
-                           np.asarray(partner_command, float)]).astype(np.float32)
+                           np.asarray(partner_command, float), force]).astype(np.float32)
 
 
 class History:
@@ -87,16 +96,27 @@ class History:
 # The training env and the deployed policy controllers build their frames with these two functions from
 # the same `controllers.base.Proprioception` / `Privileged` objects, so that what a policy sees in
 # training is exactly what it sees in `hybrid-cola run` / `bench`.
+def hand_force_heading(hand_wrench_world: dict[str, np.ndarray] | None, root_yaw_rad: float) -> np.ndarray:
+    """[left force, right force] (6,) in the heading frame from side -> (6,) world wrenches (None: zeros)."""
+    if hand_wrench_world is None:
+        return np.zeros(6)
+    R_hw = heading_rotation(root_yaw_rad).T
+    return np.concatenate([R_hw @ np.asarray(hand_wrench_world[s], float)[:3] for s in ("left", "right")])
+
+
 def proprio_frame_from(proprio, nominal_joint_pos_rad: np.ndarray, previous_action: np.ndarray,
-                       goal_command: np.ndarray) -> np.ndarray:
+                       goal_command: np.ndarray, hand_wrench_world: dict[str, np.ndarray] | None = None) -> np.ndarray:
     """`proprio_frame` of a `Proprioception`: joint positions relative to `nominal_joint_pos_rad` (29,).
 
     previous_action: (33,) the policy action applied since the last policy step (clipped, unscaled);
-    goal_command: (4,) [vx, vy, wz, root height] the policy is given (zero velocity for a follower).
+    goal_command: (4,) [vx, vy, wz, root height] the policy is given (zero velocity for a follower);
+    hand_wrench_world: side -> (6,) the proprioceptive hand-wrench estimate (world frame; None: zeros).
     Returns (PROPRIO_FRAME_DIM,) float32.
     """
+    yaw = heading_yaw_rad(proprio.quat_world_root_wxyz)
     return proprio_frame(np.asarray(proprio.joint_pos_rad, float) - nominal_joint_pos_rad, proprio.joint_vel_radps,
-                         proprio.gravity_root, proprio.gyro_root_radps, previous_action, goal_command)
+                         proprio.gravity_root, proprio.gyro_root_radps, previous_action, goal_command,
+                         hand_force_heading(hand_wrench_world, yaw))
 
 
 def privileged_frame_from(proprio, privileged) -> np.ndarray:
@@ -111,7 +131,8 @@ def privileged_frame_from(proprio, privileged) -> np.ndarray:
                         privileged.partner_yaw_rate_cmd_radps, privileged.partner_end_height_cmd_m])
     return privileged_frame(privileged.object_pos_world_m, privileged.object_vel_world_mps, privileged.object_rot_world,
                             privileged.object_angvel_world_radps, privileged.object_mass_kg, command,
-                            proprio.base_pos_world_m, heading_yaw_rad(proprio.quat_world_root_wxyz))
+                            proprio.base_pos_world_m, heading_yaw_rad(proprio.quat_world_root_wxyz),
+                            privileged.partner_force_world_N)
 
 
 OBS_GROUPS = ("student", "teacher", "critic")
@@ -148,9 +169,13 @@ class PolicyObserver:
         """Forget the history: the next `observe` fills it with its frame."""
         self._fresh = True
 
-    def observe(self, proprio, privileged, previous_action: np.ndarray, goal_command: np.ndarray) -> dict[str, np.ndarray]:
-        """Push the frame of one policy step; group -> flat history (float32)."""
-        p = proprio_frame_from(proprio, self.nominal_joint_pos_rad, previous_action, goal_command)
+    def observe(self, proprio, privileged, previous_action: np.ndarray, goal_command: np.ndarray,
+                hand_wrench_world: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """Push the frame of one policy step; group -> flat history (float32).
+
+        hand_wrench_world: the controller's latest proprioceptive hand-wrench estimate (None: zeros).
+        """
+        p = proprio_frame_from(proprio, self.nominal_joint_pos_rad, previous_action, goal_command, hand_wrench_world)
         add = (lambda h, f: h.reset(f)) if self._fresh else (lambda h, f: h.push(f))
         self._fresh = False
         out = {}

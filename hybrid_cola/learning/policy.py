@@ -215,7 +215,8 @@ class PolicyController(ResidualPolicyController):
 
         goal = policy_goal(self.role, obs.goal).as_array()
         try:
-            x = self.observer.observe(obs.proprio, obs.privileged, self.action, goal)[self.net.meta.obs_group]
+            x = self.observer.observe(obs.proprio, obs.privileged, self.action, goal,
+                                      self.last_estimate_world)[self.net.meta.obs_group]
         except ValueError as exc:  # a diverged state: end the episode as a failure, as a failed QP does
             raise QPFailure(f"{self.name}: {exc}") from None
         with torch.inference_mode():

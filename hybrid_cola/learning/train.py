@@ -55,7 +55,7 @@ CHECKPOINT_RE = re.compile(r"^model_(\d+)\.pt$")
 # config fields a resumed run may change (the others must match the run's)
 RESUMABLE_OVERRIDES = ("iterations", "checkpoint_every_s", "keep_checkpoints")
 
-__all__ = ["NetworkConfig", "PPOConfig", "DistillationConfig", "TeacherTrainConfig", "StudentTrainConfig",
+__all__ = ["NetworkConfig", "PPOConfig", "BCConfig", "DistillationConfig", "TeacherTrainConfig", "StudentTrainConfig",
            "ppo_runner_cfg", "distillation_runner_cfg", "train", "TrainSummary", "latest_checkpoint",
            "load_training_checkpoint", "policy_meta_of", "config_to_dict", "config_from_dict"]
 
@@ -142,6 +142,42 @@ class DistillationConfig:
 
 
 @dataclass(frozen=True)
+class BCConfig:
+    """The teacher's behaviour-cloning start (DAgger from the env's privileged expert, `expert.py`).
+
+    Each BC iteration rolls out like PPO, except that every env step executes the expert's action
+    with probability `expert_fraction(iteration)` (linearly from `expert_fraction_start` at
+    iteration 0 to 0 at `expert_fraction_zero_at` x bc_iterations) and the actor's sampled action
+    otherwise; then `num_learning_epochs` x `num_mini_batches` Adam steps (PPO's optimiser at
+    `learning_rate`) on ||actor mean - expert action||^2 + value_loss_coef x the critic's
+    return regression (so that PPO starts with a critic of the cloned policy).
+    """
+
+    learning_rate: float = 1e-3
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    expert_fraction_start: float = 1.0
+    expert_fraction_zero_at: float = 0.5
+    value_loss_coef: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check_positive("BCConfig", "learning_rate", self.learning_rate)
+        for name in ("num_learning_epochs", "num_mini_batches"):
+            _check_positive("BCConfig", name, getattr(self, name), integer=True)
+        if not 0.0 <= self.expert_fraction_start <= 1.0:
+            raise ValueError(f"BCConfig.expert_fraction_start must be in [0, 1], got {self.expert_fraction_start}")
+        if not 0.0 < self.expert_fraction_zero_at <= 1.0:
+            raise ValueError(f"BCConfig.expert_fraction_zero_at must be in (0, 1], got {self.expert_fraction_zero_at}")
+        if not (np.isfinite(self.value_loss_coef) and self.value_loss_coef >= 0):
+            raise ValueError(f"BCConfig.value_loss_coef must be finite and >= 0, got {self.value_loss_coef}")
+
+    def expert_fraction(self, iteration: int, bc_iterations: int) -> float:
+        """Share of env steps that execute the expert's action in BC iteration `iteration`."""
+        zero_at = self.expert_fraction_zero_at * bc_iterations
+        return float(self.expert_fraction_start * max(0.0, 1.0 - iteration / zero_at)) if zero_at > 0 else 0.0
+
+
+@dataclass(frozen=True)
 class _RunConfig:
     """Fields shared by both trainings.
 
@@ -173,11 +209,28 @@ class _RunConfig:
 
 @dataclass(frozen=True)
 class TeacherTrainConfig(_RunConfig):
-    """PPO teacher: actor on the `teacher` group, critic on `critic` (`env.role` gives COLA-F / COLA-L)."""
+    """PPO teacher: actor on the `teacher` group, critic on `critic` (`env.role` gives COLA-F / COLA-L).
 
-    actor: NetworkConfig = field(default_factory=NetworkConfig)
-    critic: NetworkConfig = field(default_factory=NetworkConfig)
-    ppo: PPOConfig = field(default_factory=PPOConfig)
+    Defaults = the recipe of the shipped checkpoints (docs/learning.md): 700 BC iterations, then
+    1100 PPO iterations that fine-tune at a fixed 3e-5 learning rate and 3 epochs, (256, 128, 64)
+    networks, action std 0.1, 48 steps per env. The release's PPO values (`PPOConfig()`, from zero,
+    24 steps per env) made the policy worse on 2 envs (docs/learning.md).
+    bc_iterations: the first iterations (of `iterations`) clone the privileged expert (`BCConfig`);
+    0: PPO from the near-zero initial action.
+    """
+
+    iterations: int = 1800
+    num_steps_per_env: int = 48
+    actor: NetworkConfig = field(default_factory=lambda: NetworkConfig(hidden_dims=(256, 128, 64), init_std=0.1))
+    critic: NetworkConfig = field(default_factory=lambda: NetworkConfig(hidden_dims=(256, 128, 64)))
+    ppo: PPOConfig = field(default_factory=lambda: PPOConfig(learning_rate=3e-5, schedule="fixed", num_learning_epochs=3))
+    bc_iterations: int = 700
+    bc: BCConfig = field(default_factory=BCConfig)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not isinstance(self.bc_iterations, int) or isinstance(self.bc_iterations, bool) or self.bc_iterations < 0:
+            raise ValueError(f"TeacherTrainConfig.bc_iterations must be an integer >= 0, got {self.bc_iterations!r}")
 
 
 @dataclass(frozen=True)
@@ -418,6 +471,8 @@ class _Run:
     def restore(self, ckpt: dict) -> int:
         """Load a training checkpoint's runner state, RNGs and env counters; returns its iteration."""
         self.alg.load(ckpt["runner"], None, strict=True)
+        if "ppo_learning_rate" in ckpt:  # rsl_rl's load reads it off the optimiser, which BC iterations set to theirs
+            self.alg.learning_rate = ckpt["ppo_learning_rate"]
         self.env.set_counters(ckpt["env_counters"])
         self.runner.logger.tot_timesteps = ckpt["logger"]["tot_timesteps"]
         self.runner.logger.tot_time = ckpt["logger"]["tot_time"]
@@ -429,6 +484,8 @@ class _Run:
         ckpt = {"format": TRAIN_FORMAT, "kind": self.kind, "iteration": iteration, "runner": self.alg.save(),
                 "rng": _rng_state(), "env_counters": self.env.counters(), "config": config_to_dict(self.cfg),
                 "logger": {"tot_timesteps": self.runner.logger.tot_timesteps, "tot_time": self.runner.logger.tot_time}}
+        if self.kind == "teacher":
+            ckpt["ppo_learning_rate"] = float(self.alg.learning_rate)
         path = self.ckpt_dir / f"model_{iteration:06d}.pt"
         _atomic_torch_save(ckpt, path)
         meta, state = policy_meta_of(ckpt)
@@ -451,10 +508,18 @@ class _Run:
         from rsl_rl.utils import check_nan
 
         alg, env, logger = self.alg, self.env, self.runner.logger
+        bc = self.kind == "teacher" and it < self.cfg.bc_iterations
+        beta = self.cfg.bc.expert_fraction(it, self.cfg.bc_iterations) if bc else 0.0
+        if self.kind == "teacher":  # BC and PPO share the optimiser; PPO's own schedule sets its lr from here on
+            for group in alg.optimizer.param_groups:
+                group["lr"] = self.cfg.bc.learning_rate if bc else alg.learning_rate
         t0 = time.time()
         with torch.inference_mode():
             for _ in range(self.cfg.num_steps_per_env):
                 actions = alg.act(obs)
+                if beta > 0.0:
+                    use_expert = (torch.rand(env.num_envs) < beta).unsqueeze(1)
+                    actions = torch.where(use_expert, obs["expert"].to(actions.dtype), actions)
                 obs, rewards, dones, extras = env.step(actions)
                 check_nan(obs, rewards, dones)
                 alg.process_env_step(obs, rewards, dones, extras)
@@ -462,7 +527,7 @@ class _Run:
             collect_s = time.time() - t0
             alg.compute_returns(obs)
         t1 = time.time()
-        losses = alg.update()
+        losses = self._bc_update() if bc else alg.update()
         learn_s = time.time() - t1
         self.runner.current_learning_iteration = it
         with contextlib.redirect_stdout(log_file):
@@ -470,6 +535,40 @@ class _Run:
                        learn_time=learn_s, loss_dict=losses, learning_rate=alg.learning_rate,
                        action_std=alg.get_policy().output_std, rnd_weight=None)
         return obs, losses
+
+
+    def _bc_update(self) -> dict[str, float]:
+        """The BC step of `BCConfig` on the rollout in PPO's storage (then cleared); the loss dict."""
+        import torch
+
+        alg, bc = self.alg, self.cfg.bc
+        st = alg.storage
+        obs = st.observations.flatten(0, 1)
+        returns = st.returns.flatten(0, 1)
+        n = returns.shape[0]
+        size = max(1, n // bc.num_mini_batches)
+        sums = {"bc": 0.0, "value": 0.0}
+        updates = 0
+        for _ in range(bc.num_learning_epochs):
+            order = torch.randperm(n)
+            for k in range(bc.num_mini_batches):
+                idx = order[k * size:(k + 1) * size]
+                batch = obs[idx]
+                bc_loss = torch.mean((alg.actor(batch) - batch["expert"]) ** 2)
+                value_loss = torch.mean((alg.critic(batch) - returns[idx]) ** 2)
+                loss = bc_loss + bc.value_loss_coef * value_loss
+                alg.optimizer.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(alg.actor.parameters(), alg.max_grad_norm)
+                torch.nn.utils.clip_grad_norm_(alg.critic.parameters(), alg.max_grad_norm)
+                alg.optimizer.step()
+                sums["bc"] += bc_loss.item()
+                sums["value"] += value_loss.item()
+                updates += 1
+        alg.actor.update_normalization(obs)
+        alg.critic.update_normalization(obs)
+        st.clear()
+        return {"behaviour_cloning": sums["bc"] / updates, "value": sums["value"] / updates}
 
 
 def _progress_bar(total: int, initial: int, enabled: bool, kind: str):

@@ -2,7 +2,8 @@
 
 Each worker (spawn context, single-threaded BLAS) owns one `env.CollabEnv`; a step sends each worker
 its action row and gathers the replies (numpy arrays through pipes). Observation groups (float32):
-`student` (N, 25 x 101), `teacher` and `critic` (N, 10 x 121; the same tensor). rewards (N,)
+`student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the same tensor), `expert` (N, 33: the
+privileged expert's action, the label of the teacher's behaviour-cloning start). rewards (N,)
 float32, dones (N,) long (fall or timeout), extras["time_outs"] (N,) bool (timeouts, for PPO's
 bootstrap), extras["log"]: "/reward/<term>" (N,) the weighted terms of this step, and for the
 episodes that ended at this step "/episode/<metric>" (env.EPISODE_METRICS). A Python exception in

@@ -273,6 +273,7 @@ class _Episode:
             object_mass_kg=float(self.scene.model.body_mass[self.scene.object.body_id]),
             partner_vel_cmd_object_mps=np.asarray(ref.vel_xy_object_mps, dtype=float),
             partner_yaw_rate_cmd_radps=float(ref.yaw_rate_radps), partner_end_height_cmd_m=float(ref.end_height_m),
+            partner_force_world_N=np.asarray(self.last_partner_force, dtype=float).copy(),
         )
 
     def goal_command(self, t_s: float, ref=None) -> RobotCommand:

@@ -1,0 +1,89 @@
+"""The privileged expert that initialises the teacher (behaviour cloning before PPO).
+
+PPO on 2 cores from a zero residual is slow to discover that the command channel must walk with
+the partner. The expert is a hand-written privileged residual policy that already does: its
+command correction brings the WBC command from the policy's goal to
+
+    oracle command (partner's commanded motion, lever arm, end height)
+        + force_gain * F_heading + [i_x, i_y, 0, 0],
+
+F_heading: the partner's true horizontal force on the object in the robot's heading frame; i
+(m/s) integrates it, di/dt = force_integral_gain * F_heading, clamped to `integral_limit_mps`.
+The partner is a velocity PID (cola-method.md section 2): when the robot starts late or lags, the
+PID's integral winds up and keeps pulling until the object has caught up with the partner's
+reference *position*; the oracle velocity alone never catches up, the force term does (the robot
+walks faster while it is pulled). Measured (box, straight / backward / turn, 0.2-0.4 m/s, 2 seeds,
+8 s): partner force 9.95 N for the oracle alone, 5.4 N with force_gain 0.02 (m/s)/N; an integral
+gain of 0.02 (m/s)/(N s) made it worse (10.3 N: it fights the partner's own integrator), so the
+default is proportional only. Its joint correction is zero. The teacher is first cloned from it
+(DAgger), then PPO fine-tunes it on the Table I rewards.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybrid_cola.learning.residual import ACTION_DIM, NUM_JOINTS, ResidualActionConfig
+from hybrid_cola.sim.types import RobotCommand
+
+__all__ = ["ExpertConfig", "PrivilegedExpert", "expert_command_action"]
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """force_integral_gain: (m/s) per (N s); integral_limit_mps: |i| bound per axis (m/s);
+    force_gain: proportional (m/s) per N on the same force."""
+
+    force_integral_gain: float = 0.0
+    integral_limit_mps: float = 0.2
+    force_gain: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("force_integral_gain", "integral_limit_mps", "force_gain"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0.0):
+                raise ValueError(f"ExpertConfig.{name} must be finite and >= 0, got {value}")
+
+
+def expert_command_action(policy_goal: RobotCommand, target: RobotCommand, cfg: ResidualActionConfig) -> np.ndarray:
+    """The residual action (33,) whose command correction turns `policy_goal` into `target`.
+
+    Joint part zero; command part (target - goal) / cmd_scale, clipped to [-clip, clip] (a zero
+    cmd_scale entry gives 0).
+    """
+    scale = np.asarray(cfg.cmd_scale, dtype=float)
+    delta = target.as_array() - policy_goal.as_array()
+    a = np.zeros(ACTION_DIM)
+    a[NUM_JOINTS:] = np.divide(delta, scale, out=np.zeros(4), where=scale > 0)
+    return np.clip(a, -cfg.clip, cfg.clip)
+
+
+class PrivilegedExpert:
+    """The stateful expert of one episode (`reset` at the episode start)."""
+
+    def __init__(self, cfg: ExpertConfig = ExpertConfig(), action_cfg: ResidualActionConfig = ResidualActionConfig()):
+        self.cfg, self.action_cfg = cfg, action_cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral_mps = np.zeros(2)
+
+    def action(self, policy_goal: RobotCommand, oracle: RobotCommand, force_partner_xy_world_N: np.ndarray,
+               root_yaw_rad: float, dt_s: float) -> np.ndarray:
+        """Advance the integral by dt_s (s) and return the expert's residual action (33,).
+
+        oracle: the oracle leader's command now; force_partner_xy_world_N: (2,) the partner's
+        horizontal force on the object (world frame, N); root_yaw_rad: the robot's heading.
+        """
+        c, s = np.cos(root_yaw_rad), np.sin(root_yaw_rad)
+        f = np.asarray(force_partner_xy_world_N, dtype=float)
+        f_heading = np.array([c * f[0] + s * f[1], -s * f[0] + c * f[1]])
+        if not np.all(np.isfinite(f_heading)):
+            f_heading = np.zeros(2)
+        lim = self.cfg.integral_limit_mps
+        self.integral_mps = np.clip(self.integral_mps + self.cfg.force_integral_gain * f_heading * dt_s, -lim, lim)
+        v = self.integral_mps + self.cfg.force_gain * f_heading
+        target = RobotCommand(oracle.vx_mps + v[0], oracle.vy_mps + v[1], oracle.wz_radps, oracle.root_height_m)
+        return expert_command_action(policy_goal, target, self.action_cfg)

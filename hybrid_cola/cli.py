@@ -144,7 +144,7 @@ def _add_train_parsers(sub) -> None:
                            help="teacher policy file (a teacher run's policy.pt); required unless --resume")
         if kind == "teacher":
             p.add_argument("--bc-iterations", type=_nonnegative_int, default=None,
-                           help="first iterations that clone the privileged expert before PPO (default 700; 0: PPO only)")
+                           help="first iterations that clone the privileged expert before PPO (default 500; 0: PPO only)")
         p.add_argument("--role", choices=("follower", "leader"), default=None,
                        help="COLA-F (zero goal command) or COLA-L (goal command); default follower "
                             "(student: the teacher's role)")

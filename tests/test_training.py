@@ -134,7 +134,9 @@ def test_export_policy_checkpoint_equals_the_run_policy(teacher_run, tmp_path):
 def test_bc_start_clones_the_expert_then_ppo_and_resumes_exactly_across_the_switch(vec_env, tmp_path):
     cfg = replace(TEACHER, iterations=3, bc_iterations=2)
     full = tr.train(cfg, tmp_path / "full", env=vec_env, progress=False, store_code_state=False)
-    assert set(full.losses[0]) == set(full.losses[1]) == {"behaviour_cloning", "value"}
+    assert set(full.losses[0]) == set(full.losses[1]) == {"behaviour_cloning", "value", "dataset"}
+    assert [full.losses[k]["dataset"] for k in (0, 1)] == [8.0, 16.0]  # DAgger aggregates: 2 envs x 4 steps each
+    assert (tmp_path / "full" / "policy_bc.pt").is_file()  # the cloned teacher, kept at the switch to PPO
     assert "surrogate" in full.losses[2] and "behaviour_cloning" not in full.losses[2]  # PPO from iteration 2
     # the BC iterations ran at the BC learning rate, PPO at its own (they share one optimiser)
     lr = _state(tmp_path / "full")["runner"]["optimizer_state_dict"]["param_groups"][0]["lr"]
@@ -199,7 +201,7 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     cfg = cli.train_config_from_args(args)
     assert isinstance(cfg, tr.TeacherTrainConfig)
     assert (cfg.iterations, cfg.num_envs, cfg.seed, cfg.env.seed, cfg.env.role) == (7, 3, 4, 4, "leader")
-    assert cfg.actor.hidden_dims == (256, 128, 64) and cfg.checkpoint_every_s == 300.0 and cfg.bc_iterations == 700
+    assert cfg.actor.hidden_dims == (256, 128, 64) and cfg.checkpoint_every_s == 300.0 and cfg.bc_iterations == 500
     args = parser.parse_args(["train", "teacher", "--bc-iterations", "0", "--run-dir", str(tmp_path)])
     assert cli.train_config_from_args(args).bc_iterations == 0
     args = parser.parse_args(["train", "teacher", "--iterations", "9", "--run-dir", str(run_dir), "--resume"])

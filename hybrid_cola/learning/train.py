@@ -32,6 +32,7 @@ import json
 import os
 import random
 import re
+import shutil
 import time
 import typing
 import warnings
@@ -40,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_cola.learning.dataset import AggregateDataset, DatasetConfig
 from hybrid_cola.learning.env import CollabEnvConfig, default_num_envs
 from hybrid_cola.learning.policy import (
     CheckpointError,
@@ -55,7 +57,7 @@ CHECKPOINT_RE = re.compile(r"^model_(\d+)\.pt$")
 # config fields a resumed run may change (the others must match the run's)
 RESUMABLE_OVERRIDES = ("iterations", "checkpoint_every_s", "keep_checkpoints")
 
-__all__ = ["NetworkConfig", "PPOConfig", "BCConfig", "DistillationConfig", "TeacherTrainConfig", "StudentTrainConfig",
+__all__ = ["NetworkConfig", "PPOConfig", "BCConfig", "DatasetConfig", "DistillationConfig", "TeacherTrainConfig", "StudentTrainConfig",
            "ppo_runner_cfg", "distillation_runner_cfg", "train", "TrainSummary", "latest_checkpoint",
            "load_training_checkpoint", "policy_meta_of", "config_to_dict", "config_from_dict"]
 
@@ -148,22 +150,21 @@ class BCConfig:
     Each BC iteration rolls out like PPO, except that every env step executes the expert's action
     with probability `expert_fraction(iteration)` (linearly from `expert_fraction_start` at
     iteration 0 to 0 at `expert_fraction_zero_at` x bc_iterations) and the actor's sampled action
-    otherwise; then `num_learning_epochs` x `num_mini_batches` Adam steps (PPO's optimiser at
-    `learning_rate`) on ||actor mean - expert action||^2 + value_loss_coef x the critic's
-    return regression (so that PPO starts with a critic of the cloned policy).
+    otherwise. Every visited (teacher observation, expert action) joins the aggregated dataset
+    (`dataset.AggregateDataset`); then `dataset.updates_per_iteration` Adam steps (PPO's optimiser
+    at `learning_rate`) on ||actor mean - expert action||^2 over a mini-batch of the dataset +
+    value_loss_coef x the critic's return regression on the rollout (so that PPO starts with a
+    critic of the cloned policy).
     """
 
     learning_rate: float = 1e-3
-    num_learning_epochs: int = 5
-    num_mini_batches: int = 4
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
     expert_fraction_start: float = 1.0
     expert_fraction_zero_at: float = 0.5
     value_loss_coef: float = 1.0
 
     def __post_init__(self) -> None:
         _check_positive("BCConfig", "learning_rate", self.learning_rate)
-        for name in ("num_learning_epochs", "num_mini_batches"):
-            _check_positive("BCConfig", name, getattr(self, name), integer=True)
         if not 0.0 <= self.expert_fraction_start <= 1.0:
             raise ValueError(f"BCConfig.expert_fraction_start must be in [0, 1], got {self.expert_fraction_start}")
         if not 0.0 < self.expert_fraction_zero_at <= 1.0:
@@ -211,20 +212,20 @@ class _RunConfig:
 class TeacherTrainConfig(_RunConfig):
     """PPO teacher: actor on the `teacher` group, critic on `critic` (`env.role` gives COLA-F / COLA-L).
 
-    Defaults = the recipe of the shipped checkpoints (docs/learning.md): 700 BC iterations, then
-    1100 PPO iterations that fine-tune at a fixed 3e-5 learning rate and 3 epochs, (256, 128, 64)
+    Defaults = the recipe of the shipped checkpoints (docs/learning.md): 500 BC iterations, then
+    300 PPO iterations that fine-tune at a fixed 3e-5 learning rate and 3 epochs, (256, 128, 64)
     networks, action std 0.1, 48 steps per env. The release's PPO values (`PPOConfig()`, from zero,
     24 steps per env) made the policy worse on 2 envs (docs/learning.md).
     bc_iterations: the first iterations (of `iterations`) clone the privileged expert (`BCConfig`);
     0: PPO from the near-zero initial action.
     """
 
-    iterations: int = 1800
+    iterations: int = 800
     num_steps_per_env: int = 48
     actor: NetworkConfig = field(default_factory=lambda: NetworkConfig(hidden_dims=(256, 128, 64), init_std=0.1))
     critic: NetworkConfig = field(default_factory=lambda: NetworkConfig(hidden_dims=(256, 128, 64)))
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(learning_rate=3e-5, schedule="fixed", num_learning_epochs=3))
-    bc_iterations: int = 700
+    bc_iterations: int = 500
     bc: BCConfig = field(default_factory=BCConfig)
 
     def __post_init__(self) -> None:
@@ -237,12 +238,20 @@ class TeacherTrainConfig(_RunConfig):
 class StudentTrainConfig(_RunConfig):
     """Distilled student on the `student` group; teacher: a teacher policy file (its role = env.role).
 
-    student.init_std: the noise of the student's actions during the rollouts.
+    student.init_std: the noise of the student's actions during the rollouts. Defaults = the recipe
+    of the shipped students (docs/learning.md). The update is DAgger's: every visited (student
+    observation, teacher action) joins the aggregated dataset and `dataset.updates_per_iteration`
+    Adam steps (`distillation.learning_rate`, `max_grad_norm`, `loss_type`) fit mini-batches of all
+    of it (rsl_rl's `Distillation.update` sees only the newest 96 samples with 2 envs); rsl_rl's
+    Distillation supplies the models, the acting, the teacher labels and the rollout storage.
     """
 
+    iterations: int = 1500
+    num_steps_per_env: int = 48
     teacher: str = ""
-    student: NetworkConfig = field(default_factory=lambda: NetworkConfig(init_std=0.1))
+    student: NetworkConfig = field(default_factory=lambda: NetworkConfig(hidden_dims=(256, 128, 64), init_std=0.05))
     distillation: DistillationConfig = field(default_factory=DistillationConfig)
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -455,9 +464,15 @@ class _Run:
         with contextlib.redirect_stdout(log_file):
             self.runner = runner_cls(env, self.train_cfg, log_dir=str(run_dir), device="cpu")
         self.alg = self.runner.alg
+        self.dataset = None
+        if self.kind == "student" or cfg.bc_iterations > 0:
+            group = "student" if self.kind == "student" else "teacher"
+            dcfg = cfg.dataset if self.kind == "student" else cfg.bc.dataset
+            self.dataset_group = group
+            self.dataset = AggregateDataset(dcfg.capacity, env.get_observations()[group].shape[1], ACTION_DIM)
 
     def initialise(self) -> None:
-        """Fresh run: episode counters at zero, near-zero initial actions (teacher) or the teacher's weights (student)."""
+        """Fresh run: episode counters at zero, near-zero initial actions; a student also loads its teacher."""
         import torch
 
         self.env.set_counters(np.zeros((self.env.num_envs, 3), dtype=np.int64))
@@ -467,10 +482,14 @@ class _Run:
         else:
             payload = torch.load(self.cfg.teacher, map_location="cpu", weights_only=True)
             self.alg.load({"actor_state_dict": payload["state_dict"]}, {"teacher": True}, strict=True)
+            # the student starts as the WBC alone too (a random student's actions make the first rollouts falls)
+            _scale_output_layer(self.alg.student, self.cfg.student.output_init_scale)
 
     def restore(self, ckpt: dict) -> int:
         """Load a training checkpoint's runner state, RNGs and env counters; returns its iteration."""
         self.alg.load(ckpt["runner"], None, strict=True)
+        if self.dataset is not None and "dataset" in ckpt:
+            self.dataset.load_state_dict(ckpt["dataset"])
         if "ppo_learning_rate" in ckpt:  # rsl_rl's load reads it off the optimiser, which BC iterations set to theirs
             self.alg.learning_rate = ckpt["ppo_learning_rate"]
         self.env.set_counters(ckpt["env_counters"])
@@ -486,6 +505,8 @@ class _Run:
                 "logger": {"tot_timesteps": self.runner.logger.tot_timesteps, "tot_time": self.runner.logger.tot_time}}
         if self.kind == "teacher":
             ckpt["ppo_learning_rate"] = float(self.alg.learning_rate)
+        if self.dataset is not None:
+            ckpt["dataset"] = self.dataset.state_dict()
         path = self.ckpt_dir / f"model_{iteration:06d}.pt"
         _atomic_torch_save(ckpt, path)
         meta, state = policy_meta_of(ckpt)
@@ -527,7 +548,7 @@ class _Run:
             collect_s = time.time() - t0
             alg.compute_returns(obs)
         t1 = time.time()
-        losses = self._bc_update() if bc else alg.update()
+        losses = self._bc_update() if bc else self._student_update() if self.kind == "student" else alg.update()
         learn_s = time.time() - t1
         self.runner.current_learning_iteration = it
         with contextlib.redirect_stdout(log_file):
@@ -537,38 +558,62 @@ class _Run:
         return obs, losses
 
 
+    def _fit_dataset(self, model, dataset_cfg: DatasetConfig, loss_fn=None, extra_loss=None) -> float:
+        """`updates_per_iteration` Adam steps of loss_fn(model(obs), label) (default MSE) on dataset
+        mini-batches; the mean BC loss. extra_loss: a callable whose loss is added to each step (the
+        teacher's value regression).
+        """
+        import torch
+        from tensordict import TensorDict
+
+        alg, total = self.alg, 0.0
+        for _ in range(dataset_cfg.updates_per_iteration):
+            obs_b, label_b = self.dataset.sample(dataset_cfg.batch_size)
+            batch = TensorDict({self.dataset_group: obs_b}, batch_size=[obs_b.shape[0]])
+            out = model(batch)
+            bc_loss = loss_fn(out, label_b) if loss_fn is not None else torch.mean((out - label_b) ** 2)
+            loss = bc_loss + (extra_loss() if extra_loss is not None else 0.0)
+            alg.optimizer.zero_grad()
+            loss.backward()
+            max_norm = getattr(alg, "max_grad_norm", None)
+            if max_norm:
+                torch.nn.utils.clip_grad_norm_([p for g in alg.optimizer.param_groups for p in g["params"]], max_norm)
+            alg.optimizer.step()
+            total += bc_loss.item()
+        return total / dataset_cfg.updates_per_iteration
+
     def _bc_update(self) -> dict[str, float]:
-        """The BC step of `BCConfig` on the rollout in PPO's storage (then cleared); the loss dict."""
+        """The teacher's BC step (`BCConfig`): aggregate the rollout, fit; the critic regresses the rollout's returns."""
         import torch
 
         alg, bc = self.alg, self.cfg.bc
         st = alg.storage
         obs = st.observations.flatten(0, 1)
         returns = st.returns.flatten(0, 1)
-        n = returns.shape[0]
-        size = max(1, n // bc.num_mini_batches)
-        sums = {"bc": 0.0, "value": 0.0}
-        updates = 0
-        for _ in range(bc.num_learning_epochs):
-            order = torch.randperm(n)
-            for k in range(bc.num_mini_batches):
-                idx = order[k * size:(k + 1) * size]
-                batch = obs[idx]
-                bc_loss = torch.mean((alg.actor(batch) - batch["expert"]) ** 2)
-                value_loss = torch.mean((alg.critic(batch) - returns[idx]) ** 2)
-                loss = bc_loss + bc.value_loss_coef * value_loss
-                alg.optimizer.zero_grad()
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(alg.actor.parameters(), alg.max_grad_norm)
-                torch.nn.utils.clip_grad_norm_(alg.critic.parameters(), alg.max_grad_norm)
-                alg.optimizer.step()
-                sums["bc"] += bc_loss.item()
-                sums["value"] += value_loss.item()
-                updates += 1
+        self.dataset.add(obs["teacher"], obs["expert"])
+        values = []
+
+        def value_loss():
+            v = torch.mean((alg.critic(obs) - returns) ** 2)
+            values.append(v.item())
+            return bc.value_loss_coef * v
+
+        bc_loss = self._fit_dataset(alg.actor, bc.dataset, extra_loss=value_loss)
         alg.actor.update_normalization(obs)
         alg.critic.update_normalization(obs)
         st.clear()
-        return {"behaviour_cloning": sums["bc"] / updates, "value": sums["value"] / updates}
+        return {"behaviour_cloning": bc_loss, "value": float(np.mean(values)), "dataset": float(len(self.dataset))}
+
+    def _student_update(self) -> dict[str, float]:
+        """The student's DAgger step: aggregate (student observation, teacher action) of the rollout, fit."""
+        alg = self.alg
+        st = alg.storage
+        obs = st.observations.flatten(0, 1)
+        self.dataset.add(obs["student"], st.privileged_actions.flatten(0, 1))
+        loss = self._fit_dataset(alg.student, self.cfg.dataset, loss_fn=alg.loss_fn)
+        alg.student.update_normalization(obs)
+        st.clear()
+        return {"behavior": loss, "dataset": float(len(self.dataset))}
 
 
 def _progress_bar(total: int, initial: int, enabled: bool, kind: str):
@@ -633,8 +678,11 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
                     bar.update(1)
                     bar.set_postfix({k: f"{v:.3g}" for k, v in losses[it].items()}, refresh=False)
                     done_it = it + 1
-                    if done_it == cfg.iterations or time.monotonic() - last_ckpt_s >= cfg.checkpoint_every_s:
+                    switch = run.kind == "teacher" and done_it == cfg.bc_iterations  # BC ends: keep the clone
+                    if switch or done_it == cfg.iterations or time.monotonic() - last_ckpt_s >= cfg.checkpoint_every_s:
                         checkpoints.append(run.save(done_it))
+                        if switch:
+                            shutil.copyfile(run_dir / "policy.pt", run_dir / "policy_bc.pt")
                         obs = run.restart_envs(done_it)
                         last_ckpt_s = time.monotonic()
         finally:

@@ -149,7 +149,7 @@ def _add_train_parsers(sub) -> None:
                        help="COLA-F (zero goal command) or COLA-L (goal command); default follower "
                             "(student: the teacher's role)")
         p.add_argument("--iterations", type=_positive_int, default=None,
-                       help="TOTAL learning iterations (a resumed run finishes the same total; default 1000)")
+                       help="TOTAL learning iterations (a resumed run finishes the same total; default: teacher 500 = BC only, student 1500)")
         p.add_argument("--num-envs", type=_positive_int, default=None, help="env worker processes (default: CPU count)")
         p.add_argument("--seed", type=_nonnegative_int, default=None, help="seed of the run and its episodes (default 0)")
         p.add_argument("--checkpoint-every", type=_positive_seconds, default=None, metavar="SECONDS",

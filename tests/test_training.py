@@ -191,6 +191,13 @@ def test_corrupt_or_missing_checkpoint_is_a_clear_error_naming_the_file(tmp_path
     rc = cli.main(["run", "--controller", "student", "--duration", "0.1"])
     err = capsys.readouterr().err
     assert rc == cli.EXIT_INTERNAL and err.count("\n") == 1 and str(bad) in err
+    # the suites' default set: a missing file leaves its controller out, a corrupt one is an error naming it
+    from hybrid_cola.controllers.base import available_controllers
+
+    with pytest.raises(ValueError, match=str(bad)):
+        available_controllers()
+    bad.unlink()
+    assert not {"teacher", "student", "student-leader", "teacher-leader"} & set(available_controllers())
 
 
 def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):

@@ -158,6 +158,7 @@ CONTROLLER_FACTORIES = {
     "teacher": _policy_factory("teacher"),
     "student": _policy_factory("student"),
     "student-leader": _policy_factory("student-leader"),
+    "teacher-leader": _policy_factory("teacher-leader"),
 }
 CONTROLLERS = tuple(CONTROLLER_FACTORIES)
 
@@ -172,12 +173,14 @@ def make_controller(name: str) -> Controller:
 
 def available_controllers() -> tuple[str, ...]:
     """The registered controllers that can be built here (the learned ones need their shipped
-    checkpoint file); the default controller set of the benchmark suites."""
+    checkpoint file); the default controller set of the benchmark suites. A shipped file that is
+    corrupt raises `CheckpointError` naming it rather than silently dropping the controller."""
+    from hybrid_cola.learning.policy import CHECKPOINT_DIR, SHIPPED
+
     names = []
     for name in CONTROLLERS:
-        try:
-            make_controller(name)
-        except ValueError:  # e.g. a learned controller whose checkpoint is missing
-            continue
+        if name in SHIPPED and not (CHECKPOINT_DIR / SHIPPED[name]).is_file():
+            continue  # not shipped here: left out; a file that IS there but corrupt raises, naming it
+        make_controller(name)
         names.append(name)
     return tuple(names)

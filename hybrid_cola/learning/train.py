@@ -212,15 +212,16 @@ class _RunConfig:
 class TeacherTrainConfig(_RunConfig):
     """PPO teacher: actor on the `teacher` group, critic on `critic` (`env.role` gives COLA-F / COLA-L).
 
-    Defaults = the recipe of the shipped checkpoints (docs/learning.md): 500 BC iterations, then
-    300 PPO iterations that fine-tune at a fixed 3e-5 learning rate and 3 epochs, (256, 128, 64)
-    networks, action std 0.1, 48 steps per env. The release's PPO values (`PPOConfig()`, from zero,
-    24 steps per env) made the policy worse on 2 envs (docs/learning.md).
+    Defaults = the recipe of the shipped teachers (docs/learning.md): 500 BC iterations and no PPO
+    (iterations = bc_iterations): `iterations` beyond `bc_iterations` fine-tune with PPO at a fixed
+    3e-5 learning rate and 3 epochs, which on 2 envs made the cloned follower fall within 300
+    iterations (measured, docs/learning.md); (256, 128, 64) networks, action std 0.1, 48 steps per
+    env. The release's PPO values (`PPOConfig()`, from zero, 24 steps per env) did not learn either.
     bc_iterations: the first iterations (of `iterations`) clone the privileged expert (`BCConfig`);
     0: PPO from the near-zero initial action.
     """
 
-    iterations: int = 800
+    iterations: int = 500
     num_steps_per_env: int = 48
     actor: NetworkConfig = field(default_factory=lambda: NetworkConfig(hidden_dims=(256, 128, 64), init_std=0.1))
     critic: NetworkConfig = field(default_factory=lambda: NetworkConfig(hidden_dims=(256, 128, 64)))

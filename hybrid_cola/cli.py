@@ -73,6 +73,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _nonnegative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text}")
+    return value
+
+
 def _positive_seconds(text: str) -> float:
     try:
         value = float(text)
@@ -145,6 +155,8 @@ def _add_train_parsers(sub) -> None:
         if kind == "teacher":
             p.add_argument("--bc-iterations", type=_nonnegative_int, default=None,
                            help="first iterations that clone the privileged expert before PPO (default 500; 0: PPO only)")
+            p.add_argument("--ppo-regularisation", type=_nonnegative_float, default=None, metavar="COEF",
+                           help="after each PPO update, BC steps towards the expert with this weight (default 0)")
         p.add_argument("--role", choices=("follower", "leader"), default=None,
                        help="COLA-F (zero goal command) or COLA-L (goal command); default follower "
                             "(student: the teacher's role)")
@@ -305,6 +317,7 @@ def train_config_from_args(args: argparse.Namespace):
     env_fields = {k: v for k, v in (("role", args.role), ("seed", args.seed)) if v is not None}
     if getattr(args, "bc_iterations", None) is not None:
         top["bc_iterations"] = args.bc_iterations
+    regularisation = getattr(args, "ppo_regularisation", None)
     teacher = getattr(args, "teacher", None)
     if teacher is not None:
         top["teacher"] = str(teacher)
@@ -313,7 +326,11 @@ def train_config_from_args(args: argparse.Namespace):
         if path is None:
             raise UsageError(f"--resume: no checkpoint in {args.run_dir / 'checkpoints'}")
         base = train.config_from_dict(cls, train.load_training_checkpoint(path)["config"])
+        if regularisation is not None:
+            top["bc"] = replace(base.bc, ppo_regularisation=regularisation)
         return replace(base, **top, env=replace(base.env, **env_fields))
+    if regularisation is not None:
+        top["bc"] = train.BCConfig(ppo_regularisation=regularisation)
     if args.kind == "student":
         if teacher is None:
             raise UsageError("train student: --teacher is required (unless --resume)")

@@ -145,6 +145,11 @@ def test_bc_start_clones_the_expert_then_ppo_and_resumes_exactly_across_the_swit
     tr.train(replace(cfg, iterations=1), tmp_path / "cut", env=vec_env, progress=False, store_code_state=False)
     resumed = tr.train(cfg, tmp_path / "cut", env=vec_env, resume=True, progress=False, store_code_state=False)
     assert resumed.losses[1] == full.losses[1] and resumed.losses[2] == full.losses[2]
+    # PPO regularised towards the expert: extra BC steps after each PPO update, the dataset keeps growing
+    reg = replace(cfg, bc=tr.BCConfig(ppo_regularisation=1.0))
+    out = tr.train(reg, tmp_path / "reg", env=vec_env, progress=False, store_code_state=False)
+    assert "expert_regularisation" in out.losses[2] and "expert_regularisation" not in full.losses[2]
+    assert _state(tmp_path / "reg")["dataset"]["added"] == 3 * 8
 
 
 # -- distillation ------------------------------------------------------------------------------------
@@ -211,6 +216,8 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     assert cfg.actor.hidden_dims == (256, 128, 64) and cfg.checkpoint_every_s == 300.0 and cfg.bc_iterations == 500
     args = parser.parse_args(["train", "teacher", "--bc-iterations", "0", "--run-dir", str(tmp_path)])
     assert cli.train_config_from_args(args).bc_iterations == 0
+    args = parser.parse_args(["train", "teacher", "--ppo-regularisation", "0.5", "--run-dir", str(tmp_path)])
+    assert cli.train_config_from_args(args).bc.ppo_regularisation == 0.5
     args = parser.parse_args(["train", "teacher", "--iterations", "9", "--run-dir", str(run_dir), "--resume"])
     cfg = cli.train_config_from_args(args)  # the run's config, with the new total
     assert cfg == replace(TEACHER, iterations=9)

@@ -1,15 +1,17 @@
-"""Training: the residual teacher (rsl_rl PPO) and the proprioceptive student (rsl_rl Distillation).
+"""Training: the residual teacher (BC start + rsl_rl PPO) and the proprioceptive student (DAgger).
 
 `train(cfg, run_dir)` builds the `CollabVecEnv`, rsl_rl's `OnPolicyRunner` (teacher) or
 `DistillationRunner` (student) from the typed configs below (`ppo_runner_cfg`, `distillation_runner_cfg`
 give the rsl_rl dicts), and drives the iterations itself (rollout, update, log: the body of
 `OnPolicyRunner.learn`) so that it can checkpoint:
 
-- every `checkpoint_every_s` of wall time and after the last iteration, atomically (tmp +
-  os.replace) to `run_dir/checkpoints/model_<iteration>.pt` (the last `keep_checkpoints` kept):
-  runner state (models with their observation normalisers, optimiser), iteration, torch / numpy /
-  python RNG states, the envs' episode counters; plus `run_dir/policy.pt`, the policy file of the
-  trained actor (`policy.save_policy_file`, what `hybrid_cola/checkpoints/` ships);
+- every `checkpoint_every_s` of wall time, after the last iteration and (teacher) at the switch
+  from BC to PPO, atomically (tmp + os.replace) to `run_dir/checkpoints/model_<iteration>.pt` (the
+  last `keep_checkpoints` kept): runner state (models with their observation normalisers,
+  optimiser), iteration, torch / numpy / python RNG states, the envs' episode counters, the DAgger
+  dataset; plus `run_dir/policy.pt`, the policy file of the trained actor
+  (`policy.save_policy_file`, what `hybrid_cola/checkpoints/` ships), and at the switch
+  `run_dir/policy_bc.pt` (the cloned teacher);
 - after each checkpoint every env is reset deterministically (reset epoch = iteration), in the
   uninterrupted run as in a resumed one, so `resume=True` continues exactly: the same parameters
   and losses as if the run had not been stopped. A killed run loses at most one interval.
@@ -18,10 +20,12 @@ give the rsl_rl dicts), and drives the iterations itself (rollout, update, log: 
 files (rsl_rl's logger), `train_log.txt` (rsl_rl's per-iteration printout) and, on the terminal,
 a progress bar with ETA. `iterations` is the TOTAL: resuming with the same command finishes the run.
 
-Student: the student acts (DAgger), the teacher labels each visited state with its action;
-the behaviour-cloning loss is ||a_student - a_teacher||^2. The WBC's part of A_collab = A_wbc +
-A_teacher is the same frozen controller under both, so cloning the teacher's residual action is
-cloning A_collab.
+Teacher: the first `bc_iterations` clone the env's privileged expert (`expert.py`, `BCConfig`),
+the rest are PPO. Student: the student acts (DAgger), the teacher labels each visited state with
+its action; the pairs are aggregated (`dataset.AggregateDataset`) and the behaviour-cloning loss
+||a_student - a_teacher||^2 is fitted on mini-batches of all of them. The WBC's part of
+A_collab = A_wbc + A_teacher is the same frozen controller under both, so cloning the teacher's
+residual action is cloning A_collab.
 """
 
 from __future__ import annotations
@@ -155,6 +159,11 @@ class BCConfig:
     at `learning_rate`) on ||actor mean - expert action||^2 over a mini-batch of the dataset +
     value_loss_coef x the critic's return regression on the rollout (so that PPO starts with a
     critic of the cloned policy).
+
+    ppo_regularisation: after each PPO update, `dataset.updates_per_iteration` more Adam steps (at
+    PPO's learning rate) on ppo_regularisation x ||actor mean - expert action||^2 over dataset
+    mini-batches, the PPO rollouts' states joining the dataset with the expert's labels (a DAPG-
+    style pull towards the expert that keeps PPO from drifting off it); 0: plain PPO.
     """
 
     learning_rate: float = 1e-3
@@ -162,9 +171,12 @@ class BCConfig:
     expert_fraction_start: float = 1.0
     expert_fraction_zero_at: float = 0.5
     value_loss_coef: float = 1.0
+    ppo_regularisation: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive("BCConfig", "learning_rate", self.learning_rate)
+        if not (np.isfinite(self.ppo_regularisation) and self.ppo_regularisation >= 0):
+            raise ValueError(f"BCConfig.ppo_regularisation must be finite and >= 0, got {self.ppo_regularisation}")
         if not 0.0 <= self.expert_fraction_start <= 1.0:
             raise ValueError(f"BCConfig.expert_fraction_start must be in [0, 1], got {self.expert_fraction_start}")
         if not 0.0 < self.expert_fraction_zero_at <= 1.0:
@@ -210,7 +222,7 @@ class _RunConfig:
 
 @dataclass(frozen=True)
 class TeacherTrainConfig(_RunConfig):
-    """PPO teacher: actor on the `teacher` group, critic on `critic` (`env.role` gives COLA-F / COLA-L).
+    """Residual teacher: actor on the `teacher` group, critic on `critic` (`env.role` gives COLA-F / COLA-L).
 
     Defaults = the recipe of the shipped teachers (docs/learning.md): 500 BC iterations and no PPO
     (iterations = bc_iterations): `iterations` beyond `bc_iterations` fine-tune with PPO at a fixed
@@ -549,7 +561,17 @@ class _Run:
             collect_s = time.time() - t0
             alg.compute_returns(obs)
         t1 = time.time()
-        losses = self._bc_update() if bc else self._student_update() if self.kind == "student" else alg.update()
+        if bc:
+            losses = self._bc_update()
+        elif self.kind == "student":
+            losses = self._student_update()
+        else:
+            expert_obs = alg.storage.observations.flatten(0, 1).clone() if self._regularised else None
+            losses = alg.update()
+            if expert_obs is not None:
+                self.dataset.add(expert_obs["teacher"], expert_obs["expert"])
+                losses["expert_regularisation"] = self._fit_dataset(alg.actor, self.cfg.bc.dataset,
+                                                                    scale=self.cfg.bc.ppo_regularisation)
         learn_s = time.time() - t1
         self.runner.current_learning_iteration = it
         with contextlib.redirect_stdout(log_file):
@@ -559,10 +581,14 @@ class _Run:
         return obs, losses
 
 
-    def _fit_dataset(self, model, dataset_cfg: DatasetConfig, loss_fn=None, extra_loss=None) -> float:
-        """`updates_per_iteration` Adam steps of loss_fn(model(obs), label) (default MSE) on dataset
-        mini-batches; the mean BC loss. extra_loss: a callable whose loss is added to each step (the
-        teacher's value regression).
+    @property
+    def _regularised(self) -> bool:
+        return self.kind == "teacher" and self.dataset is not None and self.cfg.bc.ppo_regularisation > 0
+
+    def _fit_dataset(self, model, dataset_cfg: DatasetConfig, loss_fn=None, extra_loss=None, scale: float = 1.0) -> float:
+        """`updates_per_iteration` Adam steps of scale x loss_fn(model(obs), label) (default MSE) on
+        dataset mini-batches; the mean (unscaled) BC loss. extra_loss: a callable whose loss is added
+        to each step (the teacher's value regression).
         """
         import torch
         from tensordict import TensorDict
@@ -573,7 +599,7 @@ class _Run:
             batch = TensorDict({self.dataset_group: obs_b}, batch_size=[obs_b.shape[0]])
             out = model(batch)
             bc_loss = loss_fn(out, label_b) if loss_fn is not None else torch.mean((out - label_b) ** 2)
-            loss = bc_loss + (extra_loss() if extra_loss is not None else 0.0)
+            loss = scale * bc_loss + (extra_loss() if extra_loss is not None else 0.0)
             alg.optimizer.zero_grad()
             loss.backward()
             max_norm = getattr(alg, "max_grad_norm", None)

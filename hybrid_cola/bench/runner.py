@@ -16,7 +16,6 @@ run with the default episode function.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import importlib
 import json
@@ -38,6 +37,7 @@ import numpy as np
 
 from hybrid_cola.bench import report
 from hybrid_cola.robots.g1 import RobotDescriptionError
+from hybrid_cola.procenv import THREAD_ENV_VARS, single_threaded_env
 from hybrid_cola.sim.disturbance import ForceDisturbance
 
 SUITES = ("walk", "carry", "collab", "force-ramp", "vertical-force", "push")
@@ -82,7 +82,6 @@ DRIFT_WINDOW_S = 1.0
 MAX_LOG_SAMPLES = 2000
 # Exceptions that abort the whole suite instead of being recorded as a failed episode.
 FATAL_EXCEPTIONS: tuple[type[BaseException], ...] = (RobotDescriptionError,)
-THREAD_ENV_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 EpisodeFn = Callable[[Any], Any]
 
 
@@ -502,28 +501,13 @@ def _init_worker() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
-@contextlib.contextmanager
-def _single_threaded_env() -> Iterator[None]:
-    """Set the BLAS/OpenMP thread variables to 1 while worker processes are spawned."""
-    saved = {var: os.environ.get(var) for var in THREAD_ENV_VARS}
-    os.environ.update({var: "1" for var in THREAD_ENV_VARS})
-    try:
-        yield
-    finally:
-        for var, value in saved.items():
-            if value is None:
-                os.environ.pop(var, None)
-            else:
-                os.environ[var] = value
-
-
 def _iter_results(tasks: list[tuple], workers: int) -> Iterator[tuple[int, dict[str, Any], dict | None]]:
     """Results in completion order: in-process for workers == 1, else a spawn pool."""
     if workers == 1:
         for task in tasks:
             yield _run_task(task)
         return
-    with _single_threaded_env():
+    with single_threaded_env():
         pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_init_worker)
     try:
         yield from pool.imap_unordered(_run_task, tasks, chunksize=1)

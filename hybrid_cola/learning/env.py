@@ -331,11 +331,6 @@ def worker_main(conn, cfg: CollabEnvConfig, env_index: int) -> None:
             conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
 
 
-def single_thread_env() -> dict[str, str]:
-    """Environment variables that keep BLAS/OpenMP single-threaded in a worker (one env per core)."""
-    return {var: "1" for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")}
-
-
 def default_num_envs() -> int:
     """One env per core."""
     return max(1, os.cpu_count() or 1)

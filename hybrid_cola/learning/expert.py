@@ -16,7 +16,7 @@ walks faster while it is pulled). Measured (box, straight / backward / turn, 0.2
 8 s): partner force 9.95 N for the oracle alone, 5.4 N with force_gain 0.02 (m/s)/N; an integral
 gain of 0.02 (m/s)/(N s) made it worse (10.3 N: it fights the partner's own integrator), so the
 default is proportional only. Its joint correction is zero. The teacher is first cloned from it
-(DAgger), then PPO fine-tunes it on the Table I rewards.
+(DAgger); PPO may then fine-tune it on the Table I rewards (`TeacherTrainConfig`: off by default).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_cola.learning.residual import ACTION_DIM, NUM_JOINTS, ResidualActionConfig
+from hybrid_cola.mathutil import yaw_rotation_2d
 from hybrid_cola.sim.types import RobotCommand
 
 __all__ = ["ExpertConfig", "PrivilegedExpert", "expert_command_action"]
@@ -77,9 +78,7 @@ class PrivilegedExpert:
         oracle: the oracle leader's command now; force_partner_xy_world_N: (2,) the partner's
         horizontal force on the object (world frame, N); root_yaw_rad: the robot's heading.
         """
-        c, s = np.cos(root_yaw_rad), np.sin(root_yaw_rad)
-        f = np.asarray(force_partner_xy_world_N, dtype=float)
-        f_heading = np.array([c * f[0] + s * f[1], -s * f[0] + c * f[1]])
+        f_heading = yaw_rotation_2d(root_yaw_rad).T @ np.asarray(force_partner_xy_world_N, dtype=float)
         if not np.all(np.isfinite(f_heading)):
             f_heading = np.zeros(2)
         lim = self.cfg.integral_limit_mps

@@ -54,6 +54,7 @@ from hybrid_cola.learning.policy import (
     save_policy_file,
 )
 from hybrid_cola.learning.residual import ACTION_DIM
+from hybrid_cola.procenv import temporary_env
 
 TRAIN_FORMAT = "hybrid-cola-train-v1"
 KINDS = ("teacher", "student")
@@ -693,7 +694,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
             obs = run.restart_envs(start_it)
             if not store_code_state:
                 run.runner.logger.git_status_repos = []
-            with contextlib.redirect_stdout(log_file), _env_var("GIT_OPTIONAL_LOCKS", "0"):
+            with contextlib.redirect_stdout(log_file), temporary_env({"GIT_OPTIONAL_LOCKS": "0"}):
                 run.runner.logger.init_logging_writer()
             run.alg.train_mode()
             if start_it >= cfg.iterations:
@@ -719,16 +720,3 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
             if own_env:
                 env.close()
     return TrainSummary(run_dir, start_it, cfg.iterations, checkpoints, losses, run_dir / "policy.pt")
-
-
-@contextlib.contextmanager
-def _env_var(name: str, value: str):
-    saved = os.environ.get(name)
-    os.environ[name] = value
-    try:
-        yield
-    finally:
-        if saved is None:
-            os.environ.pop(name, None)
-        else:
-            os.environ[name] = saved

@@ -14,7 +14,6 @@ a worker (a failed QP or a fall is NOT one: it ends the episode) closes the env 
 from __future__ import annotations
 
 import multiprocessing
-import os
 from dataclasses import asdict
 
 import numpy as np
@@ -28,10 +27,10 @@ from hybrid_cola.learning.env import (
     WIRE_GROUPS,
     CollabEnvConfig,
     default_num_envs,
-    single_thread_env,
     worker_main,
 )
 from hybrid_cola.learning.residual import ACTION_DIM
+from hybrid_cola.procenv import single_threaded_env
 
 __all__ = ["CollabVecEnv", "WorkerError"]
 
@@ -67,9 +66,7 @@ class CollabVecEnv(VecEnv):
         self._conns, self._procs = [], []
         self._closed = False
         ctx = multiprocessing.get_context("spawn")
-        saved = {k: os.environ.get(k) for k in single_thread_env()}
-        os.environ.update(single_thread_env())
-        try:
+        with single_threaded_env():
             for i in range(num_envs):
                 parent, child = ctx.Pipe()
                 proc = ctx.Process(target=worker_main, args=(child, cfg, i), daemon=True, name=f"collab-env-{i}")
@@ -77,12 +74,6 @@ class CollabVecEnv(VecEnv):
                 child.close()
                 self._conns.append(parent)
                 self._procs.append(proc)
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
         self._obs = self._reset_all_workers(0)
 
     # -- worker messaging --------------------------------------------------------------------------

@@ -1,0 +1,32 @@
+"""Process environment variables for worker processes (bench pool, learning vector env, trainer)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+
+# BLAS / OpenMP thread counts: one worker per core, each single-threaded
+THREAD_ENV_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+__all__ = ["THREAD_ENV_VARS", "temporary_env", "single_threaded_env"]
+
+
+@contextlib.contextmanager
+def temporary_env(values: dict[str, str]) -> Iterator[None]:
+    """Set the environment variables `values` inside the block; restore (or remove) them after."""
+    saved = {name: os.environ.get(name) for name in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def single_threaded_env() -> contextlib.AbstractContextManager[None]:
+    """`temporary_env` with every THREAD_ENV_VARS at 1 (workers spawned inside inherit it)."""
+    return temporary_env({name: "1" for name in THREAD_ENV_VARS})

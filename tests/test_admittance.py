@@ -53,7 +53,7 @@ def _run(ctrl: AdmittanceController, n_ticks: int, t0: float = 0.0, yaw_rad: flo
 
 def _controller(**kw) -> tuple[AdmittanceController, FixedSource]:
     src = FixedSource()
-    return AdmittanceController("admittance-test", src, AdmittanceConfig(**kw)), src
+    return AdmittanceController("admittance-test", src, AdmittanceConfig(**{"dt_s": DT, **kw})), src
 
 
 # -- pure functions ----------------------------------------------------------------------------------

@@ -81,7 +81,7 @@ def test_qp_failure_ends_the_episode_with_a_reason(monkeypatch):
     r = run_episode(EpisodeConfig(scenario="stand", object=None, duration_s=2.0))
     assert r.fell
     assert "QP failed (injected)" in r.failure_reason
-    assert r.sim_time_s == pytest.approx(50 * 0.005, abs=0.01)
+    assert r.sim_time_s == pytest.approx(50 * EpisodeConfig().wbc.control_dt_s, abs=0.01)
 
 
 def test_nan_state_is_a_divergence(monkeypatch):

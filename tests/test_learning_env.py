@@ -188,7 +188,7 @@ def test_deployed_controller_sees_what_the_training_env_saw(short_env):
     ctrl.set_action = lambda a, _set=ctrl.set_action: applied.append(_set(a)) or applied[-1]
     env_mod.seed_c_rand(episode_config(SHORT, 0, 5, 0).seed)
     sim = EpisodeSim(episode_config(SHORT, 0, 5, 0), controller=ctrl)
-    for _ in range(8 * 8):
+    for _ in range(8 * env._physics_per_policy):
         sim.physics_step()
     assert len(applied) == 8
     np.testing.assert_allclose(np.array(applied), np.array(trained), atol=1e-6)

@@ -32,13 +32,12 @@ def fresh(object_name: str | None, terrain: str = "flat"):
 def hold_joints_pd(scene, q_target_rad: np.ndarray) -> None:
     """Test utility: joint PD (kp 500) -> motor torques clamped to the effort limits.
 
-    kd is 20 on the strong joints (effort >= 50 N m: legs, waist yaw) and 2 on the light ones
-    (arms, wrists, waist roll/pitch): with kd 20 the explicit damping term is unstable on the
-    light joints at dt = 2 ms (kd dt / I > 2 for I ~ 0.005-0.02 kg m^2) and chatters at the
-    torque limit.
+    kd is 10 on the strong joints (effort >= 50 N m: legs, waist yaw) and 0.5 on the light ones
+    (arms, wrists, waist roll/pitch): the explicit damping term chatters once kd dt / I approaches
+    2 (I ~ 0.005-0.02 kg m^2 on the light joints; dt = 5 ms at the 200 Hz physics).
     """
     effort_Nm = g1.load_g1().effort_limits_Nm
-    kd = np.where(effort_Nm >= 50.0, 20.0, 2.0)
+    kd = np.where(effort_Nm >= 50.0, 10.0, 0.5)
     d = scene.data
     tau_Nm = 500.0 * (q_target_rad - d.qpos[7:36]) - kd * d.qvel[6:35]
     d.ctrl[scene.robot_ctrl] = np.clip(tau_Nm, -effort_Nm, effort_Nm)
@@ -250,7 +249,7 @@ def test_joint_hold_keeps_the_object_in_the_hands(name):
         grasp_err_max_m = max(grasp_err_max_m, sc.grasp_error_m(scene).max())
     mujoco.mj_forward(m, d)
     end = sc.object_state(scene)
-    assert grasp_err_max_m < 5e-3  # the welds hold (measured ~2.5 mm with the 10 kg desk)
+    assert grasp_err_max_m < 5e-3  # the welds hold (measured 2.5 mm with the 10 kg desk)
     assert end.pos_robot_end_world_m[2] - start.pos_robot_end_world_m[2] > -0.015  # no drop
     assert np.all(np.abs(end.pos_partner_end_world_m - start.pos_partner_end_world_m) < 0.025)
     assert abs(end.pitch_rad) < 0.02 and abs(end.roll_rad) < 0.01

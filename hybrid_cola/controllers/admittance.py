@@ -69,7 +69,7 @@ class AdmittanceConfig:
     root_height_rate_mps: float = 0.1
     nominal_root_height_m: float = RobotCommand().root_height_m
     settle_s: float = 1.0
-    dt_s: float = 0.005
+    dt_s: float = 0.01
 
     def __post_init__(self) -> None:
         positive = ("mass_kg", "damping_Nspm", "yaw_inertia_kgm2", "yaw_damping_Nmsprad", "speed_limit_mps",
@@ -90,7 +90,7 @@ class AdmittanceConfig:
 
 # -- pure functions ----------------------------------------------------------------------------------
 def _norm(x: np.ndarray) -> float:
-    """Euclidean norm of a small vector (np.linalg.norm costs ~4 us in a 200 Hz loop)."""
+    """Euclidean norm of a small vector (np.linalg.norm costs ~4 us in the control loop)."""
     return math.sqrt(float(np.dot(x, x)))
 
 

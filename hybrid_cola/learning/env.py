@@ -1,9 +1,9 @@
 """One closed-loop training environment (no torch): episode sampling, policy steps, rewards, worker loop.
 
-A policy step (50 Hz) = `physics_steps_per_policy_step` (8) physics steps of an `EpisodeSim`
-(400 Hz physics, 200 Hz WBC) whose controller is a `ResidualPolicyController` holding the action.
+A policy step (50 Hz) = 4 physics steps of an `EpisodeSim`
+(200 Hz physics, 100 Hz WBC) whose controller is a `ResidualPolicyController` holding the action.
 `CollabEnv` is one such environment; `worker_main` serves one `CollabEnv` over a
-`multiprocessing` pipe for `vec_env.CollabVecEnv`. Messages carry numpy arrays only.
+`multiprocessing` pipe (commands) and shared memory (observations, actions) for `vec_env.CollabVecEnv`.
 
 Episodes: `episode_config(cfg, env_index, epoch, episode)` draws scenario, object, partner speed and
 seed from numpy.random.default_rng([cfg.seed, env_index, epoch, episode]) (deterministic): the
@@ -25,7 +25,7 @@ import numpy as np
 from hybrid_cola.learning import rewards as rw
 from hybrid_cola.learning.expert import ExpertConfig, PrivilegedExpert
 from hybrid_cola.controllers.admittance import heading_yaw_rad
-from hybrid_cola.learning.observations import PolicyObserver
+from hybrid_cola.learning.observations import PRIVILEGED_FRAME_DIM, PROPRIO_FRAME_DIM, PolicyObserver
 from hybrid_cola.learning.residual import (
     ACTION_DIM,
     ROLES,
@@ -50,7 +50,8 @@ WIRE_GROUPS = ("student", "teacher", "expert")
 STEP_SCALARS = 4 + len(REWARD_TERMS) + len(EPISODE_METRICS)
 
 __all__ = ["CollabEnvConfig", "CollabEnv", "StepResult", "episode_config", "reference_velocity_world_mps",
-           "reward_inputs", "safe_total_reward", "worker_main", "REWARD_TERMS", "EPISODE_METRICS"]
+           "reward_inputs", "safe_total_reward", "worker_main", "wire_dims", "wire_layout", "wire_width", "REWARD_TERMS",
+           "EPISODE_METRICS"]
 
 
 @dataclass(frozen=True)
@@ -231,7 +232,7 @@ class CollabEnv:
         self.controller.reset()
         self.expert.reset()
         seed_c_rand(ep_cfg.seed)
-        self.sim = EpisodeSim(ep_cfg, controller=self.controller)
+        self.sim = EpisodeSim(ep_cfg, controller=self.controller, monitor=False)
         if self._physics_per_policy is None:
             self._physics_per_policy = self._steps_per_policy_step()
         self.observer.reset()
@@ -269,7 +270,7 @@ class CollabEnv:
         for _ in range(self._physics_per_policy):
             if sim.physics_step():
                 break
-        if not sim.done:  # the episode checks falls every 8 physics steps: check the state the policy will see
+        if not sim.done:  # monitor=False: the fall check runs here, once per policy step, on the state the policy sees
             reason = sim.failure()
             if reason is not None:
                 sim._end(reason)
@@ -293,16 +294,46 @@ class CollabEnv:
 
 
 # -- worker process ----------------------------------------------------------------------------------
-def worker_main(conn, cfg: CollabEnvConfig, env_index: int) -> None:
+def wire_dims(cfg: CollabEnvConfig) -> dict[str, int]:
+    """Observation group -> size for `cfg`, in WIRE_GROUPS order (= `CollabEnv(cfg).dims`, without building one)."""
+    return {"student": PROPRIO_FRAME_DIM * cfg.student_history,
+            "teacher": (PROPRIO_FRAME_DIM + PRIVILEGED_FRAME_DIM) * cfg.teacher_history, "expert": ACTION_DIM}
+
+
+def wire_layout(dims: dict[str, int]) -> dict[str, slice]:
+    """Where each part of a step lies in a worker's row of the shared float32 buffer.
+
+    dims: observation group -> size (`CollabEnv.dims`, WIRE_GROUPS order). Returns group -> slice,
+    plus "scalars" -> the STEP_SCALARS slice at the end. Row width: `wire_width(dims)`.
+    """
+    out, start = {}, 0
+    for g in WIRE_GROUPS:
+        out[g] = slice(start, start + dims[g])
+        start += dims[g]
+    out["scalars"] = slice(start, start + STEP_SCALARS)
+    return out
+
+
+def wire_width(dims: dict[str, int]) -> int:
+    """Floats in one worker's row of the shared buffer: every observation group + the step scalars."""
+    return sum(dims[g] for g in WIRE_GROUPS) + STEP_SCALARS
+
+
+def worker_main(conn, cfg: CollabEnvConfig, env_index: int, row_buffer, action_buffer) -> None:
     """Serve one `CollabEnv` over `conn` until "close".
 
-    Requests (cmd, arg): ("reset", epoch) -> ("ok", obs arrays...); ("step", action (33,)) ->
-    ("ok", obs arrays..., scalars (STEP_SCALARS,)); ("get_counters", None) -> ("ok", counters);
-    ("set_counters", counters) -> ("ok",); ("close", None) -> exits. Obs arrays in `env.dims`
-    order. Any exception is sent back as ("error", "Type: message", traceback text).
+    row_buffer: a shared float32 array of `wire_width(env.dims)` floats (this worker's row: the
+    observations and step scalars, laid out by `wire_layout`); action_buffer: a shared float64
+    array of ACTION_DIM floats (this worker's action). The pipe carries only the commands, so that
+    a step costs no pickling of observations. Requests (cmd, arg): ("reset", epoch) -> writes the
+    observation, ("ok",); ("step", None) -> reads the action, writes observation and scalars,
+    ("ok",); ("get_counters", None) -> ("ok", counters); ("set_counters", counters) -> ("ok",);
+    ("close", None) -> exits. Any exception is sent back as ("error", "Type: message", traceback).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it closes the workers
-    env = None
+    row = np.frombuffer(row_buffer, dtype=np.float32)
+    action = np.frombuffer(action_buffer, dtype=np.float64)
+    env, layout = None, None
     while True:
         try:
             cmd, arg = conn.recv()
@@ -314,12 +345,20 @@ def worker_main(conn, cfg: CollabEnvConfig, env_index: int) -> None:
                 return
             if env is None:
                 env = CollabEnv(cfg, env_index)
+                layout = wire_layout(env.dims)
+                if env.dims != wire_dims(cfg) or row.size != wire_width(env.dims):
+                    raise ValueError(f"shared row has {row.size} floats, the env needs {wire_width(env.dims)}")
             if cmd == "reset":
                 obs = env.reset(int(arg))
-                conn.send(("ok", *(obs[g] for g in env.dims)))
+                for g in WIRE_GROUPS:
+                    row[layout[g]] = obs[g]
+                conn.send(("ok",))
             elif cmd == "step":
-                result = env.step(arg)
-                conn.send(("ok", *(result.obs[g] for g in env.dims), result.scalars()))
+                result = env.step(action.copy())
+                for g in WIRE_GROUPS:
+                    row[layout[g]] = result.obs[g]
+                row[layout["scalars"]] = result.scalars()
+                conn.send(("ok",))
             elif cmd == "get_counters":
                 conn.send(("ok", env.counters()))
             elif cmd == "set_counters":

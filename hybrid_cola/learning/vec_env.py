@@ -1,7 +1,9 @@
 """`CollabVecEnv`: rsl_rl's `VecEnv` over `CollabEnv`s stepped in worker processes (one per core).
 
-Each worker (spawn context, single-threaded BLAS) owns one `env.CollabEnv`; a step sends each worker
-its action row and gathers the replies (numpy arrays through pipes). Observation groups (float32):
+Each worker (spawn context, single-threaded BLAS) owns one `env.CollabEnv`; a step writes each
+worker's action into shared memory, sends it a "step" command and waits for its "ok"; the worker
+writes observations and step scalars into its row of a shared float32 buffer (`env.wire_layout`),
+so no observation is pickled. Observation groups (float32):
 `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the same tensor), `expert` (N, 33: the
 privileged expert's action, the label of the teacher's behaviour-cloning start). rewards (N,)
 float32, dones (N,) long (fall or timeout), extras["time_outs"] (N,) bool (timeouts, for PPO's
@@ -27,6 +29,9 @@ from hybrid_cola.learning.env import (
     WIRE_GROUPS,
     CollabEnvConfig,
     default_num_envs,
+    wire_dims,
+    wire_layout,
+    wire_width,
     worker_main,
 )
 from hybrid_cola.learning.residual import ACTION_DIM
@@ -66,10 +71,18 @@ class CollabVecEnv(VecEnv):
         self._conns, self._procs = [], []
         self._closed = False
         ctx = multiprocessing.get_context("spawn")
+        self._dims = wire_dims(cfg)
+        self._layout = wire_layout(self._dims)
+        width = wire_width(self._dims)
+        self._rows_raw = [ctx.RawArray("f", width) for _ in range(num_envs)]
+        self._actions_raw = [ctx.RawArray("d", ACTION_DIM) for _ in range(num_envs)]
+        self._rows = [np.frombuffer(r, dtype=np.float32) for r in self._rows_raw]
+        self._actions = [np.frombuffer(r, dtype=np.float64) for r in self._actions_raw]
         with single_threaded_env():
             for i in range(num_envs):
                 parent, child = ctx.Pipe()
-                proc = ctx.Process(target=worker_main, args=(child, cfg, i), daemon=True, name=f"collab-env-{i}")
+                proc = ctx.Process(target=worker_main, args=(child, cfg, i, self._rows_raw[i], self._actions_raw[i]),
+                                   daemon=True, name=f"collab-env-{i}")
                 proc.start()
                 child.close()
                 self._conns.append(parent)
@@ -98,14 +111,17 @@ class CollabVecEnv(VecEnv):
             raise failure
         return replies
 
-    def _obs_from(self, replies: list[tuple]) -> TensorDict:
-        groups = {g: torch.from_numpy(np.stack([r[1 + k] for r in replies])).to(self.device)
-                  for k, g in enumerate(WIRE_GROUPS)}
+    def _gather(self) -> tuple[TensorDict, np.ndarray]:
+        """Copy the shared rows (the workers overwrite them at the next step): observations, scalars (N, S)."""
+        rows = torch.from_numpy(np.stack(self._rows))
+        groups = {g: rows[:, self._layout[g]].to(self.device) for g in WIRE_GROUPS}
         groups["critic"] = groups["teacher"]
-        return TensorDict(groups, batch_size=[self.num_envs], device=self.device)
+        scalars = rows[:, self._layout["scalars"]].numpy().astype(np.float64)
+        return TensorDict(groups, batch_size=[self.num_envs], device=self.device), scalars
 
     def _reset_all_workers(self, epoch: int) -> TensorDict:
-        return self._obs_from(self._request([("reset", int(epoch))] * self.num_envs))
+        self._request([("reset", int(epoch))] * self.num_envs)
+        return self._gather()[0]
 
     # -- VecEnv ------------------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:
@@ -117,9 +133,10 @@ class CollabVecEnv(VecEnv):
         a = actions.detach().to("cpu", torch.float64).numpy()
         if a.shape != (self.num_envs, self.num_actions):
             raise ValueError(f"actions must have shape ({self.num_envs}, {self.num_actions}), got {a.shape}")
-        replies = self._request([("step", a[i].copy()) for i in range(self.num_envs)])
-        self._obs = self._obs_from(replies)
-        scalars = np.stack([r[1 + len(WIRE_GROUPS)] for r in replies])
+        for i in range(self.num_envs):
+            self._actions[i][:] = a[i]
+        self._request([("step", None)] * self.num_envs)
+        self._obs, scalars = self._gather()
         rewards = torch.tensor(scalars[:, 0], dtype=torch.float32, device=self.device)
         terminated, time_outs = scalars[:, 1] > 0.5, scalars[:, 2] > 0.5
         done = terminated | time_outs
@@ -127,7 +144,8 @@ class CollabVecEnv(VecEnv):
         self.episode_length_buf += 1
         self.episode_length_buf[torch.from_numpy(done).to(self.device)] = 0
         n_terms = len(REWARD_TERMS)
-        log = {f"/reward/{k}": torch.tensor(scalars[:, 4 + j], dtype=torch.float32) for j, k in enumerate(REWARD_TERMS)}
+        terms = torch.from_numpy(scalars[:, 4:4 + n_terms].astype(np.float32))
+        log = {f"/reward/{k}": terms[:, j] for j, k in enumerate(REWARD_TERMS)}
         ended = scalars[:, 3] > 0.5
         if ended.any():
             for j, k in enumerate(EPISODE_METRICS):

@@ -382,11 +382,15 @@ class EpisodeSim(_Episode):
 
     `controller` overrides the one named by `cfg.controller` (the learning env passes the object
     that holds the policy's latest action). After `done`, `result()` gives the EpisodeResult.
+    `monitor=False` skips the per-`log_dt_s` fall check and log row in `physics_step` (the learning
+    env checks `failure()` itself once per policy step and keeps no log; `result()` is then empty).
     """
 
-    def __init__(self, cfg: EpisodeConfig, controller=None, viewer=None, recorder=None, realtime: bool = False):
+    def __init__(self, cfg: EpisodeConfig, controller=None, viewer=None, recorder=None, realtime: bool = False,
+                 monitor: bool = True):
         seed_c_rand(cfg.seed)  # an episode is a function of its config, whatever ran before in the process
         super().__init__(cfg)
+        self.monitor = bool(monitor)
         if controller is not None:
             self.controller = controller
         self.viewer, self.recorder, self.realtime = viewer, recorder, realtime
@@ -446,7 +450,7 @@ class EpisodeSim(_Episode):
         self.step_index += 1
         if self.partner is not None:
             self.last_partner_force, _ = scene_mod.partner_actuator_force(self.scene)
-        if step % self.log_every == 0:
+        if self.monitor and step % self.log_every == 0:
             reason = self.failure()
             if reason is not None:
                 return self._end(reason)

@@ -282,7 +282,7 @@ class CollabEnv:
         step_metrics = np.array([rw.partner_force(x.force_partner_xy_N),
                                  float(np.linalg.norm(x.vel_robot_xy_mps - x.vel_ref_xy_mps)),
                                  rw.end_height_difference(x.height_partner_end_m, x.height_robot_end_m)])
-        if np.all(np.isfinite(step_metrics)):
+        if np.isfinite(step_metrics).all():
             self._sums += step_metrics
             self._steps += 1
         terms_array = np.array([terms[k] for k in REWARD_TERMS])

@@ -79,7 +79,7 @@ class PrivilegedExpert:
         horizontal force on the object (world frame, N); root_yaw_rad: the robot's heading.
         """
         f_heading = yaw_rotation_2d(root_yaw_rad).T @ np.asarray(force_partner_xy_world_N, dtype=float)
-        if not np.all(np.isfinite(f_heading)):
+        if not np.isfinite(f_heading).all():
             f_heading = np.zeros(2)
         lim = self.cfg.integral_limit_mps
         self.integral_mps = np.clip(self.integral_mps + self.cfg.force_integral_gain * f_heading * dt_s, -lim, lim)

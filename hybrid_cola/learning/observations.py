@@ -87,7 +87,7 @@ class History:
         frame = np.asarray(frame, dtype=np.float32)
         if frame.shape != (self.frame_dim,):
             raise ValueError(f"History: expected a frame of shape ({self.frame_dim},), got {frame.shape}")
-        if not np.all(np.isfinite(frame)):
+        if not np.isfinite(frame).all():
             raise ValueError("History: frame contains NaN or inf")
         return frame
 

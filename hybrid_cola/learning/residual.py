@@ -61,7 +61,7 @@ def clip_action(action: np.ndarray, cfg: ResidualActionConfig) -> np.ndarray:
     a = np.asarray(action, dtype=float)
     if a.shape != (ACTION_DIM,):
         raise ValueError(f"residual action must have shape ({ACTION_DIM},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError("residual action contains NaN or inf")
     return np.clip(a, -cfg.clip, cfg.clip)
 

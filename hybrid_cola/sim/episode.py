@@ -12,6 +12,7 @@ never raises. Metrics are computed on what was logged before the end.
 from __future__ import annotations
 
 import ctypes
+import math
 import time
 from dataclasses import asdict, dataclass, field, replace
 
@@ -19,7 +20,7 @@ import mujoco
 import numpy as np
 
 from hybrid_cola.bench import metrics as metrics_mod
-from hybrid_cola.mathutil import cross3, yaw_rotation_2d
+from hybrid_cola.mathutil import clamp, cross3, yaw_rotation_2d
 from hybrid_cola.controllers.base import (
     CONTROLLERS, Observation, Privileged, Proprioception, WristFT, make_controller,
 )
@@ -217,13 +218,13 @@ class _Episode:
     def foot_forces_N(self) -> dict[str, float]:
         m, d = self.scene.model, self.scene.data
         out = {s: 0.0 for s in SIDES}
-        for i in range(d.ncon):
-            con = d.contact[i]
-            b1, b2 = m.geom_bodyid[con.geom[0]], m.geom_bodyid[con.geom[1]]
-            for s, bid in self.foot_bodies.items():
-                if bid == b1 or bid == b2:
-                    mujoco.mj_contactForce(m, d, i, self._f6)
-                    out[s] += abs(self._f6[0])
+        if d.ncon == 0:
+            return out
+        bodies = m.geom_bodyid[d.contact.geom[:d.ncon]]  # (ncon, 2): the two bodies of each contact
+        for s, bid in self.foot_bodies.items():
+            for i in np.flatnonzero((bodies == bid).any(axis=1)):
+                mujoco.mj_contactForce(m, d, int(i), self._f6)
+                out[s] += abs(self._f6[0])
         return out
 
     def hand_wrench_world(self) -> dict[str, np.ndarray]:
@@ -287,13 +288,13 @@ class _Episode:
 
     def failure(self) -> str | None:
         d, f = self.scene.data, self.cfg.falls
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             return "simulation diverged (NaN/inf in the state)"
         ground = scene_mod.terrain_height_m(self.scene.config, float(d.qpos[0]))
         if d.qpos[2] - ground < f.min_pelvis_height_m:
             return f"fell: pelvis below {f.min_pelvis_height_m} m"
         R = quat_wxyz_to_matrix(d.qpos[3:7])
-        tilt = np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
+        tilt = math.degrees(math.acos(clamp(float(R[2, 2]), -1.0, 1.0)))
         if tilt > f.max_tilt_deg:
             return f"fell: torso tilt {tilt:.0f} deg above {f.max_tilt_deg:.0f} deg"
         if self.has_object:
@@ -421,7 +422,7 @@ class EpisodeSim(_Episode):
         state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:36]), v_pin=mj_qvel_to_pin(d.qpos[:36], d.qvel[:35]),
                               foot_force_N=self.foot_forces_N(), hand_wrench_world=common_mode(action.hand_wrench_world))
         tau = self.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad)
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau).all():
             raise QPFailure("QP returned non-finite torques")
         d.ctrl[:29] = tau
 

@@ -101,11 +101,11 @@ class PartnerState:
     def __post_init__(self) -> None:
         for name in ("pos_end_world_m", "vel_end_world_mps"):
             value = np.asarray(getattr(self, name), dtype=float)
-            if value.shape != (3,) or not np.all(np.isfinite(value)):
+            if value.shape != (3,) or not np.isfinite(value).all():
                 raise ValueError(f"PartnerState.{name} must be a finite (3,) array, got {value!r}")
             object.__setattr__(self, name, value)
         for name in ("yaw_object_rad", "yaw_rate_object_radps", "ground_height_m"):
-            if not np.isfinite(getattr(self, name)):
+            if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"PartnerState.{name} must be finite, got {getattr(self, name)}")
 
     @property

@@ -32,6 +32,7 @@ points and the partner's end, as when carrying with two hands and a partner).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -405,15 +406,17 @@ def _object_kinematics(scene: Scene):
     """(rot_world_object (3,3), angvel_world_radps (3,), yaw, pitch, roll) from the joint state."""
     partner, ids, _ = scene.require_object()
     d = scene.data
-    yaw, pitch, roll = d.qpos[partner.qpos_adr[3]], *d.qpos[ids.hinge_qpos_adr]
-    yaw_rate, pitch_rate, roll_rate = d.qvel[partner.qvel_adr[3]], *d.qvel[ids.hinge_qvel_adr]
-    cy, sy, cp, sp, cr, sr = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-    rot_z = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    rot_y = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rot_x = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    rot_zy = rot_z @ rot_y
-    angvel = yaw_rate * np.array([0.0, 0.0, 1.0]) + pitch_rate * rot_z[:, 1] + roll_rate * rot_zy[:, 0]
-    return rot_zy @ rot_x, angvel, float(yaw), float(pitch), float(roll)
+    yaw, pitch, roll = float(d.qpos[partner.qpos_adr[3]]), *(float(x) for x in d.qpos[ids.hinge_qpos_adr])
+    yaw_rate, pitch_rate, roll_rate = float(d.qvel[partner.qvel_adr[3]]), *(float(x) for x in d.qvel[ids.hinge_qvel_adr])
+    cy, sy, cp, sp, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
+    # R = Rz(yaw) Ry(pitch) Rx(roll), written out (this runs several times per control tick)
+    rot = np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                    [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                    [-sp, cp * sr, cp * cr]])
+    # world angular velocity: yaw about z, pitch about Rz's y axis, roll about (Rz Ry)'s x axis
+    angvel = np.array([-sy * pitch_rate + cy * cp * roll_rate, cy * pitch_rate + sy * cp * roll_rate,
+                       yaw_rate - sp * roll_rate])
+    return rot, angvel, yaw, pitch, roll
 
 
 def object_state(scene: Scene) -> ObjectState:

@@ -156,7 +156,7 @@ class QPWholeBodyController:
         load = self._hand_load if c.hand_load_feedforward else {s: np.zeros(6) for s in SIDES}
         hands_T = self.hand_targets_trunk(hand_offset_trunk_m)
         hands_world = {s: np.array(self.robot.get_T_world_frame(f"{s}_hand")) for s in SIDES}
-        ground_z = float(np.mean([self.qp.T_world_stance[s][2, 3] for s in SIDES]))
+        ground_z = 0.5 * (float(self.qp.T_world_stance['left'][2, 3]) + float(self.qp.T_world_stance['right'][2, 3]))
         if c.hand_load_lean:
             lean = self.static_lean_m(np.array(self.robot.com_world()), ground_z, hands_world, load)
             alpha = dt / (c.lean_filter_s + dt)
@@ -183,4 +183,4 @@ class QPWholeBodyController:
         """The WBC's joint-target view (29,): the kinematic posture reference the QP tracks."""
         if self.last_targets is None:
             return self.initial_joint_positions_rad()
-        return np.array([self.last_targets.q_posture[n] for n in self.joint_names])
+        return self.last_targets.q_posture_rad.copy()

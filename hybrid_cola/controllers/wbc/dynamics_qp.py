@@ -14,6 +14,7 @@ import numpy as np
 import placo
 
 from hybrid_cola.controllers.wbc.config import QPGains
+from hybrid_cola.mathutil import clamp
 from hybrid_cola.controllers.wbc.walk_reference import WalkTargets
 
 SIDES = ("left", "right")
@@ -157,7 +158,7 @@ class DynamicsQP:
         dead = np.tan(np.deg2rad(self.gains.terrain_deadband_deg))
         rise = np.sign(rise) * max(abs(rise) - dead, 0.0)
         limit = np.tan(np.deg2rad(self.gains.terrain_max_deg))
-        return float(np.clip(rise, -limit, limit))
+        return clamp(rise, -limit, limit)
 
     def terrain_adapted_swing_target(self, side: str, T_planned: np.ndarray) -> np.ndarray:
         """The planned (flat-ground, z = 0) swing foot pose put on the support foot's ground height,
@@ -213,6 +214,6 @@ class DynamicsQP:
             raise QPFailure("QP failed (PlaCo DynamicsSolver returned no solution)")
         self.last_qdd = np.asarray(result.qdd, dtype=float)
         tau = np.asarray(result.tau, dtype=float)[6:]
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau).all():
             raise QPFailure("QP returned non-finite torques")
         return tau

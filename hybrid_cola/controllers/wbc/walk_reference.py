@@ -36,6 +36,7 @@ class WalkTargets:
     support_left: bool
     support_right: bool
     q_posture: dict[str, float]
+    q_posture_rad: np.ndarray
 
 
 def _yaw_of(T: np.ndarray) -> float:
@@ -62,6 +63,7 @@ class WalkReference:
         for name, q in zip(desc.joint_names, q_init_joints_rad):
             self.robot.set_joint(name, float(q))
         self.robot.update_kinematics()
+        self._joint_q_idx = np.array([self.robot.get_joint_offset(n) for n in self.joint_names])  # rows of state.q
 
         p = placo.HumanoidParameters()
         p.single_support_duration = wc.single_support_duration_s
@@ -177,7 +179,8 @@ class WalkReference:
         self.tasks.com_task.target_world = com
         self.solver.solve(True)
         self.robot.update_kinematics()
-        q_post = {n: float(self.robot.get_joint(n)) for n in self.joint_names}
+        q_post_rad = np.asarray(self.robot.state.q, dtype=float)[self._joint_q_idx]
+        q_post = dict(zip(self.joint_names, q_post_rad.tolist()))
         return WalkTargets(
             t_s=t,
             com_pos_m=com,
@@ -191,4 +194,5 @@ class WalkReference:
             support_left=both or support_side == LEFT,
             support_right=both or support_side == RIGHT,
             q_posture=q_post,
+            q_posture_rad=q_post_rad,
         )

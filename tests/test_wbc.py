@@ -36,6 +36,7 @@ def _static_targets(wbc: QPWholeBodyController):
         v_world_left=np.zeros(3), v_world_right=np.zeros(3),
         R_world_trunk=np.array(r.get_T_world_frame("trunk"))[:3, :3], support_left=True, support_right=True,
         q_posture={n: float(r.get_joint(n)) for n in wbc.joint_names},
+        q_posture_rad=np.array([float(r.get_joint(n)) for n in wbc.joint_names]),
     )
 
 

@@ -22,7 +22,11 @@ LEFT, RIGHT = placo.HumanoidRobot_Side.left, placo.HumanoidRobot_Side.right
 
 @dataclass
 class WalkTargets:
-    """References at one instant, world frame (the plan's world = the simulator's world)."""
+    """References at one instant, world frame (the plan's world = the simulator's world).
+
+    q_posture: joint name -> posture reference (rad); q_posture_rad: the same (29,), in
+    `G1Description.joint_names` order.
+    """
 
     t_s: float
     com_pos_m: np.ndarray

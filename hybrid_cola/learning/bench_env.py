@@ -2,9 +2,11 @@
 
 Steps `CollabVecEnv` with small random actions (normal, std `--action-std`, default 0.1 = the
 initial action std of `hybrid-cola train teacher`) and prints policy steps per second over all envs
-(worker start-up excluded; episode resets included). In the same run it steps one `CollabEnv` in
-this process for the same number of steps, so that the parallel efficiency (vector rate / (N x
-single-env rate)) is read off one run on a shared, noisy machine. A benchmark, not a test.
+(worker start-up excluded; episode resets included). Each of `--repeats` rounds also steps one
+`CollabEnv` in this process for the same number of steps, interleaved with the vector runs, so that
+the parallel efficiency (vector rate / (N x single-env rate)) is read off one run on a shared,
+noisy machine (rates here vary by 1.5x from minute to minute); the summary gives the median and
+the range over the rounds. A benchmark, not a test.
 """
 
 from __future__ import annotations
@@ -65,20 +67,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--action-std", type=float, default=0.1, help="std of the random actions")
     parser.add_argument("--no-single", action="store_true", help="skip the single-env reference run")
+    parser.add_argument("--repeats", type=int, default=3, help="rounds (vector run + single-env run each)")
     args = parser.parse_args(argv)
     if not (np.isfinite(args.action_std) and args.action_std >= 0):
         parser.error(f"--action-std must be finite and >= 0, got {args.action_std}")
-    if args.num_envs < 1 or args.steps < 1:
-        parser.error("--num-envs and --steps must be >= 1")
-    r = measure(args.num_envs, args.steps, args.seed, args.action_std)
-    print(f"{r['num_envs']} envs x {r['vector_steps']} steps in {r['wall_s']:.2f} s "
-          f"(start-up {r['startup_s']:.2f} s, {r['episodes_ended']} episodes ended): "
-          f"{r['policy_steps_per_s']:.0f} policy steps/s")
-    if not args.no_single:
-        s = measure_single(args.steps, args.seed, args.action_std)
-        print(f"1 env in-process x {s['vector_steps']} steps in {s['wall_s']:.2f} s ({s['episodes_ended']} episodes "
-              f"ended): {s['policy_steps_per_s']:.0f} policy steps/s; parallel efficiency "
-              f"{r['policy_steps_per_s'] / (r['num_envs'] * s['policy_steps_per_s']):.2f}")
+    if args.num_envs < 1 or args.steps < 1 or args.repeats < 1:
+        parser.error("--num-envs, --steps and --repeats must be >= 1")
+    vector, single = [], []
+    for k in range(args.repeats):
+        r = measure(args.num_envs, args.steps, args.seed, args.action_std)
+        vector.append(r["policy_steps_per_s"])
+        line = (f"round {k + 1}: {r['num_envs']} envs x {r['vector_steps']} steps in {r['wall_s']:.2f} s "
+                f"(start-up {r['startup_s']:.2f} s, {r['episodes_ended']} episodes ended): "
+                f"{r['policy_steps_per_s']:.0f} policy steps/s")
+        if not args.no_single:
+            s = measure_single(args.steps, args.seed, args.action_std)
+            single.append(s["policy_steps_per_s"])
+            line += (f"; 1 env in-process: {s['policy_steps_per_s']:.0f} policy steps/s, parallel efficiency "
+                     f"{r['policy_steps_per_s'] / (r['num_envs'] * s['policy_steps_per_s']):.2f}")
+        print(line, flush=True)
+    summary = (f"median over {args.repeats} rounds: {np.median(vector):.0f} policy steps/s on {args.num_envs} envs "
+               f"(range {min(vector):.0f}-{max(vector):.0f})")
+    if single:
+        eff = np.median([v / (args.num_envs * s) for v, s in zip(vector, single)])
+        summary += f"; 1 env in-process {np.median(single):.0f}; parallel efficiency {eff:.2f}"
+    print(summary)
     return 0
 
 

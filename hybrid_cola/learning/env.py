@@ -319,18 +319,20 @@ def wire_width(dims: dict[str, int]) -> int:
     return sum(dims[g] for g in WIRE_GROUPS) + STEP_SCALARS
 
 
-def worker_main(conn, cfg: CollabEnvConfig, env_index: int, row_buffer, action_buffer) -> None:
+def worker_main(conn, cfg: CollabEnvConfig, env_index: int, row_buffer, action_buffer, cpu: int | None = None) -> None:
     """Serve one `CollabEnv` over `conn` until "close".
 
     row_buffer: a shared float32 array of `wire_width(env.dims)` floats (this worker's row: the
     observations and step scalars, laid out by `wire_layout`); action_buffer: a shared float64
     array of ACTION_DIM floats (this worker's action). The pipe carries only the commands, so that
-    a step costs no pickling of observations. Requests (cmd, arg): ("reset", epoch) -> writes the
+    a step costs no pickling of observations. cpu: pin the process to this core (None: no pinning). Requests (cmd, arg): ("reset", epoch) -> writes the
     observation, ("ok",); ("step", None) -> reads the action, writes observation and scalars,
     ("ok",); ("get_counters", None) -> ("ok", counters); ("set_counters", counters) -> ("ok",);
     ("close", None) -> exits. Any exception is sent back as ("error", "Type: message", traceback).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it closes the workers
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})  # one core per worker: no migrations (cold caches) between steps
     row = np.frombuffer(row_buffer, dtype=np.float32)
     action = np.frombuffer(action_buffer, dtype=np.float64)
     env, layout = None, None

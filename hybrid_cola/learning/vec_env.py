@@ -3,7 +3,8 @@
 Each worker (spawn context, single-threaded BLAS) owns one `env.CollabEnv`; a step writes each
 worker's action into shared memory, sends it a "step" command and waits for its "ok"; the worker
 writes observations and step scalars into its row of a shared float32 buffer (`env.wire_layout`),
-so no observation is pickled. Observation groups (float32):
+so no observation is pickled. With at most one env per core, worker i is pinned to core i (a
+worker that sleeps between steps and wakes on the other core starts with cold caches). Observation groups (float32):
 `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the same tensor), `expert` (N, 33: the
 privileged expert's action, the label of the teacher's behaviour-cloning start). rewards (N,)
 float32, dones (N,) long (fall or timeout), extras["time_outs"] (N,) bool (timeouts, for PPO's
@@ -16,6 +17,7 @@ a worker (a failed QP or a fall is NOT one: it ends the episode) closes the env 
 from __future__ import annotations
 
 import multiprocessing
+import os
 from dataclasses import asdict
 
 import numpy as np
@@ -78,10 +80,13 @@ class CollabVecEnv(VecEnv):
         self._actions_raw = [ctx.RawArray("d", ACTION_DIM) for _ in range(num_envs)]
         self._rows = [np.frombuffer(r, dtype=np.float32) for r in self._rows_raw]
         self._actions = [np.frombuffer(r, dtype=np.float64) for r in self._actions_raw]
+        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        pin = len(cpus) > 0 and num_envs <= len(cpus)
         with single_threaded_env():
             for i in range(num_envs):
                 parent, child = ctx.Pipe()
-                proc = ctx.Process(target=worker_main, args=(child, cfg, i, self._rows_raw[i], self._actions_raw[i]),
+                cpu = cpus[i] if pin else None
+                proc = ctx.Process(target=worker_main, args=(child, cfg, i, self._rows_raw[i], self._actions_raw[i], cpu),
                                    daemon=True, name=f"collab-env-{i}")
                 proc.start()
                 child.close()

@@ -73,7 +73,7 @@ class CollabEnvConfig:
     duration_s: float = 20.0
     policy_dt_s: float = 0.02
     random_fraction: float = 0.5
-    carry_scenarios: tuple[str, ...] = ("straight", "turn", "backward", "lateral", "squat")
+    carry_scenarios: tuple[str, ...] = ("straight", "turn", "backward", "lateral", "squat", "slope")
     objects: tuple[str, ...] = ("box", "rod", "stretcher", "desk")
     speed_range_mps: tuple[float, float] = (0.2, 0.5)
     randomize: bool = True

@@ -256,3 +256,42 @@ def test_worker_exception_is_a_clear_error_naming_the_env():
     assert not env._procs[0].is_alive()  # the env closed its workers
     with pytest.raises(RuntimeError, match="closed"):
         env.step(torch.zeros(1, 33))
+
+
+def test_vec_env_rows_match_an_in_process_env(vec_env):
+    """The shared-memory rows carry exactly what `CollabEnv.step` returns (layout, dtypes, scalars)."""
+    env = vec_env
+    obs = env.reset_all(2)
+    local = env_mod.CollabEnv(SHORT, env_index=1)
+    local_obs = local.reset(2)
+    for g in env_mod.WIRE_GROUPS:
+        np.testing.assert_array_equal(obs[g][1].numpy(), local_obs[g])
+    gen = torch.Generator().manual_seed(2)
+    for _ in range(3):
+        actions = 0.2 * torch.randn(2, 33, generator=gen)
+        obs, rewards, dones, extras = env.step(actions)
+        result = local.step(actions[1].double().numpy())
+        for g in env_mod.WIRE_GROUPS:
+            np.testing.assert_array_equal(obs[g][1].numpy(), result.obs[g])
+        assert rewards[1].item() == np.float32(result.reward) and dones[1].item() == 0
+        for j, term in enumerate(env_mod.REWARD_TERMS):
+            assert extras["log"][f"/reward/{term}"][1].item() == np.float32(result.terms[j])
+
+
+def test_wire_layout_covers_the_row_and_matches_the_env():
+    dims = env_mod.wire_dims(SHORT)
+    assert dims == env_mod.CollabEnv(SHORT).dims == {"student": 25 * 107, "teacher": 10 * 129, "expert": 33}
+    layout = env_mod.wire_layout(dims)
+    starts = [layout[g].start for g in (*env_mod.WIRE_GROUPS, "scalars")]
+    stops = [layout[g].stop for g in (*env_mod.WIRE_GROUPS, "scalars")]
+    assert starts[0] == 0 and starts[1:] == stops[:-1]  # contiguous, in WIRE_GROUPS order, scalars last
+    assert stops[-1] == env_mod.wire_width(dims) == 2675 + 1290 + 33 + env_mod.STEP_SCALARS
+
+
+def test_workers_are_pinned_one_per_core(vec_env):
+    import os
+
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        pytest.skip("one core: nothing to pin")
+    assert [os.sched_getaffinity(p.pid) for p in vec_env._procs] == [{cpus[0]}, {cpus[1]}]

@@ -46,7 +46,7 @@ EPISODE_METRICS = ("length_s", "fell", "partner_force_N", "lin_vel_err_mps", "he
 # the groups an env computes (critic = teacher: the vector env shares the array). "expert": the privileged
 # expert's action (33,) for the current state, the label of the teacher's behaviour-cloning start (train.py)
 WIRE_GROUPS = ("student", "teacher", "expert")
-# layout of the scalar array of a step message: [reward, terminated, time_out, has_episode, terms..., metrics...]
+# layout of the scalars at the end of a worker row (wire_layout): [reward, terminated, time_out, has_episode, terms..., metrics...]
 STEP_SCALARS = 4 + len(REWARD_TERMS) + len(EPISODE_METRICS)
 
 __all__ = ["CollabEnvConfig", "CollabEnv", "StepResult", "episode_config", "reference_velocity_world_mps",
@@ -181,7 +181,7 @@ class StepResult:
     episode: np.ndarray | None
 
     def scalars(self) -> np.ndarray:
-        """The pipe layout: [reward, terminated, time_out, has_episode, terms..., metrics...] (STEP_SCALARS,)."""
+        """The scalars of a worker row: [reward, terminated, time_out, has_episode, terms..., metrics...] (STEP_SCALARS,)."""
         ep = self.episode if self.episode is not None else np.zeros(len(EPISODE_METRICS))
         return np.concatenate([[self.reward, self.terminated, self.time_out, self.episode is not None], self.terms, ep])
 

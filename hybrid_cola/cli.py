@@ -163,6 +163,8 @@ def _add_train_parsers(sub) -> None:
         p.add_argument("--iterations", type=_positive_int, default=None,
                        help="TOTAL learning iterations (a resumed run finishes the same total; default: teacher 500 = BC only, student 1500)")
         p.add_argument("--num-envs", type=_positive_int, default=None, help="env worker processes (default: CPU count)")
+        p.add_argument("--reward-weight", action="append", default=[], metavar="TERM=VALUE",
+                       help="override one field of RewardWeights, e.g. partner_force=0.004 (repeatable)")
         p.add_argument("--seed", type=_nonnegative_int, default=None, help="seed of the run and its episodes (default 0)")
         p.add_argument("--checkpoint-every", type=_positive_seconds, default=None, metavar="SECONDS",
                        help="wall time between checkpoints (default 300)")
@@ -315,6 +317,7 @@ def train_config_from_args(args: argparse.Namespace):
     top = {k: v for k, v in (("iterations", args.iterations), ("num_envs", args.num_envs), ("seed", args.seed),
                              ("checkpoint_every_s", args.checkpoint_every)) if v is not None}
     env_fields = {k: v for k, v in (("role", args.role), ("seed", args.seed)) if v is not None}
+    reward_overrides = parse_reward_weights(getattr(args, "reward_weight", []))
     if getattr(args, "bc_iterations", None) is not None:
         top["bc_iterations"] = args.bc_iterations
     regularisation = getattr(args, "ppo_regularisation", None)
@@ -328,6 +331,8 @@ def train_config_from_args(args: argparse.Namespace):
         base = train.config_from_dict(cls, train.load_training_checkpoint(path)["config"])
         if regularisation is not None:
             top["bc"] = replace(base.bc, ppo_regularisation=regularisation)
+        if reward_overrides:
+            env_fields["rewards"] = replace(base.env.rewards, **reward_overrides)
         return replace(base, **top, env=replace(base.env, **env_fields))
     if regularisation is not None:
         top["bc"] = train.BCConfig(ppo_regularisation=regularisation)
@@ -338,8 +343,34 @@ def train_config_from_args(args: argparse.Namespace):
 
         env_fields.setdefault("role", load_policy_file(teacher).meta.role)
     from hybrid_cola.learning.env import CollabEnvConfig
+    from hybrid_cola.learning.rewards import RewardWeights
 
+    if reward_overrides:
+        env_fields["rewards"] = RewardWeights(**reward_overrides)
     return cls(**top, env=CollabEnvConfig(**env_fields))
+
+
+def parse_reward_weights(items: list[str]) -> dict[str, float]:
+    """`--reward-weight TERM=VALUE` items -> {field: value} of `RewardWeights`; UsageError naming a bad item."""
+    from dataclasses import fields
+
+    from hybrid_cola.learning.rewards import RewardWeights
+
+    names = [f.name for f in fields(RewardWeights)]
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or name not in names:
+            raise UsageError(f"--reward-weight {item!r}: expected TERM=VALUE with TERM one of {', '.join(names)}")
+        try:
+            value = float(text)
+        except ValueError:
+            raise UsageError(f"--reward-weight {item!r}: {text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise UsageError(f"--reward-weight {item!r}: the value must be finite")
+        out[name] = value
+    return out
 
 
 def _cmd_train(args: argparse.Namespace) -> int:

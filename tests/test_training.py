@@ -218,6 +218,16 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     assert cli.train_config_from_args(args).bc_iterations == 0
     args = parser.parse_args(["train", "teacher", "--ppo-regularisation", "0.5", "--run-dir", str(tmp_path)])
     assert cli.train_config_from_args(args).bc.ppo_regularisation == 0.5
+    args = parser.parse_args(["train", "teacher", "--reward-weight", "partner_force=0.004", "--reward-weight",
+                              "termination=20", "--run-dir", str(tmp_path)])
+    weights = cli.train_config_from_args(args).env.rewards
+    assert (weights.partner_force, weights.termination, weights.lin_vel_tracking) == (0.004, 20.0, 1.0)
+    for bad, message in (("force=1", "TERM one of lin_vel_tracking"), ("partner_force", "TERM=VALUE"),
+                         ("partner_force=a", "is not a number"), ("partner_force=nan", "finite")):
+        args = parser.parse_args(["train", "teacher", "--reward-weight", bad, "--run-dir", str(tmp_path)])
+        with pytest.raises(cli.UsageError, match=message):
+            cli.train_config_from_args(args)
+    assert cli.main(["train", "teacher", "--reward-weight", "partner_force=-1", "--run-dir", str(tmp_path)]) == cli.EXIT_USAGE
     args = parser.parse_args(["train", "teacher", "--iterations", "9", "--run-dir", str(run_dir), "--resume"])
     cfg = cli.train_config_from_args(args)  # the run's config, with the new total
     assert cfg == replace(TEACHER, iterations=9)

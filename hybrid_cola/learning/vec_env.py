@@ -4,10 +4,10 @@ Each worker (spawn context, single-threaded BLAS) owns one `env.CollabEnv`; a st
 worker's action into shared memory, sends it a "step" command and waits for its "ok"; the worker
 writes observations and step scalars into its row of a shared float32 buffer (`env.wire_layout`),
 so no observation is pickled. With at most one env per core, worker i is pinned to core i (a
-worker that sleeps between steps and wakes on the other core starts with cold caches). Observation groups (float32):
-`student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the same tensor), `expert` (N, 33: the
-privileged expert's action, the label of the teacher's behaviour-cloning start). rewards (N,)
-float32, dones (N,) long (fall or timeout), extras["time_outs"] (N,) bool (timeouts, for PPO's
+worker that sleeps between steps and wakes on the other core starts with cold caches).
+Observation groups (float32): `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the
+same tensor), `expert` (N, 33: the privileged expert's action, the label of the teacher's
+behaviour-cloning start). rewards (N,) float32, dones (N,) long (fall or timeout), extras["time_outs"] (N,) bool (timeouts, for PPO's
 bootstrap), extras["log"]: "/reward/<term>" (N,) the weighted terms of this step, and for the
 episodes that ended at this step "/episode/<metric>" (env.EPISODE_METRICS). A Python exception in
 a worker (a failed QP or a fall is NOT one: it ends the episode) closes the env and raises

@@ -34,7 +34,7 @@ def hold_joints_pd(scene, q_target_rad: np.ndarray) -> None:
 
     kd is 10 on the strong joints (effort >= 50 N m: legs, waist yaw) and 0.5 on the light ones
     (arms, wrists, waist roll/pitch): the explicit damping term chatters once kd dt / I approaches
-    2 (I ~ 0.005-0.02 kg m^2 on the light joints; dt = 5 ms at the 200 Hz physics).
+    2 (I ~ 0.005-0.02 kg m^2 on the light joints); these values hold at 400 Hz and at 200 Hz physics.
     """
     effort_Nm = g1.load_g1().effort_limits_Nm
     kd = np.where(effort_Nm >= 50.0, 10.0, 0.5)

@@ -27,7 +27,7 @@ class WalkConfig:
     max_dx_backward_m: float = 0.15
     max_dy_m: float = 0.08
     max_dtheta_rad: float = 0.3
-    planned_steps: int = 4  # footsteps in each plan: 6 walked the same with a 2x slower replan
+    planned_steps: int = 6
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ class WBCConfig:
     `tau += residual_kp_Nm_per_rad * dq_residual_rad`: a zero residual leaves the WBC unchanged.
     """
 
-    control_dt_s: float = 0.01  # 100 Hz QP, physics at 200 Hz (README "Rates": 400/200 Hz walked the same, 1.8x slower)
+    control_dt_s: float = 0.005  # 200 Hz QP, physics at 400 Hz (README "Rates": a 100 Hz torque QP chatters)
     walk: WalkConfig = field(default_factory=WalkConfig)
     gains: QPGains = field(default_factory=QPGains)
     max_vx_mps: float = 0.45

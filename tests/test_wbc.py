@@ -139,3 +139,26 @@ def test_stance_feet_do_not_move_while_standing():
     foot1 = np.array([d.site_xpos[i] for i in scene.foot_site_ids])
     assert np.max(np.linalg.norm(foot1 - foot0, axis=1)) < 2e-3
     assert d.qpos[2] > 0.65  # still standing
+
+
+def test_torque_between_ticks_is_velocity_feedback_around_the_planned_motion():
+    """tau_tick + Kd (v_tick + qdd dt - v), Kd = scale x effort limit; scale 0 holds the tick's torques."""
+    from dataclasses import replace
+
+    wbc = QPWholeBodyController(replace(WBCConfig(), inter_tick_kd_per_effort_s=0.03))
+    wbc.last_targets = _static_targets(wbc)  # as after a tick
+    wbc.last_tau_Nm = np.linspace(-5.0, 5.0, 29)
+    wbc._tick_joint_vel_radps = np.full(29, 0.2)
+    wbc._tick_joint_acc_radps2 = np.full(29, 10.0)
+    v = np.full(29, 0.1)
+    tau = wbc.torque_between_ticks(v, 0.005)  # planned 0.2 + 10 x 0.005 = 0.25 rad/s, measured 0.1
+    np.testing.assert_allclose(tau, wbc.last_tau_Nm + 0.03 * wbc.desc.effort_limits_Nm * 0.15, rtol=1e-12)
+    assert tau[3] > wbc.last_tau_Nm[3]  # slower than planned: pushes forward
+    held = QPWholeBodyController()
+    held.last_targets, held.last_tau_Nm = wbc.last_targets, wbc.last_tau_Nm
+    assert held.torque_between_ticks(v, 0.005) is held.last_tau_Nm
+
+
+def test_inter_tick_gain_is_validated():
+    with pytest.raises(ValueError, match="inter_tick_kd_per_effort_s"):
+        WBCConfig(inter_tick_kd_per_effort_s=-0.1)

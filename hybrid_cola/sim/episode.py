@@ -397,6 +397,7 @@ class EpisodeSim(_Episode):
         self.viewer, self.recorder, self.realtime = viewer, recorder, realtime
         self.n_steps = int(round(cfg.duration_s / self.scene.model.opt.timestep))
         self.step_index = 0
+        self._t_tick_s = 0.0  # time of the last control tick (torques between ticks, WBCConfig)
         self.reason: str | None = None
         self.done = False
         self.goal = self.goal_command(0.0)
@@ -443,6 +444,12 @@ class EpisodeSim(_Episode):
                 scene_mod.set_partner_wrench(self.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
             if step % self.decimation == 0:
                 self.control_tick(t)
+                self._t_tick_s = t
+            elif self.cfg.wbc.inter_tick_kd_per_effort_s > 0.0:
+                tau = self.wbc.torque_between_ticks(d.qvel[6:35], t - self._t_tick_s)
+                if not np.isfinite(tau).all():
+                    raise QPFailure("non-finite torques between QP ticks")
+                d.ctrl[:29] = tau
             if self.disturbance is not None:
                 apply_force(d, self.disturbance_bodies, self.disturbance.force_N(t), self.disturbance_sites)
             mujoco.mj_step(m, d)

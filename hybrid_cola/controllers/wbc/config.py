@@ -90,6 +90,9 @@ class WBCConfig:
     lean_max_m: float = 0.06
     residual_kp_Nm_per_rad: tuple[float, ...] = ()  # empty = default per-joint stiffness (see residual_stiffness)
     nominal_root_height_m: float = NOMINAL_ROOT_HEIGHT_M
+    # joint-velocity feedback at the physics rate between QP ticks, Kd = this x effort limit (s/rad);
+    # 0 = torques held from tick to tick. README "Rates": 0.03 keeps a 100 Hz QP from chattering.
+    inter_tick_kd_per_effort_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0005 <= self.control_dt_s <= 0.02:
@@ -97,5 +100,7 @@ class WBCConfig:
         lo, hi = self.root_height_range_m
         if not 0.3 < lo < hi < 1.0:
             raise ValueError(f"wbc.root_height_range_m must satisfy 0.3 < lo < hi < 1.0, got {self.root_height_range_m}")
+        if not (0.0 <= self.inter_tick_kd_per_effort_s < 1.0):
+            raise ValueError(f"wbc.inter_tick_kd_per_effort_s must be in [0, 1) s/rad, got {self.inter_tick_kd_per_effort_s}")
         if self.residual_kp_Nm_per_rad and len(self.residual_kp_Nm_per_rad) != 29:
             raise ValueError("wbc.residual_kp_Nm_per_rad must have 29 entries (or be empty)")

@@ -177,7 +177,22 @@ class QPWholeBodyController:
         if dq_residual_rad is not None:
             tau = tau + self.K_residual * np.asarray(dq_residual_rad, dtype=float)
         self.last_tau_Nm = tau
+        self._tick_joint_vel_radps = np.asarray(state.v_pin[6:], dtype=float).copy()
+        self._tick_joint_acc_radps2 = np.asarray(self.qp.last_qdd[6:], dtype=float).copy()
         return tau
+
+    def torque_between_ticks(self, joint_vel_radps: np.ndarray, dt_since_tick_s: float) -> np.ndarray:
+        """Joint torques (29,) N m for a physics step `dt_since_tick_s` after the last tick.
+
+        tau_tick + Kd (v_tick + qdd_tick dt - v): velocity feedback around the motion the QP
+        planned for this tick, with Kd = `cfg.inter_tick_kd_per_effort_s` x effort limit
+        (N m s/rad). With the gain 0 (default) the tick's torques are held. joint_vel_radps (29,).
+        """
+        scale = self.cfg.inter_tick_kd_per_effort_s
+        if scale == 0.0 or self.last_targets is None:
+            return self.last_tau_Nm
+        v_planned = self._tick_joint_vel_radps + self._tick_joint_acc_radps2 * float(dt_since_tick_s)
+        return self.last_tau_Nm + scale * self.desc.effort_limits_Nm * (v_planned - np.asarray(joint_vel_radps, dtype=float))
 
     def joint_targets_rad(self) -> np.ndarray:
         """The WBC's joint-target view (29,): the kinematic posture reference the QP tracks."""

@@ -154,7 +154,7 @@ def test_torque_between_ticks_is_velocity_feedback_around_the_planned_motion():
     tau = wbc.torque_between_ticks(v, 0.005)  # planned 0.2 + 10 x 0.005 = 0.25 rad/s, measured 0.1
     np.testing.assert_allclose(tau, wbc.last_tau_Nm + 0.03 * wbc.desc.effort_limits_Nm * 0.15, rtol=1e-12)
     assert tau[3] > wbc.last_tau_Nm[3]  # slower than planned: pushes forward
-    held = QPWholeBodyController()
+    held = QPWholeBodyController(replace(WBCConfig(), inter_tick_kd_per_effort_s=0.0))
     held.last_targets, held.last_tau_Nm = wbc.last_targets, wbc.last_tau_Nm
     assert held.torque_between_ticks(v, 0.005) is held.last_tau_Nm
 

@@ -37,7 +37,7 @@ def test_policy_file_round_trip_and_registered_role_checks(student, tmp_path):
     x = torch.randn(4, 2675)
     torch.testing.assert_close(loaded(x), net(x), rtol=0, atol=0)
     ctrl = policy_mod.make_policy_controller("student", path)
-    assert ctrl.role == "follower" and not ctrl.needs_privileged and ctrl.policy_every_ticks == 4  # 50 Hz policy on the 200 Hz WBC
+    assert ctrl.role == "follower" and not ctrl.needs_privileged and ctrl.policy_every_ticks == 2  # 50 Hz policy on the 100 Hz WBC
     assert ctrl.cfg.joint_scale_rad == 0.04  # the action scales travel with the file
     with pytest.raises(policy_mod.CheckpointError, match="needs a leader student"):
         policy_mod.make_policy_controller("student-leader", path)

@@ -69,7 +69,7 @@ class AdmittanceConfig:
     root_height_rate_mps: float = 0.1
     nominal_root_height_m: float = RobotCommand().root_height_m
     settle_s: float = 1.0
-    dt_s: float = 0.005
+    dt_s: float = 0.01
 
     def __post_init__(self) -> None:
         positive = ("mass_kg", "damping_Nspm", "yaw_inertia_kgm2", "yaw_damping_Nmsprad", "speed_limit_mps",

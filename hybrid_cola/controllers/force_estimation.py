@@ -56,14 +56,14 @@ class ForceEstimatorConfig:
     dt_s: tick used for the first update (afterwards, the difference of `t_s`).
     """
 
-    observer_gain_per_s: float = 100.0  # K_o dt = 0.5 at the 200 Hz WBC (time constant 10 ms)
+    observer_gain_per_s: float = 50.0  # K_o dt = 0.5 at the 100 Hz WBC (time constant 20 ms)
     joint_damping_Nms_per_rad: float = JOINT_DAMPING_NMS_PER_RAD
     force_regularisation: float = 1e-4
     torque_regularisation: float = 1e-2
     symmetry_regularisation: float = 0.0
     estimate_torque: bool = True
     lowpass_s: float = 0.0
-    dt_s: float = 0.005
+    dt_s: float = 0.01
 
     def __post_init__(self) -> None:
         if not self.observer_gain_per_s > 0.0:

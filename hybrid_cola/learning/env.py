@@ -1,7 +1,7 @@
 """One closed-loop training environment (no torch): episode sampling, policy steps, rewards, worker loop.
 
-A policy step (50 Hz) = 8 physics steps of an `EpisodeSim`
-(400 Hz physics, 200 Hz WBC) whose controller is a `ResidualPolicyController` holding the action.
+A policy step (50 Hz) = 4 physics steps of an `EpisodeSim`
+(200 Hz physics, 100 Hz WBC) whose controller is a `ResidualPolicyController` holding the action.
 `CollabEnv` is one such environment; `worker_main` serves one `CollabEnv` over a
 `multiprocessing` pipe (commands) and shared memory (observations, actions) for `vec_env.CollabVecEnv`.
 
@@ -73,7 +73,7 @@ class CollabEnvConfig:
     duration_s: float = 20.0
     policy_dt_s: float = 0.02
     random_fraction: float = 0.5
-    carry_scenarios: tuple[str, ...] = ("straight", "turn", "backward", "lateral", "squat")
+    carry_scenarios: tuple[str, ...] = ("straight", "turn", "backward", "lateral", "squat", "slope")
     objects: tuple[str, ...] = ("box", "rod", "stretcher", "desk")
     speed_range_mps: tuple[float, float] = (0.2, 0.5)
     randomize: bool = True

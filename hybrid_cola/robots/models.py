@@ -28,7 +28,7 @@ JOINT_DAMPING_NMS_PER_RAD = 0.1  # small viscous friction in every joint (MuJoCo
 class MujocoRobotConfig:
     """Physics options of the robot model."""
 
-    timestep_s: float = 0.0025
+    timestep_s: float = 0.005
     joint_damping: float = JOINT_DAMPING_NMS_PER_RAD
     foot_friction: float = 1.0
     keep_visual_meshes: bool = True

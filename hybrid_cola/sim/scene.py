@@ -78,7 +78,7 @@ class SceneConfig:
     terrain: str = "flat"
     slope_deg: float = 10.0
     slope_start_x_m: float = 1.0
-    timestep_s: float = 0.0025  # 400 Hz, as in the COLA release (partner wrench at 400 Hz too; README "Rates")
+    timestep_s: float = 0.005  # 200 Hz (COLA's release: 400 Hz; README "Rates"), the partner wrench at 200 Hz too
     friction: float = 1.0
     object_mass_scale: float = 1.0
     base_mass_offset_kg: float = 0.0

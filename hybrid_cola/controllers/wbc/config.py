@@ -27,7 +27,7 @@ class WalkConfig:
     max_dx_backward_m: float = 0.15
     max_dy_m: float = 0.08
     max_dtheta_rad: float = 0.3
-    planned_steps: int = 6
+    planned_steps: int = 4  # footsteps per plan: 6 walked the same with a 2x slower replan
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ class WBCConfig:
     `tau += residual_kp_Nm_per_rad * dq_residual_rad`: a zero residual leaves the WBC unchanged.
     """
 
-    control_dt_s: float = 0.005  # 200 Hz QP, physics at 400 Hz (README "Rates": a 100 Hz torque QP chatters)
+    control_dt_s: float = 0.01  # 100 Hz QP, physics at 200 Hz, with inter_tick_kd_per_effort_s (README "Rates")
     walk: WalkConfig = field(default_factory=WalkConfig)
     gains: QPGains = field(default_factory=QPGains)
     max_vx_mps: float = 0.45
@@ -91,8 +91,8 @@ class WBCConfig:
     residual_kp_Nm_per_rad: tuple[float, ...] = ()  # empty = default per-joint stiffness (see residual_stiffness)
     nominal_root_height_m: float = NOMINAL_ROOT_HEIGHT_M
     # joint-velocity feedback at the physics rate between QP ticks, Kd = this x effort limit (s/rad);
-    # 0 = torques held from tick to tick. README "Rates": 0.03 keeps a 100 Hz QP from chattering.
-    inter_tick_kd_per_effort_s: float = 0.0
+    # 0 = torques held from tick to tick (a 100 Hz QP then chatters: README "Rates").
+    inter_tick_kd_per_effort_s: float = 0.03
 
     def __post_init__(self) -> None:
         if not 0.0005 <= self.control_dt_s <= 0.02:

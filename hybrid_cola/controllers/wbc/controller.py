@@ -1,6 +1,7 @@
 """The QP whole-body controller: command [vx, vy, wz, root height] + hand targets -> joint torques.
 
-Per control tick (200 Hz by default, `WBCConfig.control_dt_s`):
+Per control tick (100 Hz by default, `WBCConfig.control_dt_s`; between ticks
+`torque_between_ticks` at the physics rate):
 1. rate-limit the command; advance the kinematic walk reference (footsteps, CoM, posture);
 2. load the measured state into the torque QP, switch foot contacts from plan + measured force;
 3. hands: targets in the robot's heading frame, the measured hand wrench as a known external load,

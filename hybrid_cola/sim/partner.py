@@ -135,7 +135,7 @@ class PartnerController:
 
     Args:
         gains: controller gains and limits.
-        dt_s: control period (s), the physics step in the release (400 Hz).
+        dt_s: control period (s): the physics step (200 Hz; 400 Hz in the COLA release).
         supported_mass_kg: mass whose weight the partner carries (gravity feed-forward, kg),
             typically the partner's share of the object mass.
 
@@ -191,7 +191,7 @@ class PartnerController:
         return clamp(force_N, -g.height_force_max_N, g.height_force_max_N)
 
     def _horizontal_force_N(self, vel_xy_object_mps: np.ndarray, state: PartnerState) -> np.ndarray:
-        # scalar arithmetic: this runs at 400 Hz and numpy's overhead on 2-vectors dominates it
+        # scalar arithmetic: this runs at the physics rate and numpy's overhead on 2-vectors dominates it
         g, dt = self.gains, self.dt_s
         c, s = math.cos(state.yaw_object_rad), math.sin(state.yaw_object_rad)
         vx, vy = float(vel_xy_object_mps[0]), float(vel_xy_object_mps[1])

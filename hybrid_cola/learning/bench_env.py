@@ -20,6 +20,7 @@ import numpy as np
 def measure_single(steps: int, seed: int = 0, action_std: float = 0.1) -> dict[str, float]:
     """Step one `CollabEnv` in this process (single-threaded BLAS); policy steps/s and episodes ended."""
     from hybrid_cola.learning.env import CollabEnv, CollabEnvConfig
+    from hybrid_cola.learning.residual import ACTION_DIM
     from hybrid_cola.procenv import single_threaded_env
 
     with single_threaded_env():
@@ -29,7 +30,7 @@ def measure_single(steps: int, seed: int = 0, action_std: float = 0.1) -> dict[s
         episodes = 0
         t0 = time.perf_counter()
         for _ in range(steps):
-            episodes += env.step(action_std * rng.standard_normal(env.dims["expert"])).episode is not None
+            episodes += env.step(action_std * rng.standard_normal(ACTION_DIM)).episode is not None
         wall_s = time.perf_counter() - t0
     return {"vector_steps": steps, "wall_s": wall_s, "policy_steps_per_s": steps / wall_s, "episodes_ended": episodes}
 

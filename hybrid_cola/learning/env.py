@@ -325,8 +325,8 @@ def worker_main(conn, cfg: CollabEnvConfig, env_index: int, row_buffer, action_b
     row_buffer: a shared float32 array of `wire_width(env.dims)` floats (this worker's row: the
     observations and step scalars, laid out by `wire_layout`); action_buffer: a shared float64
     array of ACTION_DIM floats (this worker's action). The pipe carries only the commands, so that
-    a step costs no pickling of observations. cpu: pin the process to this core (None: no pinning). Requests (cmd, arg): ("reset", epoch) -> writes the
-    observation, ("ok",); ("step", None) -> reads the action, writes observation and scalars,
+    a step costs no pickling of observations. cpu: pin the process to this core (None: no pinning).
+    Requests (cmd, arg): ("reset", epoch) -> writes the observation, ("ok",); ("step", None) -> reads the action, writes observation and scalars,
     ("ok",); ("get_counters", None) -> ("ok", counters); ("set_counters", counters) -> ("ok",);
     ("close", None) -> exits. Any exception is sent back as ("error", "Type: message", traceback).
     """

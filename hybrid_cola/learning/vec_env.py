@@ -7,10 +7,10 @@ so no observation is pickled. With at most one env per core, worker i is pinned 
 worker that sleeps between steps and wakes on the other core starts with cold caches).
 Observation groups (float32): `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the
 same tensor), `expert` (N, 33: the privileged expert's action, the label of the teacher's
-behaviour-cloning start). rewards (N,) float32, dones (N,) long (fall or timeout), extras["time_outs"] (N,) bool (timeouts, for PPO's
-bootstrap), extras["log"]: "/reward/<term>" (N,) the weighted terms of this step, and for the
-episodes that ended at this step "/episode/<metric>" (env.EPISODE_METRICS). A Python exception in
-a worker (a failed QP or a fall is NOT one: it ends the episode) closes the env and raises
+behaviour-cloning start). rewards (N,) float32, dones (N,) long (fall or timeout),
+extras["time_outs"] (N,) bool (timeouts, for PPO's bootstrap), extras["log"]: "/reward/<term>"
+(N,) the weighted terms of this step, and for the episodes that ended at this step
+"/episode/<metric>" (env.EPISODE_METRICS). A Python exception in a worker (a failed QP or a fall is NOT one: it ends the episode) closes the env and raises
 `RuntimeError` naming the env index and the exception.
 """
 
@@ -121,7 +121,7 @@ class CollabVecEnv(VecEnv):
         rows = torch.from_numpy(np.stack(self._rows))
         groups = {g: rows[:, self._layout[g]].to(self.device) for g in WIRE_GROUPS}
         groups["critic"] = groups["teacher"]
-        scalars = rows[:, self._layout["scalars"]].numpy().astype(np.float64)
+        scalars = rows[:, self._layout["scalars"]].numpy()  # float32, as the rewards and logs are
         return TensorDict(groups, batch_size=[self.num_envs], device=self.device), scalars
 
     def _reset_all_workers(self, epoch: int) -> TensorDict:
@@ -149,7 +149,7 @@ class CollabVecEnv(VecEnv):
         self.episode_length_buf += 1
         self.episode_length_buf[torch.from_numpy(done).to(self.device)] = 0
         n_terms = len(REWARD_TERMS)
-        terms = torch.from_numpy(scalars[:, 4:4 + n_terms].astype(np.float32))
+        terms = torch.from_numpy(scalars[:, 4:4 + n_terms].copy())  # not a view of the observations
         log = {f"/reward/{k}": terms[:, j] for j, k in enumerate(REWARD_TERMS)}
         ended = scalars[:, 3] > 0.5
         if ended.any():

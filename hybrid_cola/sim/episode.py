@@ -422,10 +422,15 @@ class EpisodeSim(_Episode):
         self.last_action = action
         state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:36]), v_pin=mj_qvel_to_pin(d.qpos[:36], d.qvel[:35]),
                               foot_force_N=self.foot_forces_N(), hand_wrench_world=common_mode(action.hand_wrench_world))
-        tau = self.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad)
+        self._set_motor_torques(self.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad),
+                                "QP returned non-finite torques")
+        self._t_tick_s = t
+
+    def _set_motor_torques(self, tau: np.ndarray, non_finite_message: str) -> None:
+        """Write joint torques (29,) N m to the motors; QPFailure(non_finite_message) on NaN / inf."""
         if not np.isfinite(tau).all():
-            raise QPFailure("QP returned non-finite torques")
-        d.ctrl[:29] = tau
+            raise QPFailure(non_finite_message)
+        self.scene.data.ctrl[:29] = tau
 
     def physics_step(self) -> bool:
         """Advance one physics step (partner, control tick when due, disturbance, MuJoCo, log).
@@ -444,12 +449,9 @@ class EpisodeSim(_Episode):
                 scene_mod.set_partner_wrench(self.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
             if step % self.decimation == 0:
                 self.control_tick(t)
-                self._t_tick_s = t
-            elif self.cfg.wbc.inter_tick_kd_per_effort_s > 0.0:
-                tau = self.wbc.torque_between_ticks(d.qvel[6:35], t - self._t_tick_s)
-                if not np.isfinite(tau).all():
-                    raise QPFailure("non-finite torques between QP ticks")
-                d.ctrl[:29] = tau
+            elif self.cfg.wbc.inter_tick_kd_per_effort_s > 0.0:  # held torques need no rewrite
+                self._set_motor_torques(self.wbc.torque_between_ticks(d.qvel[6:35], t - self._t_tick_s),
+                                        "non-finite torques between QP ticks")
             if self.disturbance is not None:
                 apply_force(d, self.disturbance_bodies, self.disturbance.force_N(t), self.disturbance_sites)
             mujoco.mj_step(m, d)

@@ -187,7 +187,7 @@ class QPWholeBodyController:
 
         tau_tick + Kd (v_tick + qdd_tick dt - v): velocity feedback around the motion the QP
         planned for this tick, with Kd = `cfg.inter_tick_kd_per_effort_s` x effort limit
-        (N m s/rad). With the gain 0 (default) the tick's torques are held. joint_vel_radps (29,).
+        (N m s/rad); with the gain 0 the tick's torques are held. joint_vel_radps (29,).
         """
         scale = self.cfg.inter_tick_kd_per_effort_s
         if scale == 0.0 or self.last_targets is None:

@@ -278,6 +278,50 @@ def test_vec_env_rows_match_an_in_process_env(vec_env):
             assert extras["log"][f"/reward/{term}"][1].item() == np.float32(result.terms[j])
 
 
+def test_split_envs_gives_contiguous_blocks_of_near_equal_size():
+    assert env_mod.split_envs(5, 2) == [(0, 1, 2), (3, 4)]
+    assert env_mod.split_envs(8, 2) == [(0, 1, 2, 3), (4, 5, 6, 7)]
+    assert env_mod.split_envs(2, 2) == [(0,), (1,)]
+    with pytest.raises(ValueError, match="num_workers"):
+        env_mod.split_envs(2, 3)
+
+
+def test_several_envs_per_worker_step_exactly_as_in_process_envs():
+    """3 envs in 2 workers (envs 0, 1 in the first): each env's rows, rewards and counters are those of
+    its own in-process `CollabEnv`; a worker error names the env that failed."""
+    from hybrid_cola.learning.vec_env import CollabVecEnv
+
+    with pytest.raises(ValueError, match="num_workers"):
+        CollabVecEnv(SHORT, num_envs=2, num_workers=3)
+    env = CollabVecEnv(SHORT, num_envs=3, num_workers=2)
+    try:
+        assert env.worker_envs == [(0, 1), (2,)] and len(env._procs) == 2
+        obs = env.reset_all(1)
+        local = [env_mod.CollabEnv(SHORT, env_index=i) for i in range(3)]
+        local_obs = [e.reset(1) for e in local]
+        for i in range(3):
+            np.testing.assert_array_equal(obs["teacher"][i].numpy(), local_obs[i]["teacher"])
+        gen = torch.Generator().manual_seed(3)
+        for _ in range(12):  # crosses the 0.2 s episode end: auto-reset inside the worker
+            actions = 0.2 * torch.randn(3, 33, generator=gen)
+            obs, rewards, dones, _ = env.step(actions)
+            for i in range(3):
+                result = local[i].step(actions[i].double().numpy())
+                np.testing.assert_array_equal(obs["student"][i].numpy(), result.obs["student"])
+                assert rewards[i].item() == np.float32(result.reward)
+                assert dones[i].item() == int(result.terminated or result.time_out)
+        # [epoch, episode] as the local envs; episodes_total counts the vector env's first reset too
+        np.testing.assert_array_equal(env.counters()[:, :2], np.stack([e.counters() for e in local])[:, :2])
+        env.set_counters(np.array([[7, 0, 1], [8, 0, 2], [9, 0, 3]]))
+        assert env.counters()[:, 0].tolist() == [7, 8, 9]
+        bad = torch.zeros(3, 33)
+        bad[1, 0] = float("nan")
+        with pytest.raises(RuntimeError, match=r"learning env 1 failed: ValueError: residual action contains NaN"):
+            env.step(bad)
+    finally:
+        env.close()
+
+
 def test_wire_layout_covers_the_row_and_matches_the_env():
     dims = env_mod.wire_dims(SHORT)
     assert dims == env_mod.CollabEnv(SHORT).dims == {"student": 25 * 107, "teacher": 10 * 129, "expert": 33}

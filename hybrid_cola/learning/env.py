@@ -2,7 +2,7 @@
 
 A policy step (50 Hz) = 4 physics steps of an `EpisodeSim`
 (200 Hz physics, 100 Hz WBC) whose controller is a `ResidualPolicyController` holding the action.
-`CollabEnv` is one such environment; `worker_main` serves one `CollabEnv` over a
+`CollabEnv` is one such environment; `worker_main` serves one or more `CollabEnv`s over a
 `multiprocessing` pipe (commands) and shared memory (observations, actions) for `vec_env.CollabVecEnv`.
 
 Episodes: `episode_config(cfg, env_index, epoch, episode)` draws scenario, object, partner speed and
@@ -50,7 +50,7 @@ WIRE_GROUPS = ("student", "teacher", "expert")
 STEP_SCALARS = 4 + len(REWARD_TERMS) + len(EPISODE_METRICS)
 
 __all__ = ["CollabEnvConfig", "CollabEnv", "StepResult", "episode_config", "reference_velocity_world_mps",
-           "reward_inputs", "safe_total_reward", "worker_main", "wire_dims", "wire_layout", "wire_width", "REWARD_TERMS",
+           "reward_inputs", "safe_total_reward", "split_envs", "worker_main", "wire_dims", "wire_layout", "wire_width", "REWARD_TERMS",
            "EPISODE_METRICS"]
 
 
@@ -301,7 +301,7 @@ def wire_dims(cfg: CollabEnvConfig) -> dict[str, int]:
 
 
 def wire_layout(dims: dict[str, int]) -> dict[str, slice]:
-    """Where each part of a step lies in a worker's row of the shared float32 buffer.
+    """Where each part of a step lies in an env's row of the shared float32 buffer.
 
     dims: observation group -> size (`CollabEnv.dims`, WIRE_GROUPS order). Returns group -> slice,
     plus "scalars" -> the STEP_SCALARS slice at the end. Row width: `wire_width(dims)`.
@@ -315,63 +315,86 @@ def wire_layout(dims: dict[str, int]) -> dict[str, slice]:
 
 
 def wire_width(dims: dict[str, int]) -> int:
-    """Floats in one worker's row of the shared buffer: every observation group + the step scalars."""
+    """Floats in one env's row of the shared buffer: every observation group + the step scalars."""
     return sum(dims[g] for g in WIRE_GROUPS) + STEP_SCALARS
 
 
-def worker_main(conn, cfg: CollabEnvConfig, env_index: int, row_buffer, action_buffer, cpu: int | None = None) -> None:
-    """Serve one `CollabEnv` over `conn` until "close".
+def worker_main(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_buffer, actions_buffer,
+                cpu: int | None = None) -> None:
+    """Serve the `CollabEnv`s `env_indices` (one or more, stepped one after the other) over `conn` until "close".
 
-    row_buffer: a shared float32 array of `wire_width(env.dims)` floats (this worker's row: the
-    observations and step scalars, laid out by `wire_layout`); action_buffer: a shared float64
-    array of ACTION_DIM floats (this worker's action). The pipe carries only the commands, so that
-    a step costs no pickling of observations. cpu: pin the process to this core (None: no pinning).
-    Requests (cmd, arg): ("reset", epoch) -> writes the observation, ("ok",); ("step", None) -> reads the action, writes observation and scalars,
-    ("ok",); ("get_counters", None) -> ("ok", counters); ("set_counters", counters) -> ("ok",);
-    ("close", None) -> exits. Any exception is sent back as ("error", "Type: message", traceback).
+    rows_buffer: a shared float32 array of (num_envs, `wire_width(dims)`) floats, one row per env of
+    the vector env (observations and step scalars, laid out by `wire_layout`); this worker writes
+    the rows `env_indices`. actions_buffer: a shared float64 array of (num_envs, ACTION_DIM) floats;
+    it reads the same rows. The pipe carries only the commands, so that a step costs no pickling of
+    observations. cpu: pin the process to this core (None: no pinning).
+    Requests (cmd, arg): ("reset", epoch) -> writes the observations, ("ok",); ("step", None) ->
+    reads the actions, writes observations and scalars, ("ok",); ("get_counters", None) -> ("ok",
+    counters (k, 3)); ("set_counters", counters (k, 3)) -> ("ok",); ("close", None) -> exits. Any
+    exception is sent back as ("error", env_index, "Type: message", traceback).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it closes the workers
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})  # one core per worker: no migrations (cold caches) between steps
-    row = np.frombuffer(row_buffer, dtype=np.float32)
-    action = np.frombuffer(action_buffer, dtype=np.float64)
-    env, layout = None, None
+    width = wire_width(wire_dims(cfg))
+    rows = np.frombuffer(rows_buffer, dtype=np.float32).reshape(-1, width)
+    actions = np.frombuffer(actions_buffer, dtype=np.float64).reshape(-1, ACTION_DIM)
+    layout = wire_layout(wire_dims(cfg))
+    envs: dict[int, CollabEnv] = {}
     while True:
         try:
             cmd, arg = conn.recv()
         except (EOFError, KeyboardInterrupt):
             return
+        i = env_indices[0]
         try:
             if cmd == "close":
                 conn.send(("ok",))
                 return
-            if env is None:
-                env = CollabEnv(cfg, env_index)
-                layout = wire_layout(env.dims)
-                if env.dims != wire_dims(cfg) or row.size != wire_width(env.dims):
-                    raise ValueError(f"shared row has {row.size} floats, the env needs {wire_width(env.dims)}")
+            if not envs:
+                for i in env_indices:
+                    envs[i] = CollabEnv(cfg, i)
+                    if envs[i].dims != wire_dims(cfg):
+                        raise ValueError(f"env {i} has observation sizes {envs[i].dims}, the shared rows {wire_dims(cfg)}")
             if cmd == "reset":
-                obs = env.reset(int(arg))
-                for g in WIRE_GROUPS:
-                    row[layout[g]] = obs[g]
+                for i in env_indices:
+                    obs = envs[i].reset(int(arg))
+                    for g in WIRE_GROUPS:
+                        rows[i, layout[g]] = obs[g]
                 conn.send(("ok",))
             elif cmd == "step":
-                result = env.step(action.copy())
-                for g in WIRE_GROUPS:
-                    row[layout[g]] = result.obs[g]
-                row[layout["scalars"]] = result.scalars()
+                for i in env_indices:
+                    result = envs[i].step(actions[i].copy())
+                    for g in WIRE_GROUPS:
+                        rows[i, layout[g]] = result.obs[g]
+                    rows[i, layout["scalars"]] = result.scalars()
                 conn.send(("ok",))
             elif cmd == "get_counters":
-                conn.send(("ok", env.counters()))
+                conn.send(("ok", np.stack([envs[i].counters() for i in env_indices])))
             elif cmd == "set_counters":
-                env.set_counters(arg)
+                for i, c in zip(env_indices, arg):
+                    envs[i].set_counters(c)
                 conn.send(("ok",))
             else:
                 raise ValueError(f"unknown worker command {cmd!r}")
         except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises
-            conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+            conn.send(("error", i, f"{type(exc).__name__}: {exc}", traceback.format_exc()))
 
 
 def default_num_envs() -> int:
     """One env per core."""
     return max(1, os.cpu_count() or 1)
+
+
+def split_envs(num_envs: int, num_workers: int) -> list[tuple[int, ...]]:
+    """Env indices of each worker: `num_envs` envs in `num_workers` contiguous blocks whose sizes
+    differ by at most one (`split_envs(5, 2)` = [(0, 1, 2), (3, 4)])."""
+    if num_envs < 1 or not 1 <= num_workers <= num_envs:
+        raise ValueError(f"need num_envs >= 1 and 1 <= num_workers <= num_envs, got {num_envs} envs, {num_workers} workers")
+    base, extra = divmod(num_envs, num_workers)
+    out, start = [], 0
+    for w in range(num_workers):
+        size = base + (w < extra)
+        out.append(tuple(range(start, start + size)))
+        start += size
+    return out

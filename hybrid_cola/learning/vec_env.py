@@ -1,17 +1,22 @@
 """`CollabVecEnv`: rsl_rl's `VecEnv` over `CollabEnv`s stepped in worker processes (one per core).
 
-Each worker (spawn context, single-threaded BLAS) owns one `env.CollabEnv`; a step writes each
-worker's action into shared memory, sends it a "step" command and waits for its "ok"; the worker
-writes observations and step scalars into its row of a shared float32 buffer (`env.wire_layout`),
-so no observation is pickled. With at most one env per core, worker i is pinned to core i (a
-worker that sleeps between steps and wakes on the other core starts with cold caches).
+`num_envs` envs live in `num_workers` worker processes (default: one per core, at most one per
+env; spawn context, single-threaded BLAS), each owning a contiguous block of envs (`env.split_envs`)
+that it steps one after the other. A step writes the actions into shared memory, sends each worker
+a "step" command and waits for its "ok"; the workers write observations and step scalars into the
+envs' rows of a shared (N, `env.wire_width`) float32 buffer (`env.wire_layout`), so no observation
+is pickled. Several envs per worker amortise the per-step round trip and even out the step-time
+spread the lockstep waits on (an env's episodes do not depend on which worker steps it). With at
+most one worker per core, worker i is pinned to core i (a worker that sleeps between steps and
+wakes on the other core starts with cold caches).
 Observation groups (float32): `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the
 same tensor), `expert` (N, 33: the privileged expert's action, the label of the teacher's
 behaviour-cloning start). rewards (N,) float32, dones (N,) long (fall or timeout),
 extras["time_outs"] (N,) bool (timeouts, for PPO's bootstrap), extras["log"]: "/reward/<term>"
 (N,) the weighted terms of this step, and for the episodes that ended at this step
-"/episode/<metric>" (env.EPISODE_METRICS). A Python exception in a worker (a failed QP or a fall is NOT one: it ends the episode) closes the env and raises
-`RuntimeError` naming the env index and the exception.
+"/episode/<metric>" (env.EPISODE_METRICS). A Python exception in a worker (a failed QP or a fall
+is NOT one: it ends the episode) closes the env and raises `WorkerError` (a RuntimeError) naming
+the env index and the exception.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from hybrid_cola.learning.env import (
     WIRE_GROUPS,
     CollabEnvConfig,
     default_num_envs,
+    split_envs,
     wire_dims,
     wire_layout,
     wire_width,
@@ -51,21 +57,27 @@ class WorkerError(RuntimeError):
 
 
 class CollabVecEnv(VecEnv):
-    """N `CollabEnv`s in N worker processes, as an rsl_rl `VecEnv` (CPU tensors).
+    """N `CollabEnv`s in worker processes, as an rsl_rl `VecEnv` (CPU tensors).
 
-    cfg: the env config; num_envs: workers (default: one per core). `reset_all(epoch)` restarts
-    every env at episode 0 of `epoch` (deterministic); `counters()` / `set_counters()` read and
-    restore each env's episode counters (N, 3) [epoch, episode, episodes_total].
+    cfg: the env config; num_envs: envs (default: one per core); num_workers: processes (default:
+    min(num_envs, cores)). `reset_all(epoch)` restarts every env at episode 0 of `epoch`
+    (deterministic); `counters()` / `set_counters()` read and restore each env's episode counters
+    (N, 3) [epoch, episode, episodes_total].
     """
 
-    def __init__(self, cfg: CollabEnvConfig | None = None, num_envs: int | None = None, device: str = "cpu"):
+    def __init__(self, cfg: CollabEnvConfig | None = None, num_envs: int | None = None, device: str = "cpu",
+                 num_workers: int | None = None):
         cfg = CollabEnvConfig() if cfg is None else cfg
         num_envs = default_num_envs() if num_envs is None else int(num_envs)
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        num_workers = min(num_envs, default_num_envs()) if num_workers is None else int(num_workers)
+        if not 1 <= num_workers <= num_envs:
+            raise ValueError(f"num_workers must be in [1, num_envs = {num_envs}], got {num_workers}")
         self.env_cfg = cfg
         self.cfg = asdict(cfg)
         self.num_envs = num_envs
+        self.num_workers = num_workers
         self.num_actions = ACTION_DIM
         self.max_episode_length = cfg.max_episode_length
         self.device = device
@@ -76,18 +88,19 @@ class CollabVecEnv(VecEnv):
         self._dims = wire_dims(cfg)
         self._layout = wire_layout(self._dims)
         width = wire_width(self._dims)
-        self._rows_raw = [ctx.RawArray("f", width) for _ in range(num_envs)]
-        self._actions_raw = [ctx.RawArray("d", ACTION_DIM) for _ in range(num_envs)]
-        self._rows = [np.frombuffer(r, dtype=np.float32) for r in self._rows_raw]
-        self._actions = [np.frombuffer(r, dtype=np.float64) for r in self._actions_raw]
+        self._rows_raw = ctx.RawArray("f", num_envs * width)
+        self._actions_raw = ctx.RawArray("d", num_envs * ACTION_DIM)
+        self._rows = np.frombuffer(self._rows_raw, dtype=np.float32).reshape(num_envs, width)
+        self._actions = np.frombuffer(self._actions_raw, dtype=np.float64).reshape(num_envs, ACTION_DIM)
+        self.worker_envs = split_envs(num_envs, num_workers)
         cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-        pin = len(cpus) > 0 and num_envs <= len(cpus)
+        pin = len(cpus) > 0 and num_workers <= len(cpus)
         with single_threaded_env():
-            for i in range(num_envs):
+            for w, env_indices in enumerate(self.worker_envs):
                 parent, child = ctx.Pipe()
-                cpu = cpus[i] if pin else None
-                proc = ctx.Process(target=worker_main, args=(child, cfg, i, self._rows_raw[i], self._actions_raw[i], cpu),
-                                   daemon=True, name=f"collab-env-{i}")
+                cpu = cpus[w] if pin else None
+                proc = ctx.Process(target=worker_main, args=(child, cfg, env_indices, self._rows_raw, self._actions_raw, cpu),
+                                   daemon=True, name=f"collab-env-worker-{w}")
                 proc.start()
                 child.close()
                 self._conns.append(parent)
@@ -96,20 +109,21 @@ class CollabVecEnv(VecEnv):
 
     # -- worker messaging --------------------------------------------------------------------------
     def _request(self, messages: list[tuple]) -> list[tuple]:
-        """Send message i to worker i, then gather every reply; WorkerError (env closed) on a failure."""
+        """Send message w to worker w, then gather every reply; WorkerError (env closed) on a failure."""
         if self._closed:
             raise RuntimeError("CollabVecEnv is closed")
         for conn, msg in zip(self._conns, messages):
             conn.send(msg)
         replies, failure = [], None
-        for i, conn in enumerate(self._conns):
+        for w, conn in enumerate(self._conns):
             try:
                 reply = conn.recv()
             except (EOFError, OSError):
-                code = self._procs[i].exitcode
-                reply = ("error", f"worker process died (exit code {code})", "")
+                code = self._procs[w].exitcode
+                envs = ", ".join(map(str, self.worker_envs[w]))
+                reply = ("error", self.worker_envs[w][0], f"worker process of envs {envs} died (exit code {code})", "")
             if reply[0] == "error" and failure is None:
-                failure = WorkerError(f"learning env {i} failed: {reply[1]}", i, reply[2])
+                failure = WorkerError(f"learning env {reply[1]} failed: {reply[2]}", reply[1], reply[3])
             replies.append(reply)
         if failure is not None:
             self.close()
@@ -118,14 +132,14 @@ class CollabVecEnv(VecEnv):
 
     def _gather(self) -> tuple[TensorDict, np.ndarray]:
         """Copy the shared rows (the workers overwrite them at the next step): observations, scalars (N, S)."""
-        rows = torch.from_numpy(np.stack(self._rows))
+        rows = torch.from_numpy(self._rows.copy())
         groups = {g: rows[:, self._layout[g]].to(self.device) for g in WIRE_GROUPS}
         groups["critic"] = groups["teacher"]
         scalars = rows[:, self._layout["scalars"]].numpy()  # float32, as the rewards and logs are
         return TensorDict(groups, batch_size=[self.num_envs], device=self.device), scalars
 
     def _reset_all_workers(self, epoch: int) -> TensorDict:
-        self._request([("reset", int(epoch))] * self.num_envs)
+        self._request([("reset", int(epoch))] * self.num_workers)
         return self._gather()[0]
 
     # -- VecEnv ------------------------------------------------------------------------------------
@@ -138,9 +152,8 @@ class CollabVecEnv(VecEnv):
         a = actions.detach().to("cpu", torch.float64).numpy()
         if a.shape != (self.num_envs, self.num_actions):
             raise ValueError(f"actions must have shape ({self.num_envs}, {self.num_actions}), got {a.shape}")
-        for i in range(self.num_envs):
-            self._actions[i][:] = a[i]
-        self._request([("step", None)] * self.num_envs)
+        self._actions[:] = a
+        self._request([("step", None)] * self.num_workers)
         self._obs, scalars = self._gather()
         rewards = torch.tensor(scalars[:, 0], dtype=torch.float32, device=self.device)
         terminated, time_outs = scalars[:, 1] > 0.5, scalars[:, 2] > 0.5
@@ -167,14 +180,14 @@ class CollabVecEnv(VecEnv):
 
     def counters(self) -> np.ndarray:
         """(N, 3) int64 [epoch, episode, episodes_total] of each env."""
-        return np.stack([r[1] for r in self._request([("get_counters", None)] * self.num_envs)])
+        return np.concatenate([r[1] for r in self._request([("get_counters", None)] * self.num_workers)])
 
     def set_counters(self, counters: np.ndarray) -> None:
         """Restore `counters()` (effective from the next episode start, e.g. after `reset_all`)."""
         counters = np.asarray(counters, dtype=np.int64)
         if counters.shape != (self.num_envs, 3):
             raise ValueError(f"counters must have shape ({self.num_envs}, 3), got {counters.shape}")
-        self._request([("set_counters", c) for c in counters])
+        self._request([("set_counters", counters[list(envs)]) for envs in self.worker_envs])
 
     def close(self) -> None:
         """Stop the workers (idempotent): ask them to exit, then terminate any that did not."""

@@ -100,6 +100,28 @@ def _name_list(text: str) -> tuple[str, ...]:
     return names
 
 
+def _policy_pair(text: str) -> tuple[str, str]:
+    """`--policy CONTROLLER=FILE` -> (controller, file)."""
+    name, sep, path = text.partition("=")
+    if not sep or not name.strip() or not path.strip():
+        raise argparse.ArgumentTypeError(f"expected CONTROLLER=POLICY.pt, got {text!r}")
+    return name.strip(), path.strip()
+
+
+def _check_policy_files(pairs) -> None:
+    """Build each (controller, policy file) once, so that a missing, corrupt or mismatched file (a
+    student's file for `teacher`, say) is a usage error naming it before any episode runs."""
+    from hybrid_cola.controllers.base import make_controller
+
+    for name, path in pairs:
+        if not Path(path).is_file():
+            raise UsageError(f"--policy {name}: policy file {path!r} not found")
+        try:
+            make_controller(name, path)
+        except ValueError as exc:  # CheckpointError included
+            raise UsageError(f"--policy {name}: {exc}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `hybrid-cola` argument parser (subcommands `run`, `bench`, `train`, `export-onnx`)."""
     parser = _Parser(prog=PROG, description="Human-humanoid collaborative carrying with the Unitree G1 (MuJoCo).")
@@ -107,6 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run one episode and print its metrics")
     run.add_argument("--controller", default="wbc", help="controller name (default wbc)")
+    run.add_argument("--policy", type=Path, default=None, metavar="POLICY.pt",
+                     help="a learned controller's policy file (a run's policy.pt) instead of the shipped one")
     run.add_argument("--scenario", default="straight", help="scenario name (default straight)")
     run.add_argument("--object", default=None,
                      help=f"carried object, or {NO_OBJECT!r} (default {DEFAULT_OBJECT}; {NO_OBJECT} for the walk scenario)")
@@ -123,6 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help="walk, carry, collab, force-ramp, vertical-force or push (default carry)")
     bench.add_argument("--controllers", type=_name_list, default=None,
                        help="comma-separated controllers (default: wbc for walk and carry, all for the others)")
+    bench.add_argument("--policy", type=_policy_pair, action="append", default=[], metavar="CONTROLLER=POLICY.pt",
+                       help="run a learned controller from this policy file instead of its shipped checkpoint "
+                            "(repeatable), e.g. teacher=runs/teacher_f/policy.pt")
+    bench.add_argument("--scenarios", type=_name_list, default=None,
+                       help="carry / collab: only these scenarios (comma-separated)")
+    bench.add_argument("--objects", type=_name_list, default=None, help="carry / collab: only these objects (comma-separated)")
     bench.add_argument("--episodes", type=_positive_int, default=None,
                        help="seeds per controller (walk) or per cell (default: 1 for walk and carry, 5 for the others)")
     bench.add_argument("--seed", type=_nonnegative_int, default=0, help="first seed (default 0)")
@@ -157,12 +187,18 @@ def _add_train_parsers(sub) -> None:
                            help="first iterations that clone the privileged expert before PPO (default 500; 0: PPO only)")
             p.add_argument("--ppo-regularisation", type=_nonnegative_float, default=None, metavar="COEF",
                            help="after each PPO update, BC steps towards the expert with this weight (default 0)")
+            p.add_argument("--init-from", type=Path, default=None, metavar="CHECKPOINT.pt",
+                           help="start from a teacher run's training checkpoint (actor, critic, DAgger dataset), "
+                                "e.g. PPO fine-tuning of a clone with --bc-iterations 0")
+            p.add_argument("--critic-warmup-iterations", type=_nonnegative_int, default=None, metavar="N",
+                           help="first N PPO iterations fit only the critic (default 0)")
         p.add_argument("--role", choices=("follower", "leader"), default=None,
                        help="COLA-F (zero goal command) or COLA-L (goal command); default follower "
                             "(student: the teacher's role)")
         p.add_argument("--iterations", type=_positive_int, default=None,
                        help="TOTAL learning iterations (a resumed run finishes the same total; default: teacher 500 = BC only, student 1500)")
-        p.add_argument("--num-envs", type=_positive_int, default=None, help="env worker processes (default: CPU count)")
+        p.add_argument("--num-envs", type=_positive_int, default=None,
+                       help="envs (default: CPU count), stepped in min(envs, CPU count) worker processes")
         p.add_argument("--reward-weight", action="append", default=[], metavar="TERM=VALUE",
                        help="override one field of RewardWeights, e.g. partner_force=0.004 (repeatable)")
         p.add_argument("--seed", type=_nonnegative_int, default=None, help="seed of the run and its episodes (default 0)")
@@ -261,6 +297,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     episode = _import_episode()
     fields = dict(controller=args.controller, scenario=args.scenario, object=_parse_object(args.object, args.scenario),
                   seed=args.seed, duration_s=args.duration)
+    if args.policy is not None:
+        _check_policy_files([(args.controller, str(args.policy))])
+        fields["policy_file"] = str(args.policy)
     if args.suite is not None:
         fields["suite"] = args.suite
     try:  # EpisodeConfig checks every name and number, with a message naming the bad one
@@ -296,7 +335,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from hybrid_cola.bench import report, runner
 
     try:  # SuiteSpec checks the suite name and numbers, EpisodeConfig the controller names
-        spec = runner.SuiteSpec(args.suite, args.controllers, args.episodes, args.seed, args.duration)
+        objects = None if args.objects is None else tuple(_parse_object(o, "") for o in args.objects)
+        spec = runner.SuiteSpec(args.suite, args.controllers, args.episodes, args.seed, args.duration,
+                                scenarios=args.scenarios, objects=objects, policy_files=tuple(args.policy))
+        _check_policy_files(spec.policy_files)
         configs = spec.episode_configs()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -320,6 +362,14 @@ def train_config_from_args(args: argparse.Namespace):
     reward_overrides = parse_reward_weights(getattr(args, "reward_weight", []))
     if getattr(args, "bc_iterations", None) is not None:
         top["bc_iterations"] = args.bc_iterations
+    if getattr(args, "critic_warmup_iterations", None) is not None:
+        top["critic_warmup_iterations"] = args.critic_warmup_iterations
+    if getattr(args, "init_from", None) is not None:
+        if args.resume:
+            raise UsageError("train teacher: --init-from starts a new run; it cannot be combined with --resume")
+        if not args.init_from.is_file():
+            raise UsageError(f"--init-from: training checkpoint {str(args.init_from)!r} not found")
+        top["init_from"] = str(args.init_from)
     regularisation = getattr(args, "ppo_regularisation", None)
     teacher = getattr(args, "teacher", None)
     if teacher is not None:

@@ -82,3 +82,31 @@ def test_export_onnx_of_a_corrupt_file_is_a_usage_error(tmp_path, capsys):
     assert cli.main(["export-onnx", "--checkpoint", str(bad), "--out", str(tmp_path / "x.onnx")]) == cli.EXIT_USAGE
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and str(bad) in err and "corrupt" in err
+
+
+def test_bench_and_run_take_a_policy_file_instead_of_the_shipped_one(student, tmp_path, capsys):
+    from hybrid_cola import cli
+    from hybrid_cola.bench.runner import SuiteSpec
+    from hybrid_cola.controllers.base import make_controller
+    from hybrid_cola.sim.episode import EpisodeConfig
+
+    path, net = student
+    spec = SuiteSpec("collab", ("student", "admittance"), 1, scenarios=("straight",), objects=("box",),
+                     policy_files=(("student", str(path)),))
+    assert [(c.controller, c.policy_file) for c in spec.episode_configs()] == [("student", str(path)), ("admittance", "")]
+    ctrl = make_controller("student", str(path))
+    x = torch.randn(2, 2675)
+    torch.testing.assert_close(ctrl.net(x), net(x), rtol=0, atol=0)
+    with pytest.raises(ValueError, match="policy_file is for a learned controller, not 'admittance'"):
+        EpisodeConfig(controller="admittance", policy_file=str(path))
+    with pytest.raises(ValueError, match="runs no policy"):
+        make_controller("wbc", str(path))
+    with pytest.raises(ValueError, match="'teacher' is not among the controllers"):
+        SuiteSpec("collab", ("student",), policy_files=(("teacher", str(path)),))
+    out = tmp_path / "o"
+    for policy, problem in ((f"student-leader={path}", "needs a leader student"),
+                            (f"student={tmp_path / 'none.pt'}", "none.pt' not found"), ("student", "CONTROLLER=POLICY.pt")):
+        argv = ["bench", "--suite", "collab", "--controllers", "student-leader,student", "--policy", policy, "--out", str(out)]
+        assert cli.main(argv) == 2
+        assert problem in capsys.readouterr().err
+    assert not out.exists()  # nothing ran

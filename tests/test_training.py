@@ -152,6 +152,30 @@ def test_bc_start_clones_the_expert_then_ppo_and_resumes_exactly_across_the_swit
     assert _state(tmp_path / "reg")["dataset"]["added"] == 3 * 8
 
 
+def test_init_from_a_teacher_checkpoint_and_a_critic_warmup_leave_the_actor_as_loaded(vec_env, teacher_run, tmp_path):
+    """A run started from a checkpoint (init_from) has its actor and critic; critic warm-up iterations
+    change only the critic; PPO iterations after them change the actor too."""
+    run_dir, _ = teacher_run
+    source = run_dir / "checkpoints" / "model_000003.pt"
+    start = tr.load_training_checkpoint(source)["runner"]
+    cfg = replace(TEACHER, iterations=2, init_from=str(source), critic_warmup_iterations=1)
+    out = tr.train(cfg, tmp_path / "ft", env=vec_env, progress=False, store_code_state=False)
+    assert set(out.losses[0]) == {"value"} and "surrogate" in out.losses[1]
+    ckpts = sorted((tmp_path / "ft" / "checkpoints").iterdir())
+    after_warmup = torch.load(ckpts[0], weights_only=False)["runner"]
+    after_ppo = torch.load(ckpts[1], weights_only=False)["runner"]
+    for k, v in start["actor_state_dict"].items():  # weights, std and the observation normaliser
+        assert torch.equal(after_warmup["actor_state_dict"][k], v), k
+    assert not all(torch.equal(after_warmup["critic_state_dict"][k], v) for k, v in start["critic_state_dict"].items())
+    assert not all(torch.equal(after_ppo["actor_state_dict"][k], v) for k, v in start["actor_state_dict"].items())
+    # a checkpoint whose networks differ is refused, naming the field
+    wide = replace(cfg, actor=tr.NetworkConfig(hidden_dims=(32,)))
+    with pytest.raises(policy_mod.CheckpointError, match="differs in actor"):
+        tr.train(wide, tmp_path / "wide", env=vec_env, progress=False, store_code_state=False)
+    with pytest.raises(ValueError, match="critic_warmup_iterations"):
+        replace(TEACHER, critic_warmup_iterations=-1)
+
+
 # -- distillation ------------------------------------------------------------------------------------
 def test_two_iteration_distillation_clones_the_teacher(vec_env, teacher_run, tmp_path):
     run_dir, _ = teacher_run
@@ -218,6 +242,14 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     assert cli.train_config_from_args(args).bc_iterations == 0
     args = parser.parse_args(["train", "teacher", "--ppo-regularisation", "0.5", "--run-dir", str(tmp_path)])
     assert cli.train_config_from_args(args).bc.ppo_regularisation == 0.5
+    ckpt = run_dir / "checkpoints" / "model_000003.pt"
+    args = parser.parse_args(["train", "teacher", "--init-from", str(ckpt), "--critic-warmup-iterations", "20",
+                              "--bc-iterations", "0", "--run-dir", str(tmp_path)])
+    cfg = cli.train_config_from_args(args)
+    assert (cfg.init_from, cfg.critic_warmup_iterations, cfg.bc_iterations) == (str(ckpt), 20, 0)
+    args = parser.parse_args(["train", "teacher", "--init-from", str(tmp_path / "none.pt"), "--run-dir", str(tmp_path)])
+    with pytest.raises(cli.UsageError, match="none.pt.*not found"):
+        cli.train_config_from_args(args)
     args = parser.parse_args(["train", "teacher", "--reward-weight", "partner_force=0.004", "--reward-weight",
                               "termination=20", "--run-dir", str(tmp_path)])
     weights = cli.train_config_from_args(args).env.rewards

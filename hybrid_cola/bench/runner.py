@@ -141,6 +141,8 @@ class SuiteSpec:
         force schedule (force on at DISTURBANCE_SETTLE_S) and cut or extend the hold.
     desk_duration_s: length of the carry suite's desk-holding episode (s), > 0.
     scenarios, objects: narrow collab / carry to these (None = all of the suite's).
+    policy_files: (controller, policy file) pairs: these learned controllers run the given file
+        instead of their shipped checkpoint (EpisodeConfig.policy_file).
     """
 
     name: str
@@ -151,6 +153,7 @@ class SuiteSpec:
     desk_duration_s: float = DESK_DURATION_S
     scenarios: tuple[str, ...] | None = None
     objects: tuple[str | None, ...] | None = None
+    policy_files: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if self.name not in SUITES:
@@ -189,6 +192,13 @@ class SuiteSpec:
             if self.name not in ("carry", "collab"):
                 raise ValueError(f"{field}: only the carry and collab suites can be narrowed, not {self.name!r}")
             object.__setattr__(self, field, tuple(value))
+        pairs = tuple((str(c), str(p)) for c, p in self.policy_files)
+        for controller, _ in pairs:
+            if controller not in self.controllers:
+                raise ValueError(f"policy_files: {controller!r} is not among the controllers {', '.join(self.controllers)}")
+        if len({c for c, _ in pairs}) != len(pairs):
+            raise ValueError(f"policy_files: one file per controller, got {pairs!r}")
+        object.__setattr__(self, "policy_files", pairs)
 
     def episode_cells(self) -> list[Cell]:
         """The suite's cells, in suite order (the same for every controller)."""
@@ -214,7 +224,7 @@ class SuiteSpec:
         disturbance cells pass their `ForceDisturbance` as EpisodeConfig.disturbance.
         """
         config_cls = config_cls or _episode_module().EpisodeConfig
-        configs = []
+        configs, policy_files = [], dict(self.policy_files)
         for controller in self.controllers:
             for c, cell in enumerate(self.episode_cells()):
                 for k in range(cell.episodes or self.episodes):
@@ -225,6 +235,8 @@ class SuiteSpec:
                         extra["randomize"] = True
                     if cell.disturbance is not None:
                         extra["disturbance"] = cell.disturbance
+                    if controller in policy_files:
+                        extra["policy_file"] = policy_files[controller]
                     configs.append(config_cls(
                         controller=controller, scenario=cell.scenario, object=cell.object,
                         seed=self.seed + c * self.episodes + k, duration_s=cell.duration_s, suite=self.name, **extra,

@@ -140,13 +140,14 @@ def _admittance_factory(maker: str):
 
 
 def _policy_factory(name: str):
-    """A zero-argument factory of a learned controller from its shipped checkpoint (imports torch lazily).
+    """A factory of a learned controller from its shipped checkpoint or a given policy file (imports torch lazily).
 
     A missing or corrupt checkpoint raises `learning.policy.CheckpointError` (a ValueError) naming the file.
     """
-    def factory() -> Controller:
+    def factory(policy_file: str | None = None) -> Controller:
         from hybrid_cola.learning import policy
-        return policy.make_policy_controller(name)
+        return policy.make_policy_controller(name, policy_file)
+    factory.learned = True
     return factory
 
 
@@ -163,12 +164,25 @@ CONTROLLER_FACTORIES = {
 CONTROLLERS = tuple(CONTROLLER_FACTORIES)
 
 
-def make_controller(name: str) -> Controller:
-    """Instantiate a registered controller; ValueError naming the choices otherwise."""
+def is_learned(name: str) -> bool:
+    """True for the controllers that run a policy file (teacher, student, ...)."""
+    return getattr(CONTROLLER_FACTORIES.get(name), "learned", False)
+
+
+def make_controller(name: str, policy_file: str | None = None) -> Controller:
+    """Instantiate a registered controller; ValueError naming the choices otherwise.
+
+    policy_file: for a learned controller (`is_learned`), its policy file instead of the shipped
+    checkpoint; must be None (or "") for the others.
+    """
     try:
-        return CONTROLLER_FACTORIES[name]()
+        factory = CONTROLLER_FACTORIES[name]
     except KeyError:
         raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}") from None
+    if policy_file and not is_learned(name):
+        learned = ", ".join(c for c in CONTROLLERS if is_learned(c))
+        raise ValueError(f"controller {name!r} runs no policy: a policy file is for {learned}")
+    return factory(policy_file) if policy_file else factory()
 
 
 def available_controllers() -> tuple[str, ...]:

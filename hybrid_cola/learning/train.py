@@ -195,7 +195,7 @@ class BCConfig:
 class _RunConfig:
     """Fields shared by both trainings.
 
-    iterations: TOTAL learning iterations. num_envs: worker processes (default one per core).
+    iterations: TOTAL learning iterations. num_envs: envs (default one per core; several per worker process beyond that, `CollabVecEnv`).
     num_steps_per_env: policy steps per env and iteration. seed: torch / numpy / python seed (the
     env's episode draws use env.seed). checkpoint_every_s: wall time between checkpoints (one is
     always written after the last iteration). keep_checkpoints: newest checkpoints kept.
@@ -231,7 +231,15 @@ class TeacherTrainConfig(_RunConfig):
     iterations (measured, docs/learning.md); (256, 128, 64) networks, action std 0.1, 48 steps per
     env. The release's PPO values (`PPOConfig()`, from zero, 24 steps per env) did not learn either.
     bc_iterations: the first iterations (of `iterations`) clone the privileged expert (`BCConfig`);
-    0: PPO from the near-zero initial action.
+    0: PPO from the near-zero initial action (or from `init_from`).
+    init_from: a teacher run's training checkpoint (`checkpoints/model_<it>.pt`) to start from: its
+    actor and critic (observation normalisers included) and its aggregated DAgger dataset (the
+    expert labels of `BCConfig.ppo_regularisation`), with a fresh optimiser, at iteration 0 of this
+    run (e.g. PPO fine-tuning of a finished clone with bc_iterations = 0). Its networks, role and
+    observation sizes must be this config's. "": start from scratch.
+    critic_warmup_iterations: the first PPO iterations (after bc_iterations) fit only the critic
+    (value regression on the rollouts' GAE returns, PPO's epochs x mini-batches; the actor is
+    untouched), so that PPO's first policy gradients use a critic of the policy it starts from.
     """
 
     iterations: int = 500
@@ -241,11 +249,19 @@ class TeacherTrainConfig(_RunConfig):
     ppo: PPOConfig = field(default_factory=lambda: PPOConfig(learning_rate=3e-5, schedule="fixed", num_learning_epochs=3))
     bc_iterations: int = 500
     bc: BCConfig = field(default_factory=BCConfig)
+    init_from: str = ""
+    critic_warmup_iterations: int = 0
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not isinstance(self.bc_iterations, int) or isinstance(self.bc_iterations, bool) or self.bc_iterations < 0:
-            raise ValueError(f"TeacherTrainConfig.bc_iterations must be an integer >= 0, got {self.bc_iterations!r}")
+        for name in ("bc_iterations", "critic_warmup_iterations"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"TeacherTrainConfig.{name} must be an integer >= 0, got {value!r}")
+
+    def critic_only(self, iteration: int) -> bool:
+        """True for the critic warm-up iterations (the first `critic_warmup_iterations` after BC)."""
+        return self.bc_iterations <= iteration < self.bc_iterations + self.critic_warmup_iterations
 
 
 @dataclass(frozen=True)
@@ -479,7 +495,7 @@ class _Run:
             self.runner = runner_cls(env, self.train_cfg, log_dir=str(run_dir), device="cpu")
         self.alg = self.runner.alg
         self.dataset = None
-        if self.kind == "student" or cfg.bc_iterations > 0:
+        if self.kind == "student" or cfg.bc_iterations > 0 or cfg.init_from:
             group = "student" if self.kind == "student" else "teacher"
             dcfg = cfg.dataset if self.kind == "student" else cfg.bc.dataset
             self.dataset_group = group
@@ -491,13 +507,35 @@ class _Run:
 
         self.env.set_counters(np.zeros((self.env.num_envs, 3), dtype=np.int64))
 
-        if self.kind == "teacher":
+        if self.kind == "teacher" and self.cfg.init_from:
+            self._load_init_from(Path(self.cfg.init_from))
+        elif self.kind == "teacher":
             _scale_output_layer(self.alg.actor, self.cfg.actor.output_init_scale)
         else:
             payload = torch.load(self.cfg.teacher, map_location="cpu", weights_only=True)
             self.alg.load({"actor_state_dict": payload["state_dict"]}, {"teacher": True}, strict=True)
             # the student starts as the WBC alone too (a random student's actions make the first rollouts falls)
             _scale_output_layer(self.alg.student, self.cfg.student.output_init_scale)
+
+    def _load_init_from(self, path: Path) -> None:
+        """Actor, critic (with normalisers) and DAgger dataset of a teacher training checkpoint (`init_from`)."""
+        ckpt = load_training_checkpoint(path)
+        if ckpt["kind"] != "teacher":
+            raise CheckpointError(f"init_from {path}: a {ckpt['kind']} checkpoint, not a teacher's")
+        saved = config_from_dict(TeacherTrainConfig, ckpt["config"])
+        mismatch = [name for name, a, b in (("actor", saved.actor.hidden_dims, self.cfg.actor.hidden_dims),
+                                              ("critic", saved.critic.hidden_dims, self.cfg.critic.hidden_dims),
+                                              ("env.role", saved.env.role, self.cfg.env.role),
+                                              ("env.teacher_history", saved.env.teacher_history, self.cfg.env.teacher_history),
+                                              ("env.action", saved.env.action, self.cfg.env.action)) if a != b]
+        if mismatch:
+            raise CheckpointError(f"init_from {path}: its config differs in {', '.join(mismatch)}")
+        try:
+            self.alg.load(ckpt["runner"], {"actor": True, "critic": True}, strict=True)
+        except RuntimeError as exc:
+            raise CheckpointError(f"init_from {path}: its networks do not fit this run: {exc}") from None
+        if "dataset" in ckpt:
+            self.dataset.load_state_dict(ckpt["dataset"])
 
     def restore(self, ckpt: dict) -> int:
         """Load a training checkpoint's runner state, RNGs and env counters; returns its iteration."""
@@ -564,6 +602,8 @@ class _Run:
         t1 = time.time()
         if bc:
             losses = self._bc_update()
+        elif self.kind == "teacher" and self.cfg.critic_only(it):
+            losses = self._critic_update()
         elif self.kind == "student":
             losses = self._student_update()
         else:
@@ -631,6 +671,29 @@ class _Run:
         alg.critic.update_normalization(obs)
         st.clear()
         return {"behaviour_cloning": bc_loss, "value": float(np.mean(values)), "dataset": float(len(self.dataset))}
+
+    def _critic_update(self) -> dict[str, float]:
+        """A critic warm-up step: PPO's epochs x mini-batches of value regression on the rollout's
+        returns (the critic's observation normaliser updated first, as in PPO); the actor is untouched."""
+        import torch
+
+        alg, ppo = self.alg, self.cfg.ppo
+        st = alg.storage
+        obs = st.observations.flatten(0, 1)
+        returns = st.returns.flatten(0, 1)
+        alg.critic.update_normalization(obs)
+        params = list(alg.critic.parameters())
+        n, total, steps = returns.shape[0], 0.0, 0
+        for _ in range(ppo.num_learning_epochs):
+            for batch in torch.randperm(n).chunk(ppo.num_mini_batches):
+                loss = torch.mean((alg.critic(obs[batch]) - returns[batch]) ** 2)
+                alg.optimizer.zero_grad()
+                (ppo.value_loss_coef * loss).backward()
+                torch.nn.utils.clip_grad_norm_(params, ppo.max_grad_norm)
+                alg.optimizer.step()
+                total, steps = total + loss.item(), steps + 1
+        st.clear()
+        return {"value": total / steps}
 
     def _student_update(self) -> dict[str, float]:
         """The student's DAgger step: aggregate (student observation, teacher action) of the rollout, fit."""

@@ -22,7 +22,7 @@ import numpy as np
 from hybrid_cola.bench import metrics as metrics_mod
 from hybrid_cola.mathutil import clamp, cross3, yaw_rotation_2d
 from hybrid_cola.controllers.base import (
-    CONTROLLERS, Observation, Privileged, Proprioception, WristFT, make_controller,
+    CONTROLLERS, Observation, Privileged, Proprioception, WristFT, is_learned, make_controller,
 )
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.controller import MeasuredState, QPFailure, QPWholeBodyController
@@ -59,6 +59,7 @@ class EpisodeConfig:
     step-to-step sway of a walking pelvis is not counted as tracking error.
     randomize: domain randomisation (partner gains x0.8-1.2, object mass x0.8-1.2, friction 0.6-1.4).
     disturbance: an external force on the palms or the torso (`sim.disturbance`), or None.
+    policy_file: a learned controller's policy file instead of its shipped checkpoint ("": shipped).
     """
 
     controller: str = "wbc"
@@ -77,12 +78,15 @@ class EpisodeConfig:
     partner_gains: PartnerGains = field(default_factory=PartnerGains)
     falls: FallCriteria = field(default_factory=FallCriteria)
     disturbance: ForceDisturbance | None = None
+    policy_file: str = ""
 
     def __post_init__(self) -> None:
         if self.disturbance is not None and not isinstance(self.disturbance, ForceDisturbance):
             raise ValueError(f"disturbance must be a ForceDisturbance or None, got {self.disturbance!r}")
         if self.controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {self.controller!r}; choose from {', '.join(CONTROLLERS)}")
+        if self.policy_file and not is_learned(self.controller):
+            raise ValueError(f"policy_file is for a learned controller, not {self.controller!r}")
         if self.scenario != "walk" and self.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {self.scenario!r}; choose from walk, {', '.join(SCENARIOS)}")
         if self.object is not None and self.object not in OBJECTS:
@@ -180,7 +184,7 @@ class _Episode:
             raise ValueError("wbc.control_dt_s must be a multiple of the physics timestep")
         self.decimation = int(round(cfg.wbc.control_dt_s / m.opt.timestep))
         self.log_every = max(1, int(round(cfg.log_dt_s / m.opt.timestep)))
-        self.controller = make_controller(cfg.controller)
+        self.controller = make_controller(cfg.controller, cfg.policy_file or None)
         self.has_object = cfg.object is not None
         root_h0 = float(d.qpos[2])
         self.nominal_root_m = cfg.wbc.nominal_root_height_m

@@ -195,8 +195,9 @@ class BCConfig:
 class _RunConfig:
     """Fields shared by both trainings.
 
-    iterations: TOTAL learning iterations. num_envs: envs (default one per core; several per worker process beyond that, `CollabVecEnv`).
-    num_steps_per_env: policy steps per env and iteration. seed: torch / numpy / python seed (the
+    iterations: TOTAL learning iterations. num_envs: envs (default one per core; beyond the core
+    count several share a worker process, `CollabVecEnv`). num_steps_per_env: policy steps per env
+    and iteration. seed: torch / numpy / python seed (the
     env's episode draws use env.seed). checkpoint_every_s: wall time between checkpoints (one is
     always written after the last iteration). keep_checkpoints: newest checkpoints kept.
     torch_threads: intra-op threads of the learner (the workers use the other cores).

@@ -99,7 +99,8 @@ class CollabVecEnv(VecEnv):
             for w, env_indices in enumerate(self.worker_envs):
                 parent, child = ctx.Pipe()
                 cpu = cpus[w] if pin else None
-                proc = ctx.Process(target=worker_main, args=(child, cfg, env_indices, self._rows_raw, self._actions_raw, cpu),
+                proc = ctx.Process(target=worker_main,
+                                   args=(child, cfg, env_indices, self._rows_raw, self._actions_raw, cpu),
                                    daemon=True, name=f"collab-env-worker-{w}")
                 proc.start()
                 child.close()

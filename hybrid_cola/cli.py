@@ -83,6 +83,13 @@ def _nonnegative_float(text: str) -> float:
     return value
 
 
+def _positive_float(text: str) -> float:
+    value = _nonnegative_float(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
 def _positive_seconds(text: str) -> float:
     try:
         value = float(text)
@@ -192,6 +199,8 @@ def _add_train_parsers(sub) -> None:
                                 "e.g. PPO fine-tuning of a clone with --bc-iterations 0")
             p.add_argument("--critic-warmup-iterations", type=_nonnegative_int, default=None, metavar="N",
                            help="first N PPO iterations fit only the critic (default 0)")
+            p.add_argument("--joint-action-std", type=_positive_float, default=None, metavar="STD",
+                           help="initial action std of the 29 joint-target dims (small: PPO explores the command channel only)")
         p.add_argument("--role", choices=("follower", "leader"), default=None,
                        help="COLA-F (zero goal command) or COLA-L (goal command); default follower "
                             "(student: the teacher's role)")
@@ -364,6 +373,8 @@ def train_config_from_args(args: argparse.Namespace):
         top["bc_iterations"] = args.bc_iterations
     if getattr(args, "critic_warmup_iterations", None) is not None:
         top["critic_warmup_iterations"] = args.critic_warmup_iterations
+    if getattr(args, "joint_action_std", None) is not None:
+        top["joint_action_std"] = args.joint_action_std
     if getattr(args, "init_from", None) is not None:
         if args.resume:
             raise UsageError("train teacher: --init-from starts a new run; it cannot be combined with --resume")

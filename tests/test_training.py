@@ -168,6 +168,14 @@ def test_init_from_a_teacher_checkpoint_and_a_critic_warmup_leave_the_actor_as_l
         assert torch.equal(after_warmup["actor_state_dict"][k], v), k
     assert not all(torch.equal(after_warmup["critic_state_dict"][k], v) for k, v in start["critic_state_dict"].items())
     assert not all(torch.equal(after_ppo["actor_state_dict"][k], v) for k, v in start["actor_state_dict"].items())
+    # joint_action_std: the 29 joint-target dims start with that std, the command dims keep theirs
+    quiet = replace(cfg, iterations=1, joint_action_std=0.005)
+    tr.train(quiet, tmp_path / "quiet", env=vec_env, progress=False, store_code_state=False)
+    std = torch.load(tmp_path / "quiet" / "checkpoints" / "model_000001.pt", weights_only=False)["runner"][
+        "actor_state_dict"]["distribution.std_param"]
+    assert torch.equal(std[:29], torch.full((29,), 0.005)) and torch.equal(std[29:], start["actor_state_dict"]["distribution.std_param"][29:])
+    with pytest.raises(ValueError, match="joint_action_std"):
+        replace(TEACHER, joint_action_std=0.0)
     # a checkpoint whose networks differ is refused, naming the field
     wide = replace(cfg, actor=tr.NetworkConfig(hidden_dims=(32,)))
     with pytest.raises(policy_mod.CheckpointError, match="differs in actor"):
@@ -247,6 +255,8 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
                               "--bc-iterations", "0", "--run-dir", str(tmp_path)])
     cfg = cli.train_config_from_args(args)
     assert (cfg.init_from, cfg.critic_warmup_iterations, cfg.bc_iterations) == (str(ckpt), 20, 0)
+    args = parser.parse_args(["train", "teacher", "--joint-action-std", "0.005", "--run-dir", str(tmp_path)])
+    assert cli.train_config_from_args(args).joint_action_std == 0.005
     args = parser.parse_args(["train", "teacher", "--init-from", str(tmp_path / "none.pt"), "--run-dir", str(tmp_path)])
     with pytest.raises(cli.UsageError, match="none.pt.*not found"):
         cli.train_config_from_args(args)

@@ -53,7 +53,7 @@ from hybrid_cola.learning.policy import (
     load_policy_file,
     save_policy_file,
 )
-from hybrid_cola.learning.residual import ACTION_DIM
+from hybrid_cola.learning.residual import ACTION_DIM, NUM_JOINTS
 from hybrid_cola.procenv import temporary_env
 
 TRAIN_FORMAT = "hybrid-cola-train-v1"
@@ -241,6 +241,10 @@ class TeacherTrainConfig(_RunConfig):
     critic_warmup_iterations: the first PPO iterations (after bc_iterations) fit only the critic
     (value regression on the rollouts' GAE returns, PPO's epochs x mini-batches; the actor is
     untouched), so that PPO's first policy gradients use a critic of the policy it starts from.
+    joint_action_std: if set, the actor's action std of the 29 joint-target dims at the start
+    (after `init_from`; the command dims keep `actor.init_std` or the loaded std): a small value
+    makes PPO explore in the command channel only (joint noise of std 0.1 x 0.05 rad makes the
+    clone fall in training much more often, docs/learning.md). None: every dim as loaded / init_std.
     """
 
     iterations: int = 500
@@ -252,6 +256,7 @@ class TeacherTrainConfig(_RunConfig):
     bc: BCConfig = field(default_factory=BCConfig)
     init_from: str = ""
     critic_warmup_iterations: int = 0
+    joint_action_std: float | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -259,6 +264,8 @@ class TeacherTrainConfig(_RunConfig):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"TeacherTrainConfig.{name} must be an integer >= 0, got {value!r}")
+        if self.joint_action_std is not None and not (np.isfinite(self.joint_action_std) and self.joint_action_std > 0):
+            raise ValueError(f"TeacherTrainConfig.joint_action_std must be finite and > 0, got {self.joint_action_std!r}")
 
     def critic_only(self, iteration: int) -> bool:
         """True for the critic warm-up iterations (the first `critic_warmup_iterations` after BC)."""
@@ -512,7 +519,10 @@ class _Run:
             self._load_init_from(Path(self.cfg.init_from))
         elif self.kind == "teacher":
             _scale_output_layer(self.alg.actor, self.cfg.actor.output_init_scale)
-        else:
+        if self.kind == "teacher" and self.cfg.joint_action_std is not None:
+            with torch.no_grad():
+                self.alg.actor.distribution.std_param[:NUM_JOINTS] = self.cfg.joint_action_std
+        if self.kind == "student":
             payload = torch.load(self.cfg.teacher, map_location="cpu", weights_only=True)
             self.alg.load({"actor_state_dict": payload["state_dict"]}, {"teacher": True}, strict=True)
             # the student starts as the WBC alone too (a random student's actions make the first rollouts falls)

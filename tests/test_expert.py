@@ -30,6 +30,16 @@ def test_expert_is_the_oracle_plus_the_partner_force_feedback():
     np.testing.assert_allclose(a[29], 0.3 / 0.5)
 
 
+def test_expert_force_term_is_bounded_per_axis_when_a_limit_is_set():
+    expert = PrivilegedExpert(ExpertConfig(force_gain=0.02, force_velocity_limit_mps=0.05))
+    # heading 0: 10 N forward -> 0.2 m/s unbounded, 0.05 bounded; -1 N sideways -> -0.02 (inside the bound)
+    a = expert.action(FOLLOWER_GOAL, RobotCommand(), np.array([10.0, -1.0]), 0.0, 0.02)
+    scale = expert.action_cfg.cmd_scale
+    np.testing.assert_allclose(a[29:31], [0.05 / scale[0], -0.02 / scale[1]])
+    with pytest.raises(ValueError, match="force_velocity_limit_mps"):
+        ExpertConfig(force_velocity_limit_mps=0.0)
+
+
 def test_expert_integral_accumulates_clamps_and_resets():
     expert = PrivilegedExpert(ExpertConfig(force_integral_gain=0.5, integral_limit_mps=0.15, force_gain=0.0))
     for k in range(3):  # 10 N for 3 x 0.02 s: i = 0.5 * 10 * 0.02 per step

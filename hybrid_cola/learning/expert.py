@@ -35,17 +35,24 @@ __all__ = ["ExpertConfig", "PrivilegedExpert", "expert_command_action"]
 @dataclass(frozen=True)
 class ExpertConfig:
     """force_integral_gain: (m/s) per (N s); integral_limit_mps: |i| bound per axis (m/s);
-    force_gain: proportional (m/s) per N on the same force."""
+    force_gain: proportional (m/s) per N on the same force; force_velocity_limit_mps: if set, the
+    bound per axis (m/s) of the whole force term (proportional + integral). Unbounded (None, the
+    shipped recipe) the term makes the expert fall in long turns (3 of 8 20 s `turn` episodes;
+    0 of 16 bounded at 0.05 m/s, for 0.3 N more partner force on the collab suite; README "Results")."""
 
     force_integral_gain: float = 0.0
     integral_limit_mps: float = 0.2
     force_gain: float = 0.02
+    force_velocity_limit_mps: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("force_integral_gain", "integral_limit_mps", "force_gain"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0.0):
                 raise ValueError(f"ExpertConfig.{name} must be finite and >= 0, got {value}")
+        limit = self.force_velocity_limit_mps
+        if limit is not None and not (np.isfinite(limit) and limit > 0.0):
+            raise ValueError(f"ExpertConfig.force_velocity_limit_mps must be finite and > 0, got {limit}")
 
 
 def expert_command_action(policy_goal: RobotCommand, target: RobotCommand, cfg: ResidualActionConfig) -> np.ndarray:
@@ -84,5 +91,7 @@ class PrivilegedExpert:
         lim = self.cfg.integral_limit_mps
         self.integral_mps = np.clip(self.integral_mps + self.cfg.force_integral_gain * f_heading * dt_s, -lim, lim)
         v = self.integral_mps + self.cfg.force_gain * f_heading
+        if self.cfg.force_velocity_limit_mps is not None:
+            v = np.clip(v, -self.cfg.force_velocity_limit_mps, self.cfg.force_velocity_limit_mps)
         target = RobotCommand(oracle.vx_mps + v[0], oracle.vy_mps + v[1], oracle.wz_radps, oracle.root_height_m)
         return expert_command_action(policy_goal, target, self.action_cfg)

@@ -58,8 +58,7 @@ def measure(num_envs: int, steps: int, seed: int = 0, action_std: float = 0.1,
     finally:
         env.close()
     return {"num_envs": num_envs, "num_workers": env.num_workers, "vector_steps": steps, "startup_s": startup_s,
-            "wall_s": wall_s,
-            "policy_steps_per_s": num_envs * steps / wall_s, "episodes_ended": episodes}
+            "wall_s": wall_s, "policy_steps_per_s": num_envs * steps / wall_s, "episodes_ended": episodes}
 
 
 def main(argv: list[str] | None = None) -> int:

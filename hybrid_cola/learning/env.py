@@ -336,10 +336,10 @@ def worker_main(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_b
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it closes the workers
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})  # one core per worker: no migrations (cold caches) between steps
-    width = wire_width(wire_dims(cfg))
-    rows = np.frombuffer(rows_buffer, dtype=np.float32).reshape(-1, width)
+    dims = wire_dims(cfg)
+    rows = np.frombuffer(rows_buffer, dtype=np.float32).reshape(-1, wire_width(dims))
     actions = np.frombuffer(actions_buffer, dtype=np.float64).reshape(-1, ACTION_DIM)
-    layout = wire_layout(wire_dims(cfg))
+    layout = wire_layout(dims)
     envs: dict[int, CollabEnv] = {}
     while True:
         try:
@@ -354,8 +354,8 @@ def worker_main(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_b
             if not envs:
                 for i in env_indices:
                     envs[i] = CollabEnv(cfg, i)
-                    if envs[i].dims != wire_dims(cfg):
-                        raise ValueError(f"env {i} has observation sizes {envs[i].dims}, the shared rows {wire_dims(cfg)}")
+                    if envs[i].dims != dims:
+                        raise ValueError(f"env {i} has observation sizes {envs[i].dims}, the shared rows {dims}")
             if cmd == "reset":
                 for i in env_indices:
                     obs = envs[i].reset(int(arg))

@@ -197,9 +197,9 @@ class _RunConfig:
 
     iterations: TOTAL learning iterations. num_envs: envs (default one per core; beyond the core
     count several share a worker process, `CollabVecEnv`). num_steps_per_env: policy steps per env
-    and iteration. seed: torch / numpy / python seed (the
-    env's episode draws use env.seed). checkpoint_every_s: wall time between checkpoints (one is
-    always written after the last iteration). keep_checkpoints: newest checkpoints kept.
+    and iteration. seed: torch / numpy / python seed (the env's episode draws use env.seed).
+    checkpoint_every_s: wall time between checkpoints (one is always written after the last
+    iteration). keep_checkpoints: newest checkpoints kept.
     torch_threads: intra-op threads of the learner (the workers use the other cores).
     """
 
@@ -515,14 +515,15 @@ class _Run:
 
         self.env.set_counters(np.zeros((self.env.num_envs, 3), dtype=np.int64))
 
-        if self.kind == "teacher" and self.cfg.init_from:
-            self._load_init_from(Path(self.cfg.init_from))
-        elif self.kind == "teacher":
-            _scale_output_layer(self.alg.actor, self.cfg.actor.output_init_scale)
-        if self.kind == "teacher" and self.cfg.joint_action_std is not None:
-            with torch.no_grad():
-                self.alg.actor.distribution.std_param[:NUM_JOINTS] = self.cfg.joint_action_std
-        if self.kind == "student":
+        if self.kind == "teacher":
+            if self.cfg.init_from:
+                self._load_init_from(Path(self.cfg.init_from))
+            else:
+                _scale_output_layer(self.alg.actor, self.cfg.actor.output_init_scale)
+            if self.cfg.joint_action_std is not None:
+                with torch.no_grad():
+                    self.alg.actor.distribution.std_param[:NUM_JOINTS] = self.cfg.joint_action_std
+        else:
             payload = torch.load(self.cfg.teacher, map_location="cpu", weights_only=True)
             self.alg.load({"actor_state_dict": payload["state_dict"]}, {"teacher": True}, strict=True)
             # the student starts as the WBC alone too (a random student's actions make the first rollouts falls)

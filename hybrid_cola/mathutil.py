@@ -15,6 +15,12 @@ def clamp(x: float, lo: float, hi: float) -> float:
     return float(lo if x < lo else hi if x > hi else x)
 
 
+def clip_array(x: np.ndarray, lo, hi) -> np.ndarray:
+    """Element-wise min(max(x, lo), hi), as `np.clip` (same values, NaN propagates) without its
+    dispatch overhead (~3 us against ~1 us on small arrays); lo, hi: scalars or arrays."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
 def yaw_rotation_2d(yaw_rad: float) -> np.ndarray:
     """2x2 rotation matrix R_world_heading about z by `yaw_rad`."""
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)

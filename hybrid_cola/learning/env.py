@@ -34,6 +34,7 @@ from hybrid_cola.learning.residual import (
     policy_goal,
 )
 from hybrid_cola.mathutil import yaw_rotation_2d
+from hybrid_cola.robots.models import quat_wxyz_to_matrix
 from hybrid_cola.sim.episode import reference_velocity_world_mps, seed_c_rand  # noqa: F401  (re-exported)
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import SCENARIOS
@@ -135,13 +136,10 @@ def reward_inputs(sim, ref, action: np.ndarray, previous_action: np.ndarray, joi
     ref: the scenario's `PartnerReference` now. Velocities in the robot's heading frame (pelvis
     yaw); the robot's yaw rate is the pelvis angular velocity about world z.
     """
-    from hybrid_cola.robots.models import quat_wxyz_to_matrix
-    from hybrid_cola.sim.scene import object_state
-
     d = sim.scene.data
     R = quat_wxyz_to_matrix(d.qpos[3:7])
     R_heading_world = yaw_rotation_2d(float(np.arctan2(R[1, 0], R[0, 0]))).T
-    obj = object_state(sim.scene)
+    obj = sim.object_state()
     v_ref_world = reference_velocity_world_mps(ref.vel_xy_object_mps, ref.yaw_rate_radps, obj.yaw_rad, d.qpos[0:2],
                                                obj.pos_partner_end_world_m[:2])
     return rw.RewardInputs(
@@ -252,7 +250,7 @@ class CollabEnv:
     def _observe(self) -> dict[str, np.ndarray]:
         sim = self.sim
         t = sim.t_s
-        ref = sim.scenario.reference(t)
+        ref = sim.partner_reference(t)
         oracle = sim.goal_command(t, ref)
         goal = policy_goal(self.cfg.role, oracle)
         proprio = sim.proprioception(t)
@@ -275,7 +273,7 @@ class CollabEnv:
             if reason is not None:
                 sim._end(reason)
         fell = sim.reason is not None
-        x = reward_inputs(sim, sim.scenario.reference(sim.t_s), a, self.previous_action, self.joint_lower_rad,
+        x = reward_inputs(sim, sim.partner_reference(sim.t_s), a, self.previous_action, self.joint_lower_rad,
                           self.joint_upper_rad, terminated=fell)
         reward, terms = safe_total_reward(x, self.cfg.rewards)
         self.previous_action = a

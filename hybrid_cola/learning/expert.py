@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_cola.learning.residual import ACTION_DIM, NUM_JOINTS, ResidualActionConfig
-from hybrid_cola.mathutil import yaw_rotation_2d
+from hybrid_cola.mathutil import clip_array, yaw_rotation_2d
 from hybrid_cola.sim.types import RobotCommand
 
 __all__ = ["ExpertConfig", "PrivilegedExpert", "expert_command_action"]
@@ -65,7 +65,7 @@ def expert_command_action(policy_goal: RobotCommand, target: RobotCommand, cfg: 
     delta = target.as_array() - policy_goal.as_array()
     a = np.zeros(ACTION_DIM)
     a[NUM_JOINTS:] = np.divide(delta, scale, out=np.zeros(4), where=scale > 0)
-    return np.clip(a, -cfg.clip, cfg.clip)
+    return clip_array(a, -cfg.clip, cfg.clip)
 
 
 class PrivilegedExpert:
@@ -89,9 +89,9 @@ class PrivilegedExpert:
         if not np.isfinite(f_heading).all():
             f_heading = np.zeros(2)
         lim = self.cfg.integral_limit_mps
-        self.integral_mps = np.clip(self.integral_mps + self.cfg.force_integral_gain * f_heading * dt_s, -lim, lim)
+        self.integral_mps = clip_array(self.integral_mps + self.cfg.force_integral_gain * f_heading * dt_s, -lim, lim)
         v = self.integral_mps + self.cfg.force_gain * f_heading
         if self.cfg.force_velocity_limit_mps is not None:
-            v = np.clip(v, -self.cfg.force_velocity_limit_mps, self.cfg.force_velocity_limit_mps)
+            v = clip_array(v, -self.cfg.force_velocity_limit_mps, self.cfg.force_velocity_limit_mps)
         target = RobotCommand(oracle.vx_mps + v[0], oracle.vy_mps + v[1], oracle.wz_radps, oracle.root_height_m)
         return expert_command_action(policy_goal, target, self.action_cfg)

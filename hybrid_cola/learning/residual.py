@@ -23,6 +23,7 @@ import numpy as np
 
 from hybrid_cola.controllers.admittance import EstimatedWrenchSource
 from hybrid_cola.controllers.base import Action, Observation
+from hybrid_cola.mathutil import clip_array
 from hybrid_cola.sim.types import RobotCommand
 
 NUM_JOINTS = 29
@@ -63,7 +64,7 @@ def clip_action(action: np.ndarray, cfg: ResidualActionConfig) -> np.ndarray:
         raise ValueError(f"residual action must have shape ({ACTION_DIM},), got {a.shape}")
     if not np.isfinite(a).all():
         raise ValueError("residual action contains NaN or inf")
-    return np.clip(a, -cfg.clip, cfg.clip)
+    return clip_array(a, -cfg.clip, cfg.clip)
 
 
 def policy_goal(role: str, goal: RobotCommand) -> RobotCommand:

@@ -76,7 +76,7 @@ def joint_limits(joint_pos_rad: np.ndarray, lower_rad: np.ndarray, upper_rad: np
     """Sum of how far (rad) joints are outside the soft limits (the central `margin` of the range)."""
     q = np.asarray(joint_pos_rad, float)
     mid, half = 0.5 * (upper_rad + lower_rad), 0.5 * (upper_rad - lower_rad) * margin
-    return float(np.sum(np.clip(mid - half - q, 0.0, None) + np.clip(q - (mid + half), 0.0, None)))
+    return float(np.sum(np.maximum(mid - half - q, 0.0) + np.maximum(q - (mid + half), 0.0)))
 
 
 def torques(joint_torque_Nm: np.ndarray) -> float:

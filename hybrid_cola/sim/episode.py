@@ -214,8 +214,27 @@ class _Episode:
             self.disturbance_sites = self.scene.hand_site_ids if self.disturbance.target == "hands" else None
         self.last_partner_force = np.zeros(3)
         self._f6 = np.zeros(6)
+        self._reference_t_s, self._reference = None, None
+        self._object_state_time_s, self._object_state = None, None
 
     # -- measurements -------------------------------------------------------------------------
+    def partner_reference(self, t_s: float):
+        """`scenario.reference(t_s)`, computed once per time: a control tick, the rewards and the
+        policy observation of the learning env all ask for the one at a policy tick."""
+        if t_s != self._reference_t_s:
+            self._reference = self.scenario.reference(t_s)
+            self._reference_t_s = t_s
+        return self._reference
+
+    def object_state(self) -> scene_mod.ObjectState:
+        """`scene.object_state` of the current physics step (`data.time`), computed once per step:
+        the fall check, the rewards and the privileged observation all read it. Valid while the
+        state changes only through `mj_step` (as in an episode)."""
+        if self.scene.data.time != self._object_state_time_s:
+            self._object_state = scene_mod.object_state(self.scene)
+            self._object_state_time_s = self.scene.data.time
+        return self._object_state
+
     def scene_robot_end(self) -> np.ndarray:
         return scene_mod.object_state(self.scene).pos_robot_end_world_m
 
@@ -271,7 +290,7 @@ class _Episode:
 
     def privileged(self, ref) -> Privileged:
         """Object and partner state for controllers allowed to see it (teacher, oracle)."""
-        obj = scene_mod.object_state(self.scene)
+        obj = self.object_state()
         return Privileged(
             object_pos_world_m=obj.pos_com_world_m, object_rot_world=obj.rot_world_object,
             object_vel_world_mps=obj.vel_com_world_mps, object_angvel_world_radps=obj.angvel_world_radps,
@@ -284,7 +303,7 @@ class _Episode:
     def goal_command(self, t_s: float, ref=None) -> RobotCommand:
         """The goal command at t_s: the oracle leader's (carry), the schedule's (walk) or zero."""
         if self.scenario is not None:
-            return oracle_command(ref if ref is not None else self.scenario.reference(t_s), self.nominal_root_m, nominal_end_height_m=self.nominal_end_m,
+            return oracle_command(ref if ref is not None else self.partner_reference(t_s), self.nominal_root_m, nominal_end_height_m=self.nominal_end_m,
                                   lever_arm_m=self.lever_root_m)
         if self.schedule is not None:
             return self.schedule.command(t_s)
@@ -306,7 +325,7 @@ class _Episode:
             err = scene_mod.grasp_error_m(self.scene)
             if np.max(err) > f.max_grasp_error_m:
                 return f"object dropped: grasp error {np.max(err):.2f} m"
-            ends = scene_mod.object_state(self.scene)
+            ends = self.object_state()
             low = min(ends.pos_robot_end_world_m[2], ends.pos_partner_end_world_m[2]) - ground
             if low < f.min_object_end_height_m:
                 return "object dropped: an end below 0.15 m"
@@ -335,8 +354,8 @@ class _Episode:
                 err = sum(np.asarray(estimate[s][:3], float) - hands[s][:3] for s in SIDES)
                 row["force_estimate_error_N"] = float(np.linalg.norm(err))
         if self.has_object:
-            ref = self.scenario.reference(t_s)
-            obj = scene_mod.object_state(self.scene)
+            ref = self.partner_reference(t_s)
+            obj = self.object_state()
             row["vel_ref_xy_world_mps"] = reference_velocity_world_mps(
                 ref.vel_xy_object_mps, ref.yaw_rate_radps, obj.yaw_rad, d.qpos[0:2], obj.pos_partner_end_world_m[:2])
             row["yaw_rate_ref_radps"] = ref.yaw_rate_radps
@@ -405,7 +424,7 @@ class EpisodeSim(_Episode):
         self.reason: str | None = None
         self.done = False
         self.goal = self.goal_command(0.0)
-        self.partner_ref = self.scenario.reference(0.0) if self.scenario is not None else None
+        self.partner_ref = self.partner_reference(0.0) if self.scenario is not None else None
         self.last_action = None
         self.wall0 = time.perf_counter()
 
@@ -448,7 +467,7 @@ class EpisodeSim(_Episode):
         try:
             if self.partner is not None:
                 if step % self.decimation == 0:
-                    self.partner_ref = self.scenario.reference(t)  # references change slowly: once per tick
+                    self.partner_ref = self.partner_reference(t)  # references change slowly: once per tick
                 wrench = self.partner.step(self.partner_ref, scene_mod.partner_state(self.scene))
                 scene_mod.set_partner_wrench(self.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
             if step % self.decimation == 0:

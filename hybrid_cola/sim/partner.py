@@ -99,9 +99,10 @@ class PartnerState:
     ground_height_m: float = 0.0
 
     def __post_init__(self) -> None:
+        # scalar checks: this runs at the physics rate, where numpy's per-call overhead dominates
         for name in ("pos_end_world_m", "vel_end_world_mps"):
             value = np.asarray(getattr(self, name), dtype=float)
-            if value.shape != (3,) or not np.isfinite(value).all():
+            if value.shape != (3,) or not (math.isfinite(value[0]) and math.isfinite(value[1]) and math.isfinite(value[2])):
                 raise ValueError(f"PartnerState.{name} must be a finite (3,) array, got {value!r}")
             object.__setattr__(self, name, value)
         for name in ("yaw_object_rad", "yaw_rate_object_radps", "ground_height_m"):

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_cola.mathutil import clip_array
 from hybrid_cola.sim.types import NOMINAL_ROOT_HEIGHT_M, PartnerReference, RobotCommand
 
 SCENARIOS = ("stand", "straight", "backward", "lateral", "turn", "squat", "slope", "random")
@@ -80,7 +81,7 @@ class RampSchedule:
 
 
 def _ramp_towards(start: np.ndarray, target: np.ndarray, max_step: np.ndarray) -> np.ndarray:
-    return start + np.clip(target - start, -max_step, max_step)
+    return start + clip_array(target - start, -max_step, max_step)
 
 
 # Rate limits of the partner reference components [vx, vy, wz, end height].

@@ -105,6 +105,8 @@ class DynamicsQP:
             load.w_ext = np.zeros(6)
             self.hand_loads[side] = load
 
+        # tan of the slope deadband and limit (ground_rise runs at every swing tick)
+        self._terrain_rise_deadband_limit = (np.tan(np.deg2rad(g.terrain_deadband_deg)), np.tan(np.deg2rad(g.terrain_max_deg)))
         self.posture_task = s.add_joints_task()
         self.posture_task.configure("posture", "soft", g.posture_weight)
         self.posture_task.kp, self.posture_task.kd = g.posture_kp, g.posture_kd
@@ -155,9 +157,8 @@ class DynamicsQP:
             return 0.0
         R = np.array(self.robot.get_T_world_frame(f"{support[0]}_foot"))[:3, :3]
         rise = R[2, 0] / max(np.hypot(R[0, 0], R[1, 0]), 1e-6)
-        dead = np.tan(np.deg2rad(self.gains.terrain_deadband_deg))
+        dead, limit = self._terrain_rise_deadband_limit
         rise = np.sign(rise) * max(abs(rise) - dead, 0.0)
-        limit = np.tan(np.deg2rad(self.gains.terrain_max_deg))
         return clamp(rise, -limit, limit)
 
     def terrain_adapted_swing_target(self, side: str, T_planned: np.ndarray) -> np.ndarray:

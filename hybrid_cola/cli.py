@@ -151,7 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="run a benchmark suite and write metrics, table.md and plots")
     bench.add_argument("--suite", default="carry",
-                       help="walk, carry, collab, force-ramp, vertical-force or push (default carry)")
+                       help="walk, carry, collab, force-ramp, vertical-force, push or heldout (held-out "
+                            "training-distribution episodes of the learning env; default carry)")
     bench.add_argument("--controllers", type=_name_list, default=None,
                        help="comma-separated controllers (default: wbc for walk and carry, all for the others)")
     bench.add_argument("--policy", type=_policy_pair, action="append", default=[], metavar="CONTROLLER=POLICY.pt",

@@ -240,6 +240,28 @@ def test_suites_are_valid_real_episode_configs():
     json.dumps([dataclasses.asdict(c) for c in carry], allow_nan=False)
 
 
+def test_heldout_suite_is_the_training_distribution_at_an_unused_epoch():
+    """heldout episode k = the learning env's draw (env k // 5, episode k % 5, epoch 9999), the same
+    episodes for every controller, the policy file only where it was given."""
+    import dataclasses
+
+    pytest.importorskip("hybrid_cola.sim.episode")
+    from hybrid_cola.learning.env import CollabEnvConfig, episode_config
+
+    spec = runner.SuiteSpec("heldout", ("teacher", "wbc"), episodes=7, seed=2, policy_files=(("teacher", "t.pt"),))
+    configs = spec.episode_configs()
+    assert len(configs) == 14 and spec.duration_s == 20.0
+    draws = [episode_config(CollabEnvConfig(seed=2), k // 5, 9999, k % 5) for k in range(7)]
+    for controller, policy_file, mine in (("teacher", "t.pt", configs[:7]), ("wbc", "", configs[7:])):
+        assert [c.controller for c in mine] == [controller] * 7 and {c.policy_file for c in mine} == {policy_file}
+        assert {c.suite for c in mine} == {"heldout"}
+        assert [dataclasses.replace(c, controller="wbc", suite="carry", policy_file="") for c in mine] == draws
+    assert len({(c.scenario, c.object, c.seed) for c in configs}) == 7  # distinct draws, shared by both
+    assert runner.SUITE_DEFAULTS["heldout"][1:] == (40, 20.0)
+    with pytest.raises(ValueError, match="only the carry and collab suites can be narrowed"):
+        runner.SuiteSpec("heldout", ("wbc",), objects=("box",))
+
+
 def _known_metrics():
     records = [_record(0, 0.1), _record(1, 0.2, fell=True), _record(2, 0.3),
                _record(3, 0.4, controller="admittance", obj=None, wall_s=5.0)]

@@ -40,7 +40,7 @@ from hybrid_cola.robots.g1 import RobotDescriptionError
 from hybrid_cola.procenv import THREAD_ENV_VARS, single_threaded_env
 from hybrid_cola.sim.disturbance import ForceDisturbance
 
-SUITES = ("walk", "carry", "collab", "force-ramp", "vertical-force", "push")
+SUITES = ("walk", "carry", "collab", "force-ramp", "vertical-force", "push", "heldout")
 # The walk suite's scenario: no object, the seeded random goal-command schedule
 # (`hybrid_cola.sim.scenarios.make_command_schedule`), accepted by EpisodeConfig besides SCENARIOS.
 WALK_SCENARIO = "walk"
@@ -55,6 +55,12 @@ DESK_DURATION_S = 60.0
 COLLAB_SCENARIOS = ("straight", "turn", "backward", "lateral", "squat", "slope")
 COLLAB_OBJECTS = ("box", "rod", "stretcher", "desk")
 COLLAB_SPEEDS_MPS = (0.3, 0.4, 0.5)  # partner speed of episode k of a cell: COLLAB_SPEEDS_MPS[k % 3]
+# heldout: episodes drawn exactly as the training env draws them (`learning.env.episode_config` of
+# the default `CollabEnvConfig`: Table II `random` partner half the time, every object, domain
+# randomisation, 20 s), at a reset epoch that training runs do not reach (their reset epochs are
+# the checkpoint iterations), env index k // HELDOUT_EPISODES_PER_ENV, episode k % that.
+HELDOUT_EPOCH = 9999
+HELDOUT_EPISODES_PER_ENV = 5
 # Disturbance suites: the robot stands alone (no partner, no object) and a force acts on it.
 DISTURBANCE_SCENARIO = "stand"
 DISTURBANCE_SETTLE_S = 2.0  # the force starts here: the start-up sway (~0.05 m/s) has died out by then
@@ -73,6 +79,7 @@ SUITE_DEFAULTS: dict[str, tuple[tuple[str, ...] | None, int, float]] = {
     "force-ramp": (None, 5, DISTURBANCE_SETTLE_S + FORCE_RAMP_DURATION_S + 1.0),
     "vertical-force": (None, 5, DISTURBANCE_SETTLE_S + STEP_RAMP_S + 5.0),
     "push": (None, 5, DISTURBANCE_SETTLE_S + STEP_RAMP_S + 5.0),
+    "heldout": (None, 40, 20.0),  # 40 episodes per controller: ~1 min per learned controller on 2 cores
 }
 # Root height drift: windows of DRIFT_WINDOW_S, the first one starting DRIFT_SETTLE_S after t = 0
 # (as EpisodeResult.extras["root_height_drift_m"] of hybrid_cola.sim.episode).
@@ -130,12 +137,14 @@ class SuiteSpec:
         "collab": objects `COLLAB_OBJECTS` x scenarios `COLLAB_SCENARIOS`, the partner leads at
             `COLLAB_SPEEDS_MPS` (cycled over a cell's episodes), randomised;
         "force-ramp" / "vertical-force" / "push": the robot stands alone and an external force
-            acts on its palms or torso (`disturbance_cells`), randomised (friction).
+            acts on its palms or torso (`disturbance_cells`), randomised (friction);
+        "heldout": held-out episodes of the learning env's training distribution
+            (`heldout_episode_configs`): how a policy does on what it was trained for.
     controllers: controller names, each gets every episode (same seeds: paired comparison);
         None = the suite default (`SUITE_DEFAULTS`: wbc for walk / carry, every registered
         controller, `controllers.base.available_controllers()` (those that can be built here: the
         learned ones need their checkpoint) for the others).
-    episodes: episodes (seeds) per controller (walk) or per cell, >= 1; None = suite default.
+    episodes: episodes (seeds) per controller (walk, heldout) or per cell, >= 1; None = suite default.
     seed: first seed.
     duration_s: episode length (s), > 0; None = suite default. The disturbance suites keep their
         force schedule (force on at DISTURBANCE_SETTLE_S) and cut or extend the hold.
@@ -225,6 +234,13 @@ class SuiteSpec:
         """
         config_cls = config_cls or _episode_module().EpisodeConfig
         configs, policy_files = [], dict(self.policy_files)
+        if self.name == "heldout":
+            draws = heldout_episode_configs(self.episodes, self.seed, self.duration_s)
+            for controller in self.controllers:
+                extra = {"policy_file": policy_files[controller]} if controller in policy_files else {}
+                configs += [config_cls(**{**{f.name: getattr(c, f.name) for f in dataclasses.fields(c)},
+                                          "controller": controller, "suite": self.name, **extra}) for c in draws]
+            return configs
         for controller in self.controllers:
             for c, cell in enumerate(self.episode_cells()):
                 for k in range(cell.episodes or self.episodes):
@@ -242,6 +258,17 @@ class SuiteSpec:
                         seed=self.seed + c * self.episodes + k, duration_s=cell.duration_s, suite=self.name, **extra,
                     ))
         return configs
+
+
+def heldout_episode_configs(episodes: int, seed: int = 0, duration_s: float = 20.0) -> list[Any]:
+    """The `heldout` suite's episodes (controller placeholder "wbc"): episode k is the training env's
+    draw `learning.env.episode_config(CollabEnvConfig(seed=seed, duration_s=duration_s), k //
+    HELDOUT_EPISODES_PER_ENV, HELDOUT_EPOCH, k % HELDOUT_EPISODES_PER_ENV)`."""
+    from hybrid_cola.learning.env import CollabEnvConfig, episode_config
+
+    cfg = CollabEnvConfig(seed=seed, duration_s=duration_s)
+    return [episode_config(cfg, k // HELDOUT_EPISODES_PER_ENV, HELDOUT_EPOCH, k % HELDOUT_EPISODES_PER_ENV)
+            for k in range(episodes)]
 
 
 def make_suite(name: str, controllers: Sequence[str] | None = None, episodes: int | None = None, seed: int = 0,

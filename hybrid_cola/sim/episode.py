@@ -34,7 +34,7 @@ from hybrid_cola.sim.partner import PartnerController, PartnerGains
 from hybrid_cola.sim.scenarios import SCENARIOS, make_command_schedule, make_scenario, oracle_command
 from hybrid_cola.sim.types import RobotCommand
 
-SUITES = ("walk", "carry", "collab", "force-ramp", "vertical-force", "push")  # bench.runner.SUITES
+SUITES = ("walk", "carry", "collab", "force-ramp", "vertical-force", "push", "heldout")  # bench.runner.SUITES
 SIDES = ("left", "right")
 __all__ = ["EpisodeConfig", "EpisodeResult", "run_episode", "CONTROLLERS", "SCENARIOS", "OBJECTS", "SUITES"]
 

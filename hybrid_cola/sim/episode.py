@@ -243,11 +243,12 @@ class _Episode:
         out = {s: 0.0 for s in SIDES}
         if d.ncon == 0:
             return out
-        bodies = m.geom_bodyid[d.contact.geom[:d.ncon]]  # (ncon, 2): the two bodies of each contact
+        pairs = m.geom_bodyid[d.contact.geom[:d.ncon]].tolist()  # the two bodies of each contact
         for s, bid in self.foot_bodies.items():
-            for i in np.flatnonzero((bodies == bid).any(axis=1)):
-                mujoco.mj_contactForce(m, d, int(i), self._f6)
-                out[s] += abs(self._f6[0])
+            for i, (b0, b1) in enumerate(pairs):  # a few contacts: a Python loop beats numpy's overhead
+                if b0 == bid or b1 == bid:
+                    mujoco.mj_contactForce(m, d, i, self._f6)
+                    out[s] += abs(self._f6[0])
         return out
 
     def hand_wrench_world(self) -> dict[str, np.ndarray]:

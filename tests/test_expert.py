@@ -40,6 +40,20 @@ def test_expert_force_term_is_bounded_per_axis_when_a_limit_is_set():
         ExpertConfig(force_velocity_limit_mps=0.0)
 
 
+def test_expert_turning_bound_applies_only_while_the_oracle_turns():
+    expert = PrivilegedExpert(ExpertConfig(force_gain=0.02, turning_force_velocity_limit_mps=0.05,
+                                           turning_yaw_rate_radps=0.05))
+    scale = expert.action_cfg.cmd_scale
+    force = np.array([10.0, 0.0])  # 10 N forward -> 0.2 m/s unbounded
+    straight = expert.action(FOLLOWER_GOAL, RobotCommand(0.3, 0.0, 0.04, 0.72), force, 0.0, 0.02)
+    turning = expert.action(FOLLOWER_GOAL, RobotCommand(0.3, 0.0, -0.06, 0.72), force, 0.0, 0.02)
+    np.testing.assert_allclose([straight[29], turning[29]], [0.5 / scale[0], 0.35 / scale[0]])
+    np.testing.assert_allclose(turning[31], -0.06 / scale[2])  # the yaw command itself is the oracle's
+    for bad in ({"turning_force_velocity_limit_mps": -0.1}, {"turning_yaw_rate_radps": float("nan")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            ExpertConfig(**bad)
+
+
 def test_expert_integral_accumulates_clamps_and_resets():
     expert = PrivilegedExpert(ExpertConfig(force_integral_gain=0.5, integral_limit_mps=0.15, force_gain=0.0))
     for k in range(3):  # 10 N for 3 x 0.02 s: i = 0.5 * 10 * 0.02 per step

@@ -36,23 +36,31 @@ __all__ = ["ExpertConfig", "PrivilegedExpert", "expert_command_action"]
 class ExpertConfig:
     """force_integral_gain: (m/s) per (N s); integral_limit_mps: |i| bound per axis (m/s);
     force_gain: proportional (m/s) per N on the same force; force_velocity_limit_mps: if set, the
-    bound per axis (m/s) of the whole force term (proportional + integral). Unbounded (None, the
-    shipped recipe) the term makes the expert fall in long turns (3 of 8 20 s `turn` episodes;
-    0 of 16 bounded at 0.05 m/s, for 0.3 N more partner force on the collab suite; README "Results")."""
+    bound per axis (m/s) of the whole force term (proportional + integral), always.
+    turning_force_velocity_limit_mps: if set, the same bound but only while the oracle command
+    turns (|wz| > turning_yaw_rate_radps, rad/s). Unbounded (None, None: the shipped recipe) the
+    term makes the expert fall in long turns (3 of 16 20 s `turn` / `squat` episodes); bounded
+    at 0.05 m/s always, 0 of 16 for 0.3 N more partner force on the collab suite; bounded at 0.05
+    m/s in turns only, 0 of 16 for 0.15 N more (docs/learning.md)."""
 
     force_integral_gain: float = 0.0
     integral_limit_mps: float = 0.2
     force_gain: float = 0.02
     force_velocity_limit_mps: float | None = None
+    turning_force_velocity_limit_mps: float | None = None
+    turning_yaw_rate_radps: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("force_integral_gain", "integral_limit_mps", "force_gain"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0.0):
                 raise ValueError(f"ExpertConfig.{name} must be finite and >= 0, got {value}")
-        limit = self.force_velocity_limit_mps
-        if limit is not None and not (np.isfinite(limit) and limit > 0.0):
-            raise ValueError(f"ExpertConfig.force_velocity_limit_mps must be finite and > 0, got {limit}")
+        for name in ("force_velocity_limit_mps", "turning_force_velocity_limit_mps"):
+            limit = getattr(self, name)
+            if limit is not None and not (np.isfinite(limit) and limit > 0.0):
+                raise ValueError(f"ExpertConfig.{name} must be finite and > 0, got {limit}")
+        if not (np.isfinite(self.turning_yaw_rate_radps) and self.turning_yaw_rate_radps >= 0.0):
+            raise ValueError(f"ExpertConfig.turning_yaw_rate_radps must be finite and >= 0, got {self.turning_yaw_rate_radps}")
 
 
 def expert_command_action(policy_goal: RobotCommand, target: RobotCommand, cfg: ResidualActionConfig) -> np.ndarray:
@@ -93,5 +101,8 @@ class PrivilegedExpert:
         v = self.integral_mps + self.cfg.force_gain * f_heading
         if self.cfg.force_velocity_limit_mps is not None:
             v = clip_array(v, -self.cfg.force_velocity_limit_mps, self.cfg.force_velocity_limit_mps)
+        turning_limit = self.cfg.turning_force_velocity_limit_mps
+        if turning_limit is not None and abs(oracle.wz_radps) > self.cfg.turning_yaw_rate_radps:
+            v = clip_array(v, -turning_limit, turning_limit)
         target = RobotCommand(oracle.vx_mps + v[0], oracle.vy_mps + v[1], oracle.wz_radps, oracle.root_height_m)
         return expert_command_action(policy_goal, target, self.action_cfg)

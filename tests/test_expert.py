@@ -14,7 +14,7 @@ FOLLOWER_GOAL = RobotCommand()  # zero velocity, nominal root height 0.72 m
 
 
 def test_expert_is_the_oracle_plus_the_partner_force_feedback():
-    expert = PrivilegedExpert(ExpertConfig(force_integral_gain=0.0, force_gain=0.02))
+    expert = PrivilegedExpert(ExpertConfig(force_integral_gain=0.0, force_gain=0.02, turning_force_velocity_limit_mps=None))
     oracle = RobotCommand(0.3, 0.0, 0.1, 0.69)
     # robot facing +y: a 10 N partner pull along world +y is 10 N straight ahead -> +0.2 m/s
     a = expert.action(FOLLOWER_GOAL, oracle, np.array([0.0, 10.0]), np.pi / 2, 0.02)
@@ -41,6 +41,7 @@ def test_expert_force_term_is_bounded_per_axis_when_a_limit_is_set():
 
 
 def test_expert_turning_bound_applies_only_while_the_oracle_turns():
+    assert ExpertConfig().turning_force_velocity_limit_mps == 0.05  # the shipped recipe
     expert = PrivilegedExpert(ExpertConfig(force_gain=0.02, turning_force_velocity_limit_mps=0.05,
                                            turning_yaw_rate_radps=0.05))
     scale = expert.action_cfg.cmd_scale

@@ -15,7 +15,8 @@ reference *position*; the oracle velocity alone never catches up, the force term
 walks faster while it is pulled). Measured (box, straight / backward / turn, 0.2-0.4 m/s, 2 seeds,
 8 s): partner force 9.95 N for the oracle alone, 5.4 N with force_gain 0.02 (m/s)/N; an integral
 gain of 0.02 (m/s)/(N s) made it worse (10.3 N: it fights the partner's own integrator), so the
-default is proportional only. Its joint correction is zero. The teacher is first cloned from it
+default is proportional only. While the oracle turns, the force term is bounded to 0.05 m/s per
+axis (unbounded, it makes long turns fall: `ExpertConfig`). Its joint correction is zero. The teacher is first cloned from it
 (DAgger); PPO may then fine-tune it on the Table I rewards (`TeacherTrainConfig`: off by default).
 """
 
@@ -38,16 +39,17 @@ class ExpertConfig:
     force_gain: proportional (m/s) per N on the same force; force_velocity_limit_mps: if set, the
     bound per axis (m/s) of the whole force term (proportional + integral), always.
     turning_force_velocity_limit_mps: if set, the same bound but only while the oracle command
-    turns (|wz| > turning_yaw_rate_radps, rad/s). Unbounded (None, None: the shipped recipe) the
-    term makes the expert fall in long turns (3 of 16 20 s `turn` / `squat` episodes); bounded
-    at 0.05 m/s always, 0 of 16 for 0.3 N more partner force on the collab suite; bounded at 0.05
-    m/s in turns only, 0 of 16 for 0.15 N more (docs/learning.md)."""
+    turns (|wz| > turning_yaw_rate_radps, rad/s). The defaults (bounded at 0.05 m/s in turns
+    only) are the shipped recipe. Unbounded (None, None: the recipe until 2026-12-13) the term
+    makes the expert fall in long turns (3 of 16 20 s `turn` / `squat` episodes, and the policies
+    cloned from it fall in 4 of 8 20 s turns); bounded at 0.05 m/s always, 0 of 16 for 0.3 N more
+    partner force on the collab suite; in turns only, 0 of 16 for 0.15 N more (docs/learning.md)."""
 
     force_integral_gain: float = 0.0
     integral_limit_mps: float = 0.2
     force_gain: float = 0.02
     force_velocity_limit_mps: float | None = None
-    turning_force_velocity_limit_mps: float | None = None
+    turning_force_velocity_limit_mps: float | None = 0.05
     turning_yaw_rate_radps: float = 0.05
 
     def __post_init__(self) -> None:

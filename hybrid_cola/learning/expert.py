@@ -16,8 +16,9 @@ walks faster while it is pulled). Measured (box, straight / backward / turn, 0.2
 8 s): partner force 9.95 N for the oracle alone, 5.4 N with force_gain 0.02 (m/s)/N; an integral
 gain of 0.02 (m/s)/(N s) made it worse (10.3 N: it fights the partner's own integrator), so the
 default is proportional only. While the oracle turns, the force term is bounded to 0.05 m/s per
-axis (unbounded, it makes long turns fall: `ExpertConfig`). Its joint correction is zero. The teacher is first cloned from it
-(DAgger); PPO may then fine-tune it on the Table I rewards (`TeacherTrainConfig`: off by default).
+axis (unbounded, it makes long turns fall: `ExpertConfig`). Its joint correction is zero. The
+teacher is first cloned from it (DAgger); PPO may then fine-tune it on the Table I rewards
+(`TeacherTrainConfig`: off by default).
 """
 
 from __future__ import annotations

@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from hybrid_cola.bench import metrics as metrics_mod
+from hybrid_cola.bench.runner import SUITES
 from hybrid_cola.mathutil import clamp, cross3, yaw_rotation_2d
 from hybrid_cola.controllers.base import (
     CONTROLLERS, Observation, Privileged, Proprioception, WristFT, is_learned, make_controller,
@@ -34,7 +35,6 @@ from hybrid_cola.sim.partner import PartnerController, PartnerGains
 from hybrid_cola.sim.scenarios import SCENARIOS, make_command_schedule, make_scenario, oracle_command
 from hybrid_cola.sim.types import RobotCommand
 
-SUITES = ("walk", "carry", "collab", "force-ramp", "vertical-force", "push", "heldout")  # bench.runner.SUITES
 SIDES = ("left", "right")
 __all__ = ["EpisodeConfig", "EpisodeResult", "run_episode", "CONTROLLERS", "SCENARIOS", "OBJECTS", "SUITES"]
 

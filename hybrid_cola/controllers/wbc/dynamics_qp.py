@@ -106,7 +106,8 @@ class DynamicsQP:
             self.hand_loads[side] = load
 
         # tan of the slope deadband and limit (ground_rise runs at every swing tick)
-        self._terrain_rise_deadband_limit = (np.tan(np.deg2rad(g.terrain_deadband_deg)), np.tan(np.deg2rad(g.terrain_max_deg)))
+        self._terrain_rise_deadband_limit = (np.tan(np.deg2rad(g.terrain_deadband_deg)),
+                                             np.tan(np.deg2rad(g.terrain_max_deg)))
         self.posture_task = s.add_joints_task()
         self.posture_task.configure("posture", "soft", g.posture_weight)
         self.posture_task.kp, self.posture_task.kd = g.posture_kp, g.posture_kd

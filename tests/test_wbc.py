@@ -59,6 +59,44 @@ def test_fulfilled_tasks_give_zero_acceleration(wbc):
     assert np.max(np.abs(tau)) > 1.0
 
 
+def test_hand_load_as_generalized_force_matches_placo_wrench_contact(wbc):
+    """A known hand load passed as -J^T w gives the torques of PlaCo's external wrench contact
+    (6 decision variables per hand pinned to w by hard equalities), which the QP used before."""
+    qp = wbc.qp
+    rng = np.random.default_rng(1)
+    q = wbc.q_init_pin.copy()
+    q[7:] += rng.uniform(-0.05, 0.05, 29)
+    v = np.zeros(35)
+    v[6:] = rng.uniform(-0.3, 0.3, 29)
+    wrench = {"left": np.array([4.0, -2.0, -20.0, 0.3, 0.1, -0.2]), "right": np.array([6.0, 1.0, -15.0, -0.1, 0.2, 0.0])}
+    qp.set_state(q, v)
+    for side in ("left", "right"):
+        qp.T_world_stance[side] = np.array(qp.robot.get_T_world_frame(f"{side}_foot"))
+        qp._set_stance(side, True)
+    tau = qp.solve(_static_targets(wbc), HandTargets(T_trunk_hand=wbc.hand_targets_trunk(), wrench_ext_world=wrench))
+    # the same tick with PlaCo's contacts instead of the generalised force
+    s = qp.solver
+    contacts = []
+    for side in ("left", "right"):
+        c = s.add_external_wrench_contact(f"{side}_hand", "world")
+        c.w_ext = wrench[side]
+        contacts.append(c)
+    s.extra_force = np.zeros(35)
+    try:
+        tau_ref = np.asarray(s.solve(False).tau)[6:]
+    finally:
+        for c in contacts:
+            s.remove_contact(c)
+    assert np.max(np.abs(tau - tau_ref)) < 1e-6  # N m (same QP solution, different elimination)
+    # the load changes the torques (the test is not vacuous) ...
+    no_load = qp.hand_load_generalized_force({s_: np.zeros(6) for s_ in ("left", "right")})
+    assert not no_load.any()
+    # ... and its base rows are the load's net force in the pelvis frame, with the sign of -J^T w
+    gen = qp.hand_load_generalized_force(wrench)
+    R_world_pelvis = np.array(qp.robot.get_T_world_fbase())[:3, :3]
+    np.testing.assert_allclose(gen[:3], -R_world_pelvis.T @ (wrench["left"][:3] + wrench["right"][:3]), atol=1e-9)
+
+
 def test_torques_respect_limits_from_perturbed_states(wbc):
     rng = np.random.default_rng(0)
     effort = load_g1().effort_limits_Nm

@@ -1,9 +1,10 @@
 """Torque-level QP on the measured state (PlaCo `DynamicsSolver`).
 
-Decision variables: joint accelerations, contact wrenches and torques. Tasks: CoM (with reference
-velocity and acceleration), trunk orientation, swing foot (soft), stance feet (hard, held where
-they touched down, with planar unilateral contacts), hands (soft), posture (weak). A known hand
-load enters as an external wrench contact per hand, so the QP balances it.
+Decision variables: joint accelerations and the stance feet's contact wrenches (torques are the
+equation of motion's linear expression in them). Tasks: CoM (with reference velocity and
+acceleration), trunk orientation, swing foot (soft), stance feet (hard, held where they touched
+down, with planar unilateral contacts), hands (soft), posture (weak). A known hand load enters the
+equation of motion as a known generalised force, so the QP balances it.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ class DynamicsQP:
         s.enable_torque_limits(True)
         s.torque_cost = gains.torque_cost
         self.solver = s
+        self._nv = int(robot.model.nv)  # `robot.model` copies the Pinocchio model: read once
         g = gains
         robot.update_kinematics()
 
@@ -92,7 +94,7 @@ class DynamicsQP:
         for side in SIDES:
             self._set_stance(side, True)
 
-        self.hand_tasks, self.hand_loads = {}, {}
+        self.hand_tasks = {}
         for side in SIDES:
             frame = f"{side}_hand"
             T_trunk_hand = np.linalg.inv(robot.get_T_world_frame("trunk")) @ robot.get_T_world_frame(frame)
@@ -101,9 +103,6 @@ class DynamicsQP:
             task.position().kp, task.position().kd = g.hand_kp, g.hand_kd
             task.orientation().kp, task.orientation().kd = g.hand_kp, g.hand_kd
             self.hand_tasks[side] = task
-            load = s.add_external_wrench_contact(frame, "world")
-            load.w_ext = np.zeros(6)
-            self.hand_loads[side] = load
 
         # tan of the slope deadband and limit (ground_rise runs at every swing tick)
         self._terrain_rise_deadband_limit = (np.tan(np.deg2rad(g.terrain_deadband_deg)),
@@ -183,6 +182,23 @@ class DynamicsQP:
         T[:3, :3] = T[:3, :3] @ np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
         return T
 
+    def hand_load_generalized_force(self, wrench_ext_world: dict[str, np.ndarray]) -> np.ndarray:
+        """Generalised force (nv,) = (35,) of the known hand loads: -sum_hands J_hand^T w_ext.
+
+        J_hand (6, nv) is the hand frame's Jacobian in the world-aligned frame, w_ext (6,) [force N,
+        torque N m] the wrench BY the environment ON the hand (world frame). The QP's equation of
+        motion is tau = M qdd + h + this - J_contacts^T f. It is what PlaCo's external wrench
+        contact encodes with 6 decision variables per hand pinned to w_ext by hard equalities;
+        passed as a known force, those 12 variables and equalities leave the QP (same solution to
+        1e-10 N m; the equality elimination was the costliest part of the solve).
+        """
+        tau = np.zeros(self._nv)
+        for side in SIDES:
+            w = np.asarray(wrench_ext_world[side], dtype=float)
+            if w.any():
+                tau -= np.asarray(self.robot.frame_jacobian(f"{side}_hand", "local_world_aligned")).T @ w
+        return tau
+
     def solve(self, targets: WalkTargets, hands: HandTargets) -> np.ndarray:
         """Return joint torques (29,) in joint order. Raises QPFailure."""
         self.com_task.target_world = targets.com_pos_m
@@ -209,9 +225,9 @@ class DynamicsQP:
                 task.position().dtarget_world = planned_v[side]
         for side in SIDES:
             self.hand_tasks[side].T_a_b = hands.T_trunk_hand[side]
-            self.hand_loads[side].w_ext = hands.wrench_ext_world[side]
+        self.solver.extra_force = self.hand_load_generalized_force(hands.wrench_ext_world)
         self.posture_task.set_joints(targets.q_posture)
-        result = self.solver.solve(True)
+        result = self.solver.solve(False)  # the next tick loads the measured state anyway
         if not result.success:
             raise QPFailure("QP failed (PlaCo DynamicsSolver returned no solution)")
         self.last_qdd = np.asarray(result.qdd, dtype=float)

@@ -1,4 +1,4 @@
-"""Throughput of the training env: `python -m hybrid_cola.learning.bench_env --num-envs 2 8 --repeats 9`.
+"""Throughput of the training env: `python -m hybrid_cola.learning.bench_env --num-envs 2 8 16 --repeats 7`.
 
 Steps `CollabVecEnv` with small random actions (normal, std `--action-std`, default 0.1 = the
 initial action std of `hybrid-cola train teacher`) and prints policy steps per second over all envs

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from hybrid_cola.sim.types import NOMINAL_ROOT_HEIGHT_M
@@ -60,6 +61,13 @@ class QPGains:
     terrain_adaptation: bool = True  # lift/pitch the swing foot onto the slope seen under the support foot
     terrain_deadband_deg: float = 2.0
     terrain_max_deg: float = 15.0
+    # posture weight once a slope has been sensed (ground_rise != 0) for slope_posture_after_s without
+    # a break: the posture reference is the flat-ground kinematic walk's, and pulling the legs towards
+    # it on a ramp straightens the knees and tips the pelvis back (README "Results", slope). On flat
+    # ground the estimate leaves its dead-band only in foot-pitch transients of <= 70 ms, which the
+    # delay ignores. None = posture_weight everywhere.
+    slope_posture_weight: float | None = 1e-3
+    slope_posture_after_s: float = 0.25
     torque_cost: float = 1e-5  # small: it trades task accuracy for torque (PlaCo default 1e-3)
 
 
@@ -102,5 +110,10 @@ class WBCConfig:
             raise ValueError(f"wbc.root_height_range_m must satisfy 0.3 < lo < hi < 1.0, got {self.root_height_range_m}")
         if not (0.0 <= self.inter_tick_kd_per_effort_s < 1.0):
             raise ValueError(f"wbc.inter_tick_kd_per_effort_s must be in [0, 1) s/rad, got {self.inter_tick_kd_per_effort_s}")
+        spw = self.gains.slope_posture_weight
+        if spw is not None and not (math.isfinite(spw) and spw >= 0.0):
+            raise ValueError(f"wbc.gains.slope_posture_weight must be None or finite and >= 0, got {spw}")
+        if not (math.isfinite(self.gains.slope_posture_after_s) and self.gains.slope_posture_after_s >= 0.0):
+            raise ValueError(f"wbc.gains.slope_posture_after_s must be finite and >= 0 s, got {self.gains.slope_posture_after_s}")
         if self.residual_kp_Nm_per_rad and len(self.residual_kp_Nm_per_rad) != 29:
             raise ValueError("wbc.residual_kp_Nm_per_rad must have 29 entries (or be empty)")

@@ -110,6 +110,8 @@ class DynamicsQP:
         self.posture_task = s.add_joints_task()
         self.posture_task.configure("posture", "soft", g.posture_weight)
         self.posture_task.kp, self.posture_task.kd = g.posture_kp, g.posture_kd
+        self.posture_weight = g.posture_weight
+        self.slope_sensed_s = 0.0  # how long ground_rise() has been non-zero without a break
 
     def _set_stance(self, side: str, stance: bool) -> None:
         g = self.gains
@@ -160,6 +162,23 @@ class DynamicsQP:
         dead, limit = self._terrain_rise_deadband_limit
         rise = np.sign(rise) * max(abs(rise) - dead, 0.0)
         return clamp(rise, -limit, limit)
+
+    def posture_weight_for(self, slope_sensed_s: float) -> float:
+        """Posture-task weight after a slope has been sensed for `slope_sensed_s` s without a break.
+
+        The posture reference is the flat-ground kinematic walk's: from `gains.slope_posture_after_s`
+        on, the weight is `gains.slope_posture_weight` (when set), else `gains.posture_weight`.
+        """
+        g = self.gains
+        if g.slope_posture_weight is not None and slope_sensed_s > 0.0 and slope_sensed_s >= g.slope_posture_after_s:
+            return g.slope_posture_weight
+        return g.posture_weight
+
+    def set_posture_weight(self, weight: float) -> None:
+        """Reconfigure the posture task's weight (only when it changes)."""
+        if weight != self.posture_weight:
+            self.posture_task.configure("posture", "soft", weight)
+            self.posture_weight = weight
 
     def terrain_adapted_swing_target(self, side: str, T_planned: np.ndarray) -> np.ndarray:
         """The planned (flat-ground, z = 0) swing foot pose put on the support foot's ground height,
@@ -226,6 +245,8 @@ class DynamicsQP:
         for side in SIDES:
             self.hand_tasks[side].T_a_b = hands.T_trunk_hand[side]
         self.solver.extra_force = self.hand_load_generalized_force(hands.wrench_ext_world)
+        self.slope_sensed_s = self.slope_sensed_s + self.dt_s if self.ground_rise() != 0.0 else 0.0
+        self.set_posture_weight(self.posture_weight_for(self.slope_sensed_s))
         self.posture_task.set_joints(targets.q_posture)
         result = self.solver.solve(False)  # the next tick loads the measured state anyway
         if not result.success:

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+from types import SimpleNamespace
+
 import mujoco
 import numpy as np
 import pytest
 
-from hybrid_cola.controllers.wbc.config import WBCConfig
+from hybrid_cola.controllers.wbc.config import QPGains, WBCConfig
 from hybrid_cola.controllers.wbc.controller import MeasuredState, QPWholeBodyController, residual_stiffness
-from hybrid_cola.controllers.wbc.dynamics_qp import HandTargets
+from hybrid_cola.controllers.wbc.dynamics_qp import DynamicsQP, HandTargets
 from hybrid_cola.robots.g1 import load_g1
 from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
 from hybrid_cola.sim import scene as scene_mod
@@ -181,8 +184,6 @@ def test_stance_feet_do_not_move_while_standing():
 
 def test_torque_between_ticks_is_velocity_feedback_around_the_planned_motion():
     """tau_tick + Kd (v_tick + qdd dt - v), Kd = scale x effort limit; scale 0 holds the tick's torques."""
-    from dataclasses import replace
-
     wbc = QPWholeBodyController(replace(WBCConfig(), inter_tick_kd_per_effort_s=0.03))
     wbc.last_targets = _static_targets(wbc)  # as after a tick
     wbc.last_tau_Nm = np.linspace(-5.0, 5.0, 29)
@@ -200,3 +201,43 @@ def test_torque_between_ticks_is_velocity_feedback_around_the_planned_motion():
 def test_inter_tick_gain_is_validated():
     with pytest.raises(ValueError, match="inter_tick_kd_per_effort_s"):
         WBCConfig(inter_tick_kd_per_effort_s=-0.1)
+
+
+def test_slope_posture_weight_needs_a_sustained_slope(wbc):
+    """The posture weight drops to `slope_posture_weight` only after a slope has been sensed for
+    `slope_posture_after_s` without a break (flat-ground foot-pitch transients last <= 70 ms)."""
+    qp = wbc.qp
+    g = qp.gains
+    assert g.posture_weight == 1e-2 and g.slope_posture_weight == 1e-3 and g.slope_posture_after_s == 0.25
+    assert qp.posture_weight_for(0.0) == g.posture_weight
+    assert qp.posture_weight_for(0.24) == g.posture_weight
+    assert qp.posture_weight_for(0.25) == g.slope_posture_weight
+    off = SimpleNamespace(gains=replace(g, slope_posture_weight=None))
+    assert DynamicsQP.posture_weight_for(off, 5.0) == g.posture_weight
+
+
+def test_solve_switches_the_posture_weight_after_a_sustained_slope(wbc, monkeypatch):
+    """Through `solve`: 0.25 s (25 ticks) of a sensed slope switch the weight; one flat tick resets it."""
+    qp = wbc.qp
+    q = wbc.q_init_pin.copy()
+    rise = {"value": 0.1}
+    monkeypatch.setattr(qp, "ground_rise", lambda: rise["value"])
+    qp.slope_sensed_s = 0.0
+    qp.set_posture_weight(qp.gains.posture_weight)
+    weights = []
+    for _ in range(26):
+        _solve_static(wbc, q, np.zeros(35))
+        weights.append(qp.posture_weight)
+    n_ticks = round(qp.gains.slope_posture_after_s / qp.dt_s)
+    assert weights[:n_ticks - 1] == [qp.gains.posture_weight] * (n_ticks - 1)
+    assert weights[n_ticks - 1:] == [qp.gains.slope_posture_weight] * (27 - n_ticks)
+    rise["value"] = 0.0
+    _solve_static(wbc, q, np.zeros(35))
+    assert qp.slope_sensed_s == 0.0 and qp.posture_weight == qp.gains.posture_weight
+
+
+def test_slope_posture_gains_are_validated():
+    with pytest.raises(ValueError, match="slope_posture_weight"):
+        WBCConfig(gains=QPGains(slope_posture_weight=-1.0))
+    with pytest.raises(ValueError, match="slope_posture_after_s"):
+        WBCConfig(gains=QPGains(slope_posture_after_s=float("nan")))

@@ -170,7 +170,8 @@ class DynamicsQP:
         on, the weight is `gains.slope_posture_weight` (when set), else `gains.posture_weight`.
         """
         g = self.gains
-        if g.slope_posture_weight is not None and slope_sensed_s > 0.0 and slope_sensed_s >= g.slope_posture_after_s:
+        # 1e-9 s: the time is a sum of ticks, which may fall short of a multiple of the tick by rounding
+        if g.slope_posture_weight is not None and slope_sensed_s > 0.0 and slope_sensed_s + 1e-9 >= g.slope_posture_after_s:
             return g.slope_posture_weight
         return g.posture_weight
 

@@ -181,15 +181,14 @@ class DynamicsQP:
             self.posture_task.configure("posture", "soft", weight)
             self.posture_weight = weight
 
-    def terrain_adapted_swing_target(self, side: str, T_planned: np.ndarray) -> np.ndarray:
+    def terrain_adapted_swing_target(self, side: str, T_planned: np.ndarray, rise: float) -> np.ndarray:
         """The planned (flat-ground, z = 0) swing foot pose put on the support foot's ground height,
-        then lifted and pitched onto the estimated slope."""
+        then lifted and pitched onto the estimated slope `rise` (this tick's `ground_rise()`)."""
         other = "right" if side == "left" else "left"
         T_support = self.T_world_stance[other]
         T = np.array(T_planned, dtype=float)
         if self.gains.terrain_adaptation:
             T[2, 3] += T_support[2, 3]  # the plan lives on z = 0: put it on the support foot's ground
-        rise = self.ground_rise()
         if rise == 0.0:
             return T
         heading = T_support[:3, 0].copy()
@@ -228,6 +227,7 @@ class DynamicsQP:
         planned_T = {"left": targets.T_world_left, "right": targets.T_world_right}
         planned_v = {"left": targets.v_world_left, "right": targets.v_world_right}
         planned_support = {"left": targets.support_left, "right": targets.support_right}
+        rise = self.ground_rise()  # once per tick: the swing target and the posture weight use it
         for side in SIDES:
             task = self.foot_tasks[side]
             if self.stance[side]:
@@ -235,7 +235,7 @@ class DynamicsQP:
                 task.T_world_frame = self.T_world_stance[side]
                 task.position().dtarget_world = np.zeros(3)
             else:
-                T = self.terrain_adapted_swing_target(side, planned_T[side])
+                T = self.terrain_adapted_swing_target(side, planned_T[side], rise)
                 if planned_support[side]:
                     # the plan says this foot should carry weight but it has not touched: lower it slowly
                     self._late_s[side] += self.dt_s
@@ -246,7 +246,7 @@ class DynamicsQP:
         for side in SIDES:
             self.hand_tasks[side].T_a_b = hands.T_trunk_hand[side]
         self.solver.extra_force = self.hand_load_generalized_force(hands.wrench_ext_world)
-        self.slope_sensed_s = self.slope_sensed_s + self.dt_s if self.ground_rise() != 0.0 else 0.0
+        self.slope_sensed_s = self.slope_sensed_s + self.dt_s if rise != 0.0 else 0.0
         self.set_posture_weight(self.posture_weight_for(self.slope_sensed_s))
         self.posture_task.set_joints(targets.q_posture)
         result = self.solver.solve(False)  # the next tick loads the measured state anyway

@@ -5,11 +5,14 @@ a recording of the G1 (checked against the camera projection of the robot's mesh
 from __future__ import annotations
 
 import base64
+import contextlib
+import ipaddress
 import os
 import re
 import signal
 import shutil
 import subprocess
+import urllib.parse
 from pathlib import Path
 
 import matplotlib.image
@@ -19,6 +22,7 @@ import pytest
 import umsgpack
 
 from hybrid_cola.robots.models import g1_mjspec
+from hybrid_cola.viz import meshcat_server
 from hybrid_cola.viz.meshcat_viewer import (
     ROOT,
     MeshcatViewer,
@@ -241,6 +245,57 @@ def test_live_viewer_sends_geom_and_arrow_transforms(scene):
     floor_geom = int(np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)[0])
     floor = object_matrix(f"/meshcat/{geom_path(model, floor_geom)}")
     np.testing.assert_allclose(floor @ [0, 0, ViewerConfig().plane_thickness_m / 2, 1], [0, 0, 0, 1], atol=1e-12)
+
+
+def listening_addresses(pid: int) -> set[tuple[str, int]]:
+    """(ip, port) of the TCP sockets process `pid` listens on (psutil, else /proc/<pid>/fd + /proc/net)."""
+    try:
+        import psutil
+    except ImportError:
+        psutil = None
+    if psutil is not None:
+        return {(c.laddr.ip, c.laddr.port) for c in psutil.Process(pid).net_connections("tcp")
+                if c.status == psutil.CONN_LISTEN}
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        with contextlib.suppress(OSError):
+            target = os.readlink(fd)
+            if target.startswith("socket:["):
+                inodes.add(target[len("socket:["):-1])
+    out = set()
+    for table, ipv6 in (("/proc/net/tcp", False), ("/proc/net/tcp6", True)):
+        for line in Path(table).read_text().splitlines()[1:]:
+            fields = line.split()
+            local, state, inode = fields[1], fields[3], fields[9]
+            if state != "0A" or inode not in inodes:  # 0A: TCP_LISTEN
+                continue
+            hex_ip, hex_port = local.split(":")
+            raw = bytes.fromhex(hex_ip)  # 32-bit words in host (little-endian) order
+            raw = b"".join(raw[i:i + 4][::-1] for i in range(0, len(raw), 4))
+            out.add((str(ipaddress.ip_address(raw)), int(hex_port, 16)))
+    return out
+
+
+def test_live_viewer_server_listens_on_loopback_only():
+    model = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom type="box" size=".1 .1 .1"/></worldbody></mujoco>')
+    with MeshcatViewer(model) as viewer:
+        server = viewer._server_proc
+        addresses = listening_addresses(server.pid)
+        web_port = urllib.parse.urlsplit(viewer.url).port
+        zmq_port = int(viewer.vis.window.zmq_url.rsplit(":", 1)[1])
+    assert server.poll() is not None  # closed: the server is gone
+    assert {port for _, port in addresses} == {web_port, zmq_port}
+    assert {ip for ip, _ in addresses} == {"127.0.0.1"}, addresses  # none on 0.0.0.0 or ::
+
+
+def test_server_exits_when_its_parent_closes_the_pipe():
+    proc, zmq_url, web_url = meshcat_server.start_server(timeout_s=30.0)
+    try:
+        assert zmq_url.startswith("tcp://127.0.0.1:") and web_url.startswith("http://127.0.0.1:")
+        proc.stdin.close()  # what the OS does when the process that started the server dies
+        assert proc.wait(timeout=30) == 0
+    finally:
+        meshcat_server.stop_server(proc)
 
 
 # ------------------------------------------------------------------------------------------ rendering

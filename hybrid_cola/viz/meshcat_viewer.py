@@ -8,7 +8,8 @@ into a `meshcat.animation.Animation` and saves a page that plays without any ser
 
 Both share `_SceneDrawer`: the scene tree is built by `_build_geoms` / `_ensure_arrow`, and the
 per-frame state is the list of `NodePose`s returned by `scene_poses` -- the live view and the
-recorder differ only in where they write those poses.
+recorder differ only in where they write those poses. Both start their own meshcat server
+(`viz.meshcat_server`), which listens on 127.0.0.1 only.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ with warnings.catch_warnings():  # meshcat 0.3.2 imports the deprecated zmq.even
     import meshcat.animation
     import meshcat.geometry as mg
     import meshcat.transformations as mtf
+    import meshcat.visualizer
+
+from hybrid_cola.viz import meshcat_server
 
 ROOT = "hybrid_cola"  # meshcat path under which the whole scene lives
 MUJOCO_DEFAULT_RGBA = (0.5, 0.5, 0.5, 1.0)  # what MuJoCo gives a geom without a colour
@@ -321,6 +325,20 @@ def geom_poses(model: mujoco.MjModel, data: mujoco.MjData, geom_ids: Sequence[in
 # ---------------------------------------------------------------------------------------------
 
 
+class _LocalServerWindow(meshcat.visualizer.ViewerWindow):
+    """meshcat's ViewerWindow on a server started by `meshcat_server.start_server`.
+
+    The URLs are known from the server's output, so, unlike ViewerWindow's own constructor, it
+    asks the server for nothing and opens one ZMQ REQ socket.
+    """
+
+    def __init__(self, server_proc, zmq_url: str, web_url: str):  # ViewerWindow.__init__ is not called
+        self.server_proc = server_proc
+        self.zmq_url = zmq_url
+        self.web_url = web_url
+        self.connect_zmq()
+
+
 class _SceneDrawer:
     """Owns a meshcat Visualizer (and its server subprocess when it started one) and the scene tree.
 
@@ -331,10 +349,20 @@ class _SceneDrawer:
     def __init__(self, model: mujoco.MjModel, cfg: ViewerConfig, zmq_url: str | None, quiet: bool):
         self.model = model
         self.cfg = cfg
-        out = io.StringIO()
-        with contextlib.redirect_stdout(out) if quiet else contextlib.nullcontext():
-            self.vis = meshcat.Visualizer(zmq_url=zmq_url)
-        self._server_proc = getattr(self.vis.window, "server_proc", None)
+        self._server_proc = None
+        if zmq_url is None:  # our own server, bound to 127.0.0.1 only (meshcat's binds 0.0.0.0 and ::)
+            self._server_proc, zmq_url, web_url = meshcat_server.start_server(cfg.server_timeout_s)
+            try:
+                self.vis = meshcat.Visualizer(window=_LocalServerWindow(self._server_proc, zmq_url, web_url))
+            except BaseException:
+                meshcat_server.stop_server(self._server_proc)
+                raise
+            if not quiet:
+                print(f"meshcat view at {web_url}")
+        else:
+            out = io.StringIO()
+            with contextlib.redirect_stdout(out) if quiet else contextlib.nullcontext():
+                self.vis = meshcat.Visualizer(zmq_url=zmq_url)
         sock = self.vis.window.zmq_socket
         timeout_ms = int(1000 * cfg.server_timeout_s)
         sock.setsockopt(zmq.RCVTIMEO, timeout_ms)
@@ -418,14 +446,8 @@ class _SceneDrawer:
         self._closed = True
         with contextlib.suppress(Exception):
             self.vis.window.zmq_socket.close(linger=0)
-        proc = self._server_proc
-        if proc is not None and proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
-        if proc is not None:
-            for pipe in (proc.stdout, proc.stderr):
-                if pipe is not None:
-                    pipe.close()
+        if self._server_proc is not None:
+            meshcat_server.stop_server(self._server_proc)
 
     def __enter__(self):
         return self
@@ -437,9 +459,9 @@ class _SceneDrawer:
 class MeshcatViewer(_SceneDrawer):
     """Live meshcat view of a MuJoCo scene.
 
-    Starts a meshcat server on 127.0.0.1 (its URL is printed and in `.url`) unless `zmq_url`
-    names a running one. Call `update(data, arrows)` after each `mj_step` / `mj_forward`.
-    Use as a context manager or call `close()` to stop the server.
+    Starts a meshcat server (`viz.meshcat_server`: web page and ZMQ socket on 127.0.0.1 only; its
+    URL is printed and in `.url`) unless `zmq_url` names a running one. Call `update(data, arrows)`
+    after each `mj_step` / `mj_forward`. Use as a context manager or call `close()` to stop the server.
     """
 
     def __init__(self, model: mujoco.MjModel, zmq_url: str | None = None, open_browser: bool = False,

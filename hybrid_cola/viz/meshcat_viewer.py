@@ -561,5 +561,6 @@ class Recorder(_SceneDrawer):
         html = self.vis.static_html()
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(html, encoding="utf-8")
-        return path
+        from hybrid_cola.atomic_io import write_text_atomic  # tmp file, fsync, os.replace
+
+        return write_text_atomic(path, html)

@@ -99,6 +99,52 @@ def test_nan_state_is_a_divergence(monkeypatch):
     assert r.fell and "diverged" in r.failure_reason
 
 
+def test_mujoco_auto_reset_is_a_divergence():
+    """A 1e15 N push: MuJoCo warns "huge value in QACC", resets the state (finite, standing) and
+    goes on; the episode ends there as a failure instead of going on from the reset state."""
+    from hybrid_cola.sim.disturbance import ForceDisturbance
+
+    push = ForceDisturbance(target="torso", direction_world=(0.0, 0.0, 1.0), start_N=1e15, end_N=1e15,
+                            ramp_start_s=0.1, ramp_duration_s=0.0)
+    r = run_episode(EpisodeConfig(scenario="stand", object=None, duration_s=2.0, disturbance=push))
+    assert r.fell
+    assert r.failure_reason == "diverged: MuJoCo bad QACC at DOF 0 (floating_base) at t=0.10 s"
+    assert r.sim_time_s == pytest.approx(0.105)  # after the step from 0.1 s; MuJoCo's data.time was reset
+    assert len(r.log["t_s"]) == 5  # 50 Hz rows from t = 0 to 0.08 s: none after the reset
+
+
+def test_checked_stepper_reports_each_divergence_and_names_the_joint():
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body><joint name="hinge" type="hinge"/><geom size=".01" mass="1e-6" pos=".02 0 0"/>'
+        '</body></worldbody><actuator><motor joint="hinge"/></actuator></mujoco>')
+    data = mujoco.MjData(model)
+    stepper = episode_mod.CheckedStepper(model, data)
+    data.ctrl[0] = 1.0
+    assert [stepper.step() for _ in range(3)] == [None] * 3
+    data.ctrl[0] = 1e9  # qacc ~ 1e9 / 4e-10 kg m^2: above MuJoCo's 1e10 limit
+    assert stepper.step() == "diverged: MuJoCo bad QACC at DOF 0 (hinge)"
+    assert data.qpos[0] == 0.0 and data.ctrl[0] == 0.0  # MuJoCo reset the state
+    assert stepper.step() is None
+    data.ctrl[0] = 1e9  # again: the reset cleared the counter, which goes back to 1; the clock shows it
+    assert stepper.step() is not None and stepper.step() is None
+    data.qvel[0] = np.inf
+    assert stepper.step() == "diverged: MuJoCo bad QVEL at DOF 0 (hinge)"
+    data.qpos[0] = np.nan
+    assert stepper.step().startswith("diverged: MuJoCo bad QPOS at qpos 0 (hinge)")
+    data.ctrl[0] = np.nan  # a bad control is zeroed by MuJoCo, the state is not reset: not a divergence
+    assert stepper.step() is None
+
+
+def test_result_before_the_end_is_not_a_success():
+    sim = episode_mod.EpisodeSim(EpisodeConfig(scenario="stand", object=None, duration_s=1.0))
+    for _ in range(10):
+        assert not sim.physics_step()
+    r = sim.result()
+    assert r.fell and r.failure_reason == "incomplete: stopped at t=0.05 s of 1 s"
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [

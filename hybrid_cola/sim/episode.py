@@ -152,6 +152,59 @@ def seed_c_rand(seed: int) -> None:
         pass
 
 
+# MuJoCo's instability warnings: mj_step found NaN, inf or a value above mjMAXVAL (1e10) in the state
+# or the accelerations, warned on stderr and (auto-reset) reset mjData to the model's initial state.
+_DIVERGENCE_WARNINGS = (
+    (int(mujoco.mjtWarning.mjWARN_BADQACC), "bad QACC", "DOF"),
+    (int(mujoco.mjtWarning.mjWARN_BADQVEL), "bad QVEL", "DOF"),
+    (int(mujoco.mjtWarning.mjWARN_BADQPOS), "bad QPOS", "qpos"),
+)
+
+
+class CheckedStepper:
+    """`mj_step` that reports a diverged simulation, which MuJoCo itself hides by resetting the state.
+
+    On NaN / inf / huge values in qpos, qvel or qacc, mj_step warns, resets mjData (time, qpos,
+    qvel, ctrl) and goes on: the state stays finite, so a NaN check on it never fires. `step()`
+    compares MuJoCo's warning counters (`data.warning[...].number`) and the clock before and after
+    the step: a counter that went up, or a clock that went back (a reset, which clears the counters
+    before it counts the culprit), is a divergence.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
+        self.model, self.data = model, data
+        self._counts = data.warning.number  # (mjNWARNING,) int view into mjData, read twice per step
+
+    def step(self) -> str | None:
+        """One `mj_step`. Returns None, or "diverged: MuJoCo bad QACC at DOF 10 (left_ankle_pitch_joint)"-like."""
+        d = self.data
+        before, t0_s = self._counts.tolist(), d.time
+        mujoco.mj_step(self.model, d)
+        after = self._counts.tolist()
+        if after == before and d.time > t0_s:
+            return None
+        reset = d.time <= t0_s  # mjData was reset: its counters are zero but the culprit's (1)
+        for index, name, what in _DIVERGENCE_WARNINGS:
+            if after[index] > before[index] or (reset and after[index] > 0):
+                return f"diverged: MuJoCo {name} at {what} {self._where(index, what)}"
+        if reset:
+            return "diverged: MuJoCo reset the simulation (unstable)"
+        return None  # another warning (e.g. too many contacts): not a divergence
+
+    def _where(self, index: int, what: str) -> str:
+        """Index of the bad entry, with its joint's name where it has one: "10 (left_knee_joint)"."""
+        i = int(self.data.warning[index].lastinfo)
+        m = self.model
+        if what == "DOF" and 0 <= i < m.nv:
+            joint = int(m.dof_jntid[i])
+        elif what == "qpos" and 0 <= i < m.nq:
+            joint = int(np.searchsorted(m.jnt_qposadr, i, side="right")) - 1
+        else:
+            return str(i)
+        name = m.joint(joint).name
+        return f"{i} ({name})" if name else str(i)
+
+
 def moving_average(x: np.ndarray, window: int) -> np.ndarray:
     """Causal moving average over `window` samples along axis 0 (shorter at the start)."""
     x = np.asarray(x, dtype=float)
@@ -313,7 +366,7 @@ class _Episode:
     def failure(self) -> str | None:
         d, f = self.scene.data, self.cfg.falls
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            return "simulation diverged (NaN/inf in the state)"
+            return "diverged: NaN/inf in the state"
         ground = scene_mod.terrain_height_m(self.scene.config, float(d.qpos[0]))
         if d.qpos[2] - ground < f.min_pelvis_height_m:
             return f"fell: pelvis below {f.min_pelvis_height_m} m"
@@ -423,7 +476,9 @@ class EpisodeSim(_Episode):
         self.step_index = 0
         self._t_tick_s = 0.0  # time of the last control tick (torques between ticks, WBCConfig)
         self.reason: str | None = None
+        self.end_time_s: float | None = None  # simulated time at a failure (MuJoCo may have reset data.time)
         self.done = False
+        self._stepper = CheckedStepper(self.scene.model, self.scene.data)
         self.goal = self.goal_command(0.0)
         self.partner_ref = self.partner_reference(0.0) if self.scenario is not None else None
         self.last_action = None
@@ -478,10 +533,12 @@ class EpisodeSim(_Episode):
                                         "non-finite torques between QP ticks")
             if self.disturbance is not None:
                 apply_force(d, self.disturbance_bodies, self.disturbance.force_N(t), self.disturbance_sites)
-            mujoco.mj_step(m, d)
+            diverged = self._stepper.step()
         except QPFailure as exc:
             return self._end(str(exc))
         self.step_index += 1
+        if diverged is not None:  # MuJoCo reset the state: data.time no longer counts the steps
+            return self._end(diverged, t_s=self.t_s)
         if self.partner is not None:
             self.last_partner_force, _ = scene_mod.partner_actuator_force(self.scene)
         if self.monitor and step % self.log_every == 0:
@@ -494,8 +551,10 @@ class EpisodeSim(_Episode):
             self.done = True
         return self.done
 
-    def _end(self, reason: str) -> bool:
-        self.reason = f"{reason} at t={self.scene.data.time:.2f} s"
+    def _end(self, reason: str, t_s: float | None = None) -> bool:
+        """End the episode as a failure at simulated time t_s (default: data.time)."""
+        self.end_time_s = float(self.scene.data.time if t_s is None else t_s)
+        self.reason = f"{reason} at t={self.end_time_s:.2f} s"
         self.done = True
         return True
 
@@ -519,9 +578,16 @@ class EpisodeSim(_Episode):
                     time.sleep(lag)
 
     def result(self) -> EpisodeResult:
-        """The EpisodeResult of what has run so far (metrics on the logged part)."""
+        """The EpisodeResult of what has run so far (metrics on the logged part).
+
+        An episode that has not run its whole duration is a failure: its own reason, else
+        "incomplete: ..." (result() asked before the end).
+        """
         cfg, d = self.cfg, self.scene.data
         reason = self.reason
+        sim_time_s = float(d.time) if self.end_time_s is None else self.end_time_s
+        if reason is None and self.step_index < self.n_steps:
+            reason = f"incomplete: stopped at t={self.t_s:.2f} s of {cfg.duration_s:g} s"
         wall = time.perf_counter() - self.wall0
         log = self.arrays()
         if "vel_robot_xy_world_mps" in log:  # horizontal pelvis speed, gait-cycle averaged as in `score`
@@ -537,7 +603,7 @@ class EpisodeSim(_Episode):
             h = log["root_height_m"]
             k = int(1.0 / cfg.log_dt_s)
             extras["root_height_drift_m"] = float(abs(np.mean(h[-k:]) - np.mean(h[k:2 * k])))
-        return EpisodeResult(config=cfg, fell=reason is not None, failure_reason=reason, sim_time_s=float(d.time),
+        return EpisodeResult(config=cfg, fell=reason is not None, failure_reason=reason, sim_time_s=sim_time_s,
                              wall_time_s=wall, metrics=metrics, log=log, extras=extras)
 
 

@@ -40,6 +40,8 @@ class ForceDisturbance:
         "hands" each palm gets half.
     ramp_start_s: time the force switches on at start_N (s, >= 0); zero force before.
     ramp_duration_s: ramp length (s, >= 0; 0 = a step to end_N).
+    hold_s: how long end_N is held after the ramp (s, > 0), then zero; None = until the episode ends.
+        A step with a short hold is an impulse: end_N x hold_s (N s).
     """
 
     target: str = "hands"
@@ -48,6 +50,7 @@ class ForceDisturbance:
     end_N: float = 20.0
     ramp_start_s: float = 1.0
     ramp_duration_s: float = 1.0
+    hold_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.target not in TARGETS:
@@ -66,10 +69,16 @@ class ForceDisturbance:
                     or not math.isfinite(value) or value < 0.0:
                 raise ValueError(f"ForceDisturbance.{name} must be a finite number >= 0, got {value!r}")
             object.__setattr__(self, name, float(value))
+        if self.hold_s is not None:
+            if not isinstance(self.hold_s, (int, float, np.floating, np.integer)) or isinstance(self.hold_s, bool) \
+                    or not math.isfinite(self.hold_s) or self.hold_s <= 0.0:
+                raise ValueError(f"ForceDisturbance.hold_s must be None or a finite number > 0, got {self.hold_s!r}")
+            object.__setattr__(self, "hold_s", float(self.hold_s))
 
     def magnitude_N(self, t_s: float) -> float:
-        """Total force magnitude at time t_s (N): 0 before ramp_start_s, the ramp, then end_N."""
-        if t_s < self.ramp_start_s:
+        """Total force magnitude at time t_s (N): 0 before ramp_start_s, the ramp, then end_N (for
+        hold_s after the ramp, or to the end); 0 after the hold."""
+        if t_s < self.ramp_start_s or (self.hold_s is not None and t_s >= self.ramp_end_s + self.hold_s):
             return 0.0
         if self.ramp_duration_s <= 0.0 or t_s >= self.ramp_start_s + self.ramp_duration_s:
             return self.end_N
@@ -95,7 +104,8 @@ class ForceDisturbance:
         word = _DIRECTION_WORDS.get(key, "along (" + ", ".join(f"{v:.2f}" for v in self.direction_world) + ")")
         per_palm = f" ({self._size_text(0.5)}/palm)" if self.target == "hands" else ""
         ramp = f", {self.ramp_duration_s:g} s ramp" if self.ramp_duration_s > 0 else ""
-        return f"{self.target} {self._size_text(1.0)} {word}{per_palm}{ramp}"
+        hold = f" for {self.hold_s:g} s" if self.hold_s is not None else ""
+        return f"{self.target} {self._size_text(1.0)}{hold} {word}{per_palm}{ramp}"
 
     def _size_text(self, scale: float) -> str:
         """'20 N' (end_N x scale), or '10-20 N' when a ramp starts above zero."""

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
+GRAVITY_MPS2 = 9.81  # magnitude of gravity (m/s^2); the MuJoCo scene uses the same value
 NOMINAL_ROOT_HEIGHT_M = 0.72  # pelvis height the WBC stands and walks at by default
 
 

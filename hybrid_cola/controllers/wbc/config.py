@@ -68,7 +68,58 @@ class QPGains:
     # delay ignores. None = posture_weight everywhere.
     slope_posture_weight: float | None = 1e-3
     slope_posture_after_s: float = 0.25
+    fallback_stance_weight: float = 100.0  # stance-foot task weight of the QP's "soft_stance" fallback
+    fallback_pd_kp_per_effort: float = 2.0  # joint PD of the last fallback: Kp = this x effort limit (1/rad)
+    fallback_pd_kd_per_effort_s: float = 0.05  # Kd = this x effort limit (s/rad)
     torque_cost: float = 1e-5  # small: it trades task accuracy for torque (PlaCo default 1e-3)
+
+
+@dataclass(frozen=True)
+class StandConfig:
+    """Standing mode: with a zero command the feet stay planted and the QP balances in double support.
+
+    enabled: stand when idle (False: step in place). max_speed_mps, max_yaw_rate_radps: a command
+    at or below both counts as zero. com_blend_s: time over which the CoM reference moves from the
+    walk plan's to the centre of the feet (s). enter_margin_m: the measured capture point must lie
+    this far inside the double-support polygon to start standing; exit_margin_m: standing ends (a
+    step is taken) when it comes closer than this to the polygon's edge (may be negative: outside).
+    push_start_ds_ratio: PlaCo's start double-support ratio of a plan that a capture point outside
+    the polygon starts (short, so that the first step comes quickly).
+    """
+
+    enabled: bool = True
+    max_speed_mps: float = 0.02
+    max_yaw_rate_radps: float = 0.05
+    com_blend_s: float = 0.6
+    enter_margin_m: float = 0.04
+    exit_margin_m: float = 0.0
+    push_start_ds_ratio: float = 0.25
+
+    def __post_init__(self) -> None:
+        for name in ("max_speed_mps", "max_yaw_rate_radps", "com_blend_s", "enter_margin_m", "push_start_ds_ratio"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"wbc.stand.{name} must be finite and >= 0, got {value}")
+        if not (math.isfinite(self.exit_margin_m) and self.exit_margin_m < self.enter_margin_m):
+            raise ValueError(f"wbc.stand.exit_margin_m must be finite and < enter_margin_m, got {self.exit_margin_m}")
+
+
+@dataclass(frozen=True)
+class DisturbanceObserverConfig:
+    """enabled: estimate and compensate the unknown force. time_constant_s: convergence time of the
+    estimate (s, > 0). max_force_N: norm limit of the estimate (N, > 0). horizontal_only: estimate
+    only the x, y components (the z component is the CoM height task's business)."""
+
+    enabled: bool = True
+    time_constant_s: float = 0.2
+    max_force_N: float = 80.0
+    horizontal_only: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("time_constant_s", "max_force_N"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"wbc.disturbance.{name} must be finite and > 0, got {value}")
 
 
 @dataclass(frozen=True)
@@ -82,6 +133,8 @@ class WBCConfig:
     control_dt_s: float = 0.01  # 100 Hz QP, physics at 200 Hz, with inter_tick_kd_per_effort_s (README "Rates")
     walk: WalkConfig = field(default_factory=WalkConfig)
     gains: QPGains = field(default_factory=QPGains)
+    disturbance: DisturbanceObserverConfig = field(default_factory=DisturbanceObserverConfig)
+    stand: StandConfig = field(default_factory=StandConfig)
     max_vx_mps: float = 0.45
     min_vx_mps: float = -0.35
     max_vy_mps: float = 0.2

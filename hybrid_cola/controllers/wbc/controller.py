@@ -16,14 +16,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hybrid_cola.controllers.wbc.config import WBCConfig
+from hybrid_cola.controllers.wbc.disturbance_observer import DisturbanceObserver
+from hybrid_cola.controllers.wbc.support_polygon import capture_point_xy, lipm_omega_per_s
 from hybrid_cola.controllers.wbc.dynamics_qp import SIDES, DynamicsQP, HandTargets, QPFailure
 from hybrid_cola.controllers.wbc.walk_reference import LEFT, WalkReference, WalkTargets
 from hybrid_cola.mathutil import clamp
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
-from hybrid_cola.sim.types import RobotCommand
-
-GRAVITY_MPS2 = 9.81
+from hybrid_cola.sim.types import GRAVITY_MPS2, RobotCommand
 
 __all__ = ["MeasuredState", "QPWholeBodyController", "QPFailure", "residual_stiffness"]
 
@@ -75,6 +75,7 @@ class QPWholeBodyController:
             s: np.linalg.inv(T_world_trunk0) @ np.array(self.walk.robot.get_T_world_frame(f"{s}_hand")) for s in SIDES
         }
         self.com_minus_root_m = float(self.walk.robot.com_world()[2]) - self.root_height0_m
+        self.disturbance = DisturbanceObserver(cfg.disturbance, self.total_mass_kg, cfg.control_dt_s)
         self._init_state()
 
     # -- public API -------------------------------------------------------------------------------
@@ -114,16 +115,20 @@ class QPWholeBodyController:
             out[s] = T
         return out
 
-    def static_lean_m(self, com_m: np.ndarray, ground_z_m: float, hands_T: dict[str, np.ndarray], wrench: dict[str, np.ndarray]) -> np.ndarray:
-        """CoM shift (2,) that keeps the ZMP in place under the hand forces.
+    def static_lean_m(self, com_m: np.ndarray, ground_z_m: float, hands_T: dict[str, np.ndarray], wrench: dict[str, np.ndarray],
+                      force_body_N: np.ndarray | None = None) -> np.ndarray:
+        """CoM shift (2,) that keeps the ZMP in place under the hand forces and a force on the body.
 
-        c_xy = sum_hands[(p_xy - c_xy) F_z - (p_z - z_ground) F_xy] / (m g)  (moment balance about the ground).
+        c_xy = [sum_hands((p_xy - c_xy) F_z - (p_z - z_ground) F_xy) - (c_z - z_ground) F_body_xy] / (m g)
+        (moment balance about the ground; the body force acts at the CoM).
         """
         lean = np.zeros(2)
         for s in SIDES:
             p = hands_T[s][:3, 3]
             F = wrench[s][:3]
             lean += (p[:2] - com_m[:2]) * F[2] - (p[2] - ground_z_m) * F[:2]
+        if force_body_N is not None:
+            lean -= (com_m[2] - ground_z_m) * np.asarray(force_body_N, dtype=float)[:2]
         return lean / (self.total_mass_kg * GRAVITY_MPS2)
 
     def step(self, state: MeasuredState, command: RobotCommand, hand_offset_trunk_m: np.ndarray | None = None,
@@ -142,6 +147,8 @@ class QPWholeBodyController:
         self._cmd[3] += dh
 
         self.qp.set_state(state.q_pin, state.v_pin)
+        com_vel_mps = np.asarray(self.robot.com_jacobian(), dtype=float) @ np.asarray(state.v_pin, dtype=float)
+        force_body_N = self.disturbance.update(com_vel_mps)
         if not self._anchored:
             # align the plan and the stance feet with where the robot really stands
             for side in SIDES:
@@ -159,7 +166,7 @@ class QPWholeBodyController:
         hands_world = {s: np.array(self.robot.get_T_world_frame(f"{s}_hand")) for s in SIDES}
         ground_z = 0.5 * (float(self.qp.T_world_stance['left'][2, 3]) + float(self.qp.T_world_stance['right'][2, 3]))
         if c.hand_load_lean:
-            lean = self.static_lean_m(np.array(self.robot.com_world()), ground_z, hands_world, load)
+            lean = self.static_lean_m(np.array(self.robot.com_world()), ground_z, hands_world, load, force_body_N)
             alpha = dt / (c.lean_filter_s + dt)
             self._lean_xy_m += alpha * (lean - self._lean_xy_m)
             n = np.linalg.norm(self._lean_xy_m)
@@ -170,11 +177,16 @@ class QPWholeBodyController:
                                          -c.root_height_i_max_m, c.root_height_i_max_m))
         ground_offset = ground_z if c.gains.terrain_adaptation else 0.0  # the plan lives on z = 0
         com_dz = self._cmd[3] - self.root_height0_m + self._height_i_m + ground_offset
+        com_m = np.array(self.robot.com_world())
+        self.dcm_world_xy = capture_point_xy(com_m, com_vel_mps, lipm_omega_per_s(max(com_m[2] - ground_z, 0.2)))
         targets = self.walk.advance(dt, self._cmd[0], self._cmd[1], self._cmd[2], com_z_offset_m=com_dz,
-                                    com_xy_offset_m=self._lean_xy_m, T_world_feet_measured=feet_measured if c.re_anchor_plan else None)
+                                    com_xy_offset_m=self._lean_xy_m, T_world_feet_measured=feet_measured if c.re_anchor_plan else None,
+                                    dcm_world_xy=self.dcm_world_xy)
         self.last_targets = targets
         self.qp.update_contacts(targets, state.foot_force_N)
-        tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=load))
+        tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=load,
+                                                 force_body_world_N=force_body_N if c.disturbance.enabled else None))
+        self.disturbance.set_prediction(self.qp.predicted_com_acc_mps2())
         if dq_residual_rad is not None:
             tau = tau + self.K_residual * np.asarray(dq_residual_rad, dtype=float)
         self.last_tau_Nm = tau

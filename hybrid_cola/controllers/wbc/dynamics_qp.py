@@ -36,7 +36,16 @@ def sole_ground_height_m(T_world_foot: np.ndarray) -> float:
 
 
 class QPFailure(RuntimeError):
-    """The QP had no solution at this tick."""
+    """No torques at this tick: the QP and every fallback failed, or the torques are not finite."""
+
+
+# The levels `DynamicsQP.solve` goes through, in order, until one gives finite torques.
+SOLVE_LEVELS = (
+    "nominal",        # stance feet as hard tasks, torque limits on
+    "soft_stance",    # stance feet as soft tasks of weight gains.fallback_stance_weight
+    "no_torque_limits",  # soft stance, no torque limits in the QP; torques clipped to the limits after
+    "joint_pd",       # no QP: joint PD to the posture reference, clipped to the limits
+)
 
 
 @dataclass
@@ -50,6 +59,7 @@ class HandTargets:
 
     T_trunk_hand: dict[str, np.ndarray]
     wrench_ext_world: dict[str, np.ndarray]
+    force_body_world_N: np.ndarray | None = None  # (3,) unknown-force estimate on the whole body (at the CoM)
 
 
 class DynamicsQP:
@@ -88,6 +98,7 @@ class DynamicsQP:
             contact.weight_moments = g.contact_weight_moments
             self.foot_tasks[side], self.contacts[side] = task, contact
         self.stance = {side: True for side in SIDES}
+        self.liftoffs = 0  # stance -> swing switches: the steps taken
         self.dt_s = dt_s
         self._late_s = {side: 0.0 for side in SIDES}
         self.T_world_stance = {side: robot.get_T_world_frame(f"{side}_foot") for side in SIDES}
@@ -112,6 +123,9 @@ class DynamicsQP:
         self.posture_task.kp, self.posture_task.kd = g.posture_kp, g.posture_kd
         self.posture_weight = g.posture_weight
         self.slope_sensed_s = 0.0  # how long ground_rise() has been non-zero without a break
+        self.effort_limits_Nm = np.asarray(robot.model.effortLimit, dtype=float)[6:]
+        self.level_counts = {level: 0 for level in SOLVE_LEVELS}  # ticks solved at each level
+        self.last_level = SOLVE_LEVELS[0]
 
     def _set_stance(self, side: str, stance: bool) -> None:
         g = self.gains
@@ -141,6 +155,7 @@ class DynamicsQP:
             touching = foot_force_N[side] > self.gains.contact_force_threshold_N
             if self.stance[side] and not planned[side] and self.stance[other]:
                 self._set_stance(side, False)
+                self.liftoffs += 1
             elif not self.stance[side] and planned[side] and touching:
                 # hold the foot where it touched down (measured, flattened to the ground)
                 T = np.array(self.robot.get_T_world_frame(f"{side}_foot"))
@@ -245,15 +260,80 @@ class DynamicsQP:
                 task.position().dtarget_world = planned_v[side]
         for side in SIDES:
             self.hand_tasks[side].T_a_b = hands.T_trunk_hand[side]
-        self.solver.extra_force = self.hand_load_generalized_force(hands.wrench_ext_world)
+        extra = self.hand_load_generalized_force(hands.wrench_ext_world)
+        if hands.force_body_world_N is not None and np.any(hands.force_body_world_N):
+            extra = extra - np.asarray(self.robot.com_jacobian()).T @ np.asarray(hands.force_body_world_N, dtype=float)
+        self.solver.extra_force = extra
         self.slope_sensed_s = self.slope_sensed_s + self.dt_s if rise != 0.0 else 0.0
         self.set_posture_weight(self.posture_weight_for(self.slope_sensed_s))
         self.posture_task.set_joints(targets.q_posture)
+        return self._solve_degrading(targets)
+
+    def _solve_degrading(self, targets: WalkTargets) -> np.ndarray:
+        """Solve at the first of `SOLVE_LEVELS` that gives finite torques (29,); QPFailure if none.
+
+        A hard stance task asks the foot to stop dead; when the foot is rotating on an edge or
+        slipping, that demand and the torque limits may have no joint solution: the softer levels
+        keep the robot controlled instead of ending the episode.
+        """
+        tau = self._qp_torques()
+        level = "nominal"
+        if tau is None:
+            level = "soft_stance"
+            stance = [side for side in SIDES if self.stance[side]]
+            w = self.gains.fallback_stance_weight
+            for side in stance:
+                self.foot_tasks[side].configure(f"{side}_foot", "soft", w, w)
+            try:
+                tau = self._qp_torques()
+                if tau is None:
+                    level = "no_torque_limits"
+                    self.solver.enable_torque_limits(False)
+                    try:
+                        tau = self._qp_torques()
+                    finally:
+                        self.solver.enable_torque_limits(True)
+                    if tau is not None:
+                        tau = np.clip(tau, -self.effort_limits_Nm, self.effort_limits_Nm)
+            finally:
+                for side in stance:
+                    self._set_stance(side, True)
+        if tau is None:
+            level = "joint_pd"
+            tau = self.joint_pd_torques(targets.q_posture_rad)
+            self.last_qdd = np.zeros(self._nv)
+        if not np.isfinite(tau).all():
+            raise QPFailure("no finite torques (QP, its fallbacks and the joint PD)")
+        self.level_counts[level] += 1
+        self.last_level = level
+        return tau
+
+    def predicted_com_acc_mps2(self) -> np.ndarray | None:
+        """CoM acceleration (3,) m/s^2 of this tick's solution, J_com qdd + dJ_com v; None after
+        the joint-PD fallback (no prediction)."""
+        if self.last_level == "joint_pd":
+            return None
+        J = np.asarray(self.robot.com_jacobian())
+        dJ = np.asarray(self.robot.com_jacobian_time_variation())
+        return J @ self.last_qdd + dJ @ np.asarray(self.robot.state.qd, dtype=float)
+
+    def _qp_torques(self) -> np.ndarray | None:
+        """One PlaCo solve: joint torques (29,), or None without a finite solution."""
         result = self.solver.solve(False)  # the next tick loads the measured state anyway
         if not result.success:
-            raise QPFailure("QP failed (PlaCo DynamicsSolver returned no solution)")
-        self.last_qdd = np.asarray(result.qdd, dtype=float)
+            return None
         tau = np.asarray(result.tau, dtype=float)[6:]
         if not np.isfinite(tau).all():
-            raise QPFailure("QP returned non-finite torques")
+            return None
+        self.last_qdd = np.asarray(result.qdd, dtype=float)
         return tau
+
+    def joint_pd_torques(self, q_posture_rad: np.ndarray) -> np.ndarray:
+        """Joint PD to the posture reference (29,) N m, gains gains.posture_kp / posture_kd, clipped
+        to the effort limits: the last level, which needs no QP."""
+        q = np.asarray(self.robot.state.q, dtype=float)[7:]
+        qd = np.asarray(self.robot.state.qd, dtype=float)[6:]
+        g = self.gains
+        tau = g.fallback_pd_kp_per_effort * self.effort_limits_Nm * (np.asarray(q_posture_rad) - q) \
+            - g.fallback_pd_kd_per_effort_s * self.effort_limits_Nm * qd
+        return np.clip(tau, -self.effort_limits_Nm, self.effort_limits_Nm)

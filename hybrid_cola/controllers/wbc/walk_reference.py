@@ -14,6 +14,7 @@ import numpy as np
 import placo
 
 from hybrid_cola.controllers.wbc.config import WBCConfig
+from hybrid_cola.controllers.wbc.support_polygon import depth_inside_m, double_support_hull_xy
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
 
@@ -41,6 +42,21 @@ class WalkTargets:
     support_right: bool
     q_posture: dict[str, float]
     q_posture_rad: np.ndarray
+
+
+def cubic_blend(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, duration_s: float, t_s: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cubic from (p0, v0) at t = 0 to (p1, zero velocity) at duration_s: (position, velocity,
+    acceleration) at t_s (held at p1 after duration_s). Arrays of one shape (e.g. (3,))."""
+    p0, v0, p1 = (np.asarray(x, dtype=float) for x in (p0, v0, p1))
+    if duration_s <= 0.0 or t_s >= duration_s:
+        return p1.copy(), np.zeros_like(p1), np.zeros_like(p1)
+    T, t = float(duration_s), max(float(t_s), 0.0)
+    # p(t) = p0 + v0 t + a2 t^2 + a3 t^3 with p(T) = p1, p'(T) = 0
+    d = p1 - p0 - v0 * T
+    a2 = (3.0 * d + v0 * T) / T**2
+    a3 = (-2.0 * d - v0 * T) / T**3
+    return p0 + v0 * t + a2 * t**2 + a3 * t**3, v0 + 2.0 * a2 * t + 3.0 * a3 * t**2, 2.0 * a2 + 6.0 * a3 * t
 
 
 def _yaw_of(T: np.ndarray) -> float:
@@ -110,16 +126,21 @@ class WalkReference:
         self.t_s = 0.0
         self._last_replan_s = 0.0
         self._step_cmd = np.zeros(3)
+        self.standing = False
+        self._stand: dict | None = None  # frozen feet and the CoM blend while standing
         self._plan_from_robot(np.zeros(3))
 
     # -- planning ---------------------------------------------------------------------------------
-    def _plan_from_robot(self, step_cmd: np.ndarray) -> None:
+    def _plan_from_robot(self, step_cmd: np.ndarray, flying_side=LEFT, com_world_m: np.ndarray | None = None) -> None:
+        """A new plan from the kinematic robot's feet and CoM (or `com_world_m` (3,)), at rest, at self.t_s.
+        RuntimeError when PlaCo finds no CoM trajectory."""
         self.planner.configure(float(step_cmd[0]), float(step_cmd[1]), float(step_cmd[2]), self.cfg.walk.planned_steps)
         T_left = placo.flatten_on_floor(self.robot.get_T_world_left())
         T_right = placo.flatten_on_floor(self.robot.get_T_world_right())
-        footsteps = self.planner.plan(LEFT, T_left, T_right)
+        footsteps = self.planner.plan(flying_side, T_left, T_right)
         supports = placo.FootstepsPlanner.make_supports(footsteps, self.t_s, True, self.params.has_double_support(), True)
-        self.trajectory = self.walk.plan(supports, self.robot.com_world(), self.t_s)
+        com = self.robot.com_world() if com_world_m is None else np.asarray(com_world_m, dtype=float)
+        self.trajectory = self.walk.plan(supports, com, self.t_s)
         self._last_replan_s = self.t_s
 
     def step_command(self, vx_mps: float, vy_mps: float, wz_radps: float) -> np.ndarray:
@@ -144,17 +165,113 @@ class WalkReference:
         self.robot.set_T_world_fbase(correction @ self.robot.get_T_world_fbase())
         self.robot.update_kinematics()
 
+    # -- standing -----------------------------------------------------------------------------------
+    def is_zero_command(self, vx_mps: float, vy_mps: float, wz_radps: float) -> bool:
+        """A command that the standing mode treats as zero (`StandConfig` thresholds)."""
+        st = self.cfg.stand
+        return max(abs(vx_mps), abs(vy_mps)) <= st.max_speed_mps and abs(wz_radps) <= st.max_yaw_rate_radps
+
+    def support_hull_xy(self, T_world_left: np.ndarray, T_world_right: np.ndarray) -> np.ndarray:
+        """Double-support polygon (K, 2) of two foot poses, with the walk's foot size."""
+        wc = self.cfg.walk
+        return double_support_hull_xy(T_world_left, T_world_right, 0.5 * wc.foot_length_m, 0.5 * wc.foot_width_m)
+
+    def _feet_side_by_side(self, T_left: np.ndarray, T_right: np.ndarray) -> bool:
+        """Both feet at the walk's spacing, level with each other and parallel (a standing stance)."""
+        yaw = _yaw_of(T_left)
+        c, s_ = np.cos(yaw), np.sin(yaw)
+        d = np.array([[c, s_], [-s_, c]]) @ (T_left[:2, 3] - T_right[:2, 3])  # right -> left, left foot frame
+        dyaw = np.arctan2(np.sin(_yaw_of(T_left) - _yaw_of(T_right)), np.cos(_yaw_of(T_left) - _yaw_of(T_right)))
+        return abs(d[0]) < 0.03 and abs(d[1] - self.cfg.walk.feet_spacing_m) < 0.03 and abs(dyaw) < 0.05
+
+    def _enter_standing(self, t: float) -> None:
+        traj = self.trajectory
+        T_left, T_right = np.array(traj.get_T_world_left(t)), np.array(traj.get_T_world_right(t))
+        yaw = np.arctan2(np.sin(_yaw_of(T_left)) + np.sin(_yaw_of(T_right)), np.cos(_yaw_of(T_left)) + np.cos(_yaw_of(T_right)))
+        com1 = np.array(traj.get_p_world_CoM(t), dtype=float)
+        com1[:2] = 0.5 * (T_left[:2, 3] + T_right[:2, 3])
+        self._stand = {"T_left": T_left, "T_right": T_right, "t0": t, "R_trunk": np.array(traj.get_R_world_trunk(t)),
+                       "com0": np.array(traj.get_p_world_CoM(t), dtype=float),
+                       "vcom0": np.array(traj.get_v_world_CoM(t), dtype=float), "com1": com1, "yaw": yaw,
+                       "hull": self.support_hull_xy(T_left, T_right)}
+        self.standing = True
+
+    def _leave_standing(self, step_cmd: np.ndarray, dcm_world_xy: np.ndarray | None) -> None:
+        """Start walking from the standing pose: a plan from the kinematic robot at rest. Started by
+        a capture point outside the polygon, the first step is by the foot on its side, after a
+        short start double support."""
+        flying = LEFT
+        ratio = self.params.startend_double_support_ratio
+        st = self._stand
+        if dcm_world_xy is not None and depth_inside_m(dcm_world_xy, st["hull"]) < self.cfg.stand.exit_margin_m:
+            mid = 0.5 * (st["T_left"][:2, 3] + st["T_right"][:2, 3])
+            left_dir = st["T_left"][:2, 3] - mid
+            flying = LEFT if float(np.dot(np.asarray(dcm_world_xy) - mid, left_dir)) >= 0.0 else RIGHT
+            self.params.startend_double_support_ratio = self.cfg.stand.push_start_ds_ratio
+        centre = np.array(self.robot.com_world(), dtype=float)
+        centre[:2] = 0.5 * (st["T_left"][:2, 3] + st["T_right"][:2, 3])
+        attempts = ((None, self.params.startend_double_support_ratio), (centre, self.params.startend_double_support_ratio),
+                    (centre, ratio))
+        try:
+            for k, (com, start_ratio) in enumerate(attempts):
+                self.params.startend_double_support_ratio = start_ratio
+                try:
+                    self._plan_from_robot(step_cmd, flying, com)
+                    break
+                except RuntimeError:  # PlaCo's CoM MPC found no trajectory from there
+                    if k == len(attempts) - 1:
+                        raise
+        finally:
+            self.params.startend_double_support_ratio = ratio
+        self.standing = False
+        self._stand = None
+
+    def _standing_targets(self, t: float, com_z_offset_m: float, com_xy_offset_m: np.ndarray | None) -> WalkTargets:
+        st = self._stand
+        com, vcom, acom = cubic_blend(st["com0"], st["vcom0"], st["com1"], self.cfg.stand.com_blend_s, t - st["t0"])
+        com = com.copy()
+        com[2] += com_z_offset_m
+        if com_xy_offset_m is not None:
+            com[:2] += com_xy_offset_m
+        self.tasks.update_tasks(st["T_left"], st["T_right"], com, st["R_trunk"])
+        self.solver.solve(True)
+        self.robot.update_kinematics()
+        q_post_rad = np.asarray(self.robot.state.q, dtype=float)[self._joint_q_idx]
+        zeros = np.zeros(3)
+        return WalkTargets(t_s=t, com_pos_m=com, com_vel_mps=vcom, com_acc_mps2=acom,
+                           T_world_left=st["T_left"].copy(), T_world_right=st["T_right"].copy(),
+                           v_world_left=zeros, v_world_right=zeros.copy(), R_world_trunk=st["R_trunk"].copy(),
+                           support_left=True, support_right=True,
+                           q_posture=dict(zip(self.joint_names, q_post_rad.tolist())), q_posture_rad=q_post_rad)
+
     def advance(self, dt_s: float, vx_mps: float, vy_mps: float, wz_radps: float, com_z_offset_m: float = 0.0,
-                com_xy_offset_m: np.ndarray | None = None, T_world_feet_measured: dict | None = None) -> WalkTargets:
+                com_xy_offset_m: np.ndarray | None = None, T_world_feet_measured: dict | None = None,
+                dcm_world_xy: np.ndarray | None = None) -> WalkTargets:
         """Advance the plan by `dt_s` with the given command and return the references.
 
         T_world_feet_measured: optional {"left": (4,4), "right": (4,4)} measured foot poses (or a
         function returning them, called only at a replan); at each replan the plan is shifted onto
         the measured support foot, so that drift does not build up.
+        dcm_world_xy: the measured capture point (2,) m; with `cfg.stand.enabled`, a zero command
+        in a double support with the feet side by side and the capture point inside the polygon
+        starts the standing mode (no steps), which ends at a non-zero command or when the capture
+        point leaves the polygon. None: the standing mode is not entered.
         """
         self.t_s += dt_s
         t = self.t_s
         step_cmd = self.step_command(vx_mps, vy_mps, wz_radps)
+        zero = self.is_zero_command(vx_mps, vy_mps, wz_radps)
+        if self.standing:
+            dcm_out = dcm_world_xy is not None and depth_inside_m(dcm_world_xy, self._stand["hull"]) < self.cfg.stand.exit_margin_m
+            if zero and not dcm_out:
+                return self._standing_targets(t, com_z_offset_m, com_xy_offset_m)
+            self._leave_standing(step_cmd, dcm_world_xy)
+        elif (self.cfg.stand.enabled and zero and dcm_world_xy is not None and self.trajectory.support_is_both(t)):
+            T_left, T_right = np.array(self.trajectory.get_T_world_left(t)), np.array(self.trajectory.get_T_world_right(t))
+            if (self._feet_side_by_side(T_left, T_right)
+                    and depth_inside_m(dcm_world_xy, self.support_hull_xy(T_left, T_right)) >= self.cfg.stand.enter_margin_m):
+                self._enter_standing(t)
+                return self._standing_targets(t, com_z_offset_m, com_xy_offset_m)
         # replan once per step, right after lift-off: a replan restarts the swing from its start,
         # which is harmless only while the swing foot is still there
         traj0 = self.trajectory

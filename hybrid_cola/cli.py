@@ -28,6 +28,19 @@ EPISODE_METRICS = (  # (key, unit) printed by `run`, in this order; other metric
     ("height_err_m", "m"),
     ("partner_force_N", "N"),
 )
+# Bounds of the numeric arguments (checked at parse time, one-line error naming the argument).
+MAX_SEED = 2**31 - 1  # numpy / torch seeds; a suite adds cell offsets below MAX_SUITE_EPISODES
+MIN_RUN_DURATION_S = 0.1  # `run`: a short smoke check (the metrics skip the first settle_s = 1 s)
+# `bench`: metrics leave out EpisodeConfig.settle_s (1 s) and average velocities over a 0.96 s gait
+# window, so a shorter episode has no metric
+MIN_BENCH_DURATION_S = 2.0
+MAX_DURATION_S = 3600.0
+MAX_WORKERS = 256
+MAX_EPISODES = 10_000  # bench --episodes: per cell (per controller for walk / heldout)
+MAX_SUITE_EPISODES = 100_000  # bench: episodes of the whole suite, counted before any config is built
+MAX_ITERATIONS = 10**7
+MAX_NUM_ENVS = 4096
+MAX_CHECKPOINT_EVERY_S = 86400.0
 
 
 class UsageError(Exception):
@@ -90,14 +103,54 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text}")
-    return value
+def _int_in(low: int, high: int):
+    """argparse type: an integer in [low, high]."""
+    def parse(text: str) -> int:
+        value = _int_arg(text)
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        if value > high:
+            raise argparse.ArgumentTypeError(f"must be <= {high}, got {value}")
+        return value
+
+    parse.__name__ = f"integer in [{low}, {high}]"
+    return parse
+
+
+def _seconds_in(low_s: float, high_s: float, open_low: bool = False):
+    """argparse type: a finite number of seconds in [low_s, high_s] ((low_s, high_s] if open_low)."""
+    interval = f"{'(' if open_low else '['}{low_s:g}, {high_s:g}]"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+        too_low = value <= low_s if open_low else value < low_s
+        if not math.isfinite(value) or too_low or value > high_s:
+            raise argparse.ArgumentTypeError(f"must be a finite number of seconds in {interval}, got {text}")
+        return value
+
+    parse.__name__ = f"seconds in {interval}"
+    return parse
+
+
+_seed = _int_in(0, MAX_SEED)
+
+
+def _out_path(text: str) -> Path:
+    """argparse type: a non-empty output path (an empty one would write into the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"must be a non-empty path, got {text!r}")
+    return Path(text)
+
+
+def _out_file(text: str) -> Path:
+    """argparse type: a non-empty output FILE path: not an existing folder, not ending in '/'."""
+    path = _out_path(text)
+    if text.endswith(("/", os.sep)) or path.is_dir():
+        raise argparse.ArgumentTypeError(f"must be a file path, got the folder {text!r}")
+    return path
 
 
 def _name_list(text: str) -> tuple[str, ...]:
@@ -141,12 +194,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--scenario", default="straight", help="scenario name (default straight)")
     run.add_argument("--object", default=None,
                      help=f"carried object, or {NO_OBJECT!r} (default {DEFAULT_OBJECT}; {NO_OBJECT} for the walk scenario)")
-    run.add_argument("--seed", type=_nonnegative_int, default=0, help="random seed (default 0)")
-    run.add_argument("--duration", type=_positive_seconds, default=20.0, help="episode length in s (default 20)")
+    run.add_argument("--seed", type=_seed, default=0, help="random seed (default 0)")
+    run.add_argument("--duration", type=_seconds_in(MIN_RUN_DURATION_S, MAX_DURATION_S), default=20.0,
+                     help=f"episode length in s, {MIN_RUN_DURATION_S:g} to {MAX_DURATION_S:g} (default 20)")
     run.add_argument("--suite", default=None,
                      help="walk (goal commands) or carry (partner); default: the episode config's")
     run.add_argument("--viz", action="store_true", help="show the episode live in meshcat")
-    run.add_argument("--record", type=Path, default=None, metavar="OUT.html", help="record a meshcat HTML replay")
+    run.add_argument("--record", type=_out_file, default=None, metavar="OUT.html", help="record a meshcat HTML replay")
     run.set_defaults(handler=_cmd_run)
 
     bench = sub.add_parser("bench", help="run a benchmark suite and write metrics, table.md and plots")
@@ -161,13 +215,20 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--scenarios", type=_name_list, default=None,
                        help="carry / collab: only these scenarios (comma-separated)")
     bench.add_argument("--objects", type=_name_list, default=None, help="carry / collab: only these objects (comma-separated)")
-    bench.add_argument("--episodes", type=_positive_int, default=None,
-                       help="seeds per controller (walk) or per cell (default: 1 for walk and carry, 5 for the others)")
-    bench.add_argument("--seed", type=_nonnegative_int, default=0, help="first seed (default 0)")
-    bench.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    bench.add_argument("--duration", type=_positive_seconds, default=None,
-                       help="episode length in s (default: the suite's, bench.runner.SUITE_DEFAULTS)")
-    bench.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: CPU count)")
+    bench.add_argument("--episodes", type=_int_in(1, MAX_EPISODES), default=None,
+                       help="seeds per controller (walk) or per cell (default: 1 for walk and carry, 5 for the others; "
+                            f"at most {MAX_SUITE_EPISODES} episodes in all)")
+    bench.add_argument("--seed", type=_seed, default=0, help="first seed (default 0)")
+    bench.add_argument("--out", type=_out_path, required=True, metavar="DIR", help="output folder")
+    bench.add_argument("--duration", type=_seconds_in(MIN_BENCH_DURATION_S, MAX_DURATION_S), default=None,
+                       help=f"episode length in s, {MIN_BENCH_DURATION_S:g} to {MAX_DURATION_S:g} "
+                            "(default: the suite's, bench.runner.SUITE_DEFAULTS)")
+    bench.add_argument("--workers", type=_int_in(1, MAX_WORKERS), default=None,
+                       help="worker processes (default: CPU count)")
+    again = bench.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="continue the run in --out (same arguments): keep its finished episodes, run the rest")
+    again.add_argument("--force", action="store_true", help="overwrite the results in --out")
     bench.add_argument("--no-progress", action="store_true", help="no progress bar")
     bench.set_defaults(handler=_cmd_bench)
     _add_train_parsers(sub)
@@ -175,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     export = sub.add_parser("export-onnx", help="write a policy file (e.g. a student) as ONNX")
     export.add_argument("--checkpoint", type=Path, required=True, metavar="POLICY.pt",
                         help="policy file: hybrid_cola/checkpoints/*.pt or a run folder's policy.pt")
-    export.add_argument("--out", type=Path, required=True, metavar="OUT.onnx", help="ONNX file to write")
+    export.add_argument("--out", type=_out_file, required=True, metavar="OUT.onnx", help="ONNX file to write")
     export.set_defaults(handler=_cmd_export_onnx)
     return parser
 
@@ -205,16 +266,17 @@ def _add_train_parsers(sub) -> None:
         p.add_argument("--role", choices=("follower", "leader"), default=None,
                        help="COLA-F (zero goal command) or COLA-L (goal command); default follower "
                             "(student: the teacher's role)")
-        p.add_argument("--iterations", type=_positive_int, default=None,
+        p.add_argument("--iterations", type=_int_in(1, MAX_ITERATIONS), default=None,
                        help="TOTAL learning iterations (a resumed run finishes the same total; default: teacher 500 = BC only, student 1500)")
-        p.add_argument("--num-envs", type=_positive_int, default=None,
+        p.add_argument("--num-envs", type=_int_in(1, MAX_NUM_ENVS), default=None,
                        help="envs (default: CPU count), stepped in min(envs, CPU count) worker processes")
         p.add_argument("--reward-weight", action="append", default=[], metavar="TERM=VALUE",
                        help="override one field of RewardWeights, e.g. partner_force=0.004 (repeatable)")
-        p.add_argument("--seed", type=_nonnegative_int, default=None, help="seed of the run and its episodes (default 0)")
-        p.add_argument("--checkpoint-every", type=_positive_seconds, default=None, metavar="SECONDS",
+        p.add_argument("--seed", type=_seed, default=None, help="seed of the run and its episodes (default 0)")
+        p.add_argument("--checkpoint-every", type=_seconds_in(0.0, MAX_CHECKPOINT_EVERY_S, open_low=True),
+                       default=None, metavar="SECONDS",
                        help="wall time between checkpoints (default 300)")
-        p.add_argument("--run-dir", type=Path, required=True, metavar="DIR",
+        p.add_argument("--run-dir", type=_out_path, required=True, metavar="DIR",
                        help="run folder: checkpoints, policy.pt, config.json, TensorBoard logs")
         p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --run-dir")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -348,12 +410,20 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         objects = None if args.objects is None else tuple(_parse_object(o, "") for o in args.objects)
         spec = runner.SuiteSpec(args.suite, args.controllers, args.episodes, args.seed, args.duration,
                                 scenarios=args.scenarios, objects=objects, policy_files=tuple(args.policy))
+        total = spec.num_episodes()  # counted before the configs are built
+        if total > MAX_SUITE_EPISODES:
+            raise UsageError(f"--episodes: the suite would run {total} episodes (controllers x cells x episodes), "
+                             f"more than {MAX_SUITE_EPISODES}")
         _check_policy_files(spec.policy_files)
         configs = spec.episode_configs()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     ensure_writable_dir(args.out, "--out")
-    metrics = runner.run_suite(configs, args.out, args.workers, spec=spec, progress=not args.no_progress)
+    try:
+        metrics = runner.run_suite(configs, args.out, args.workers, spec=spec, progress=not args.no_progress,
+                                   resume=args.resume, force=args.force)
+    except runner.BenchOutputError as exc:  # results there without --resume / --force, a --resume mismatch
+        raise UsageError(str(exc)) from None
     print(report.format_table_md(metrics), end="")
     print(f"results in {args.out}/ (metrics.json, episodes.jsonl, table.md, plots)")
     return EXIT_OK
@@ -473,6 +543,15 @@ def _import_episode():
     return importlib.import_module("hybrid_cola.sim.episode")
 
 
+def os_error_message(exc: OSError) -> str:
+    """'FILE: reason' of an OSError (the reason alone when it names no file or already names it)."""
+    reason = exc.strerror or str(exc)
+    filename = exc.filename
+    if filename is None or str(filename) in reason:
+        return reason
+    return f"{filename}: {reason}"
+
+
 def _error(message: str) -> None:
     one_line = " ".join(str(message).split())
     sys.stderr.write(f"{PROG}: error: {one_line}\n")
@@ -494,8 +573,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         _error(str(exc))
         return EXIT_USAGE
     except KeyboardInterrupt:
-        _error("interrupted (a bench keeps the episodes that finished in --out)")
+        _error("interrupted (a bench keeps the episodes that finished in --out; continue it with --resume)")
         return EXIT_INTERRUPTED
+    except OSError as exc:  # a full disk, a read-only folder, a missing file: name the file
+        _error(os_error_message(exc))
+        return EXIT_USAGE
     except Exception as exc:  # noqa: BLE001 - top level: one line, not a traceback
         if os.environ.get(DEBUG_ENV, "") not in ("", "0"):
             raise

@@ -250,7 +250,7 @@ def test_heldout_suite_is_the_training_distribution_at_an_unused_epoch():
 
     spec = runner.SuiteSpec("heldout", ("teacher", "wbc"), episodes=7, seed=2, policy_files=(("teacher", "t.pt"),))
     configs = spec.episode_configs()
-    assert len(configs) == 14 and spec.duration_s == 20.0
+    assert len(configs) == spec.num_episodes() == 14 and spec.duration_s == 20.0
     draws = [episode_config(CollabEnvConfig(seed=2), k // 5, 9999, k % 5) for k in range(7)]
     for controller, policy_file, mine in (("teacher", "t.pt", configs[:7]), ("wbc", "", configs[7:])):
         assert [c.controller for c in mine] == [controller] * 7 and {c.policy_file for c in mine} == {policy_file}
@@ -302,3 +302,231 @@ def test_plots_are_png_and_skip_missing_logs(tmp_path):
     paths = report.write_plots(_known_metrics(), {("wbc", "straight", "box"): world_log}, tmp_path / "c")
     assert [p.name for p in paths] == ["metrics_bars.png", "velocity_tracking.png"]
     assert report._velocity_pair(world_log) == ("vel_ref_xy_world_mps", "vel_robot_xy_world_mps")
+
+
+# -- resume, force, atomic writes ------------------------------------------------------------
+
+TIMING_CONFIG_KEYS = ("started_utc", "resumes")
+
+
+def _without_timing(metrics):
+    """metrics.json without what depends on when and how a run ran (the fakes' RTF is fixed)."""
+    return {**metrics, "config": {k: v for k, v in metrics["config"].items() if k not in TIMING_CONFIG_KEYS}}
+
+
+def _walk_configs():
+    """Two cells (one per controller) of three walk episodes: the velocity plot uses each cell's first log."""
+    return [FakeConfig(controller=c, scenario="walk", object=None, seed=s, suite="walk")
+            for c in ("wbc", "admittance") for s in range(3)]
+
+
+@pytest.fixture
+def plot_logs(monkeypatch):
+    """The logs each run_suite call hands to report.write_plots (which still writes the plots)."""
+    seen = []
+    write_plots = report.write_plots
+
+    def spy(metrics, logs, out_dir):
+        seen.append(logs)
+        return write_plots(metrics, logs, out_dir)
+
+    monkeypatch.setattr(report, "write_plots", spy)
+    return seen
+
+
+def test_resume_runs_only_the_unfinished_episodes_and_equals_an_uninterrupted_run(tmp_path, plot_logs):
+    configs = _walk_configs()
+    full = runner.run_suite(configs, tmp_path / "full", workers=1, episode_fn=fake_episode, progress=False)
+    calls = []
+
+    def killed_at_4(cfg):
+        calls.append((cfg.controller, cfg.seed))
+        if len(calls) == 5:
+            raise KeyboardInterrupt
+        return fake_episode(cfg)
+
+    out = tmp_path / "resumed"
+    with pytest.raises(KeyboardInterrupt):
+        runner.run_suite(configs, out, workers=1, episode_fn=killed_at_4, progress=False)
+    with open(out / "episodes.jsonl", "a") as f:
+        f.write('{"index": 4, "controller": "admi')  # the truncated line a kill mid-write leaves
+    assert sorted(p.name for p in (out / "plot_logs").iterdir()) == ["0.npz", "3.npz"]  # first episode of each cell
+    calls.clear()
+
+    def episode_fn(cfg):
+        calls.append((cfg.controller, cfg.seed))
+        return fake_episode(cfg)
+
+    resumed = runner.run_suite(configs, out, workers=1, episode_fn=episode_fn, progress=False, resume=True)
+    assert calls == [("admittance", 1), ("admittance", 2)]
+    assert _without_timing(resumed) == _without_timing(full)
+    assert json.loads((out / "metrics.json").read_text()) == resumed
+    assert [r["index"] for r in runner.load_records(out)] == list(range(6))  # the truncated line is gone
+    assert resumed["config"]["resumes"][0]["episodes_done"] == 4
+    # the plots get both cells' first logs although both ran before the resume
+    full_logs, resumed_logs = plot_logs[0], plot_logs[-1]
+    assert list(resumed_logs) == list(full_logs) == [("wbc", "walk", None, None), ("admittance", "walk", None, None)]
+    for key, log in full_logs.items():
+        assert sorted(resumed_logs[key]) == sorted(log) == ["t_s", "vel_cmd_heading_mps", "vel_robot_heading_mps"]
+        for name in log:
+            np.testing.assert_array_equal(resumed_logs[key][name], log[name])
+    assert (out / "velocity_tracking.png").read_bytes().startswith(PNG_SIGNATURE)
+    assert (out / "table.md").read_text() == (tmp_path / "full" / "table.md").read_text()
+
+
+def test_results_are_refused_without_resume_and_replaced_with_force(tmp_path):
+    configs = [FakeConfig(seed=s) for s in range(2)]
+    runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False)
+    (tmp_path / "push.png").write_bytes(b"a plot of another suite")
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(runner.BenchOutputError, match=r"already holds 2 finished episodes .*--resume.*--force"):
+        runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False)
+    with pytest.raises(ValueError, match="resume and force exclude each other"):
+        runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False, resume=True, force=True)
+    metrics = runner.run_suite(configs[:1], tmp_path, workers=1, episode_fn=fake_episode, progress=False, force=True)
+    assert metrics["progress"] == {"episodes_done": 1, "episodes_total": 1}
+    assert len(runner.load_records(tmp_path)) == 1
+    assert not (tmp_path / "push.png").exists() and (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_resume_with_other_episodes_is_refused(tmp_path):
+    configs = [FakeConfig(seed=s) for s in range(2)]
+    runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False, write_report=False)
+    with pytest.raises(runner.BenchOutputError,
+                       match=r"episode 1 differs from .*config.json in field 'speed_mps' \(0.3 there, 0.4 now\)"):
+        runner.run_suite([configs[0], FakeConfig(seed=1, speed_mps=0.4)], tmp_path, workers=1,
+                         episode_fn=fake_episode, progress=False, resume=True)
+    with pytest.raises(runner.BenchOutputError, match="holds 2 episodes, this invocation has 3"):
+        runner.run_suite(configs + [FakeConfig(seed=9)], tmp_path, workers=1, episode_fn=fake_episode,
+                         progress=False, resume=True)
+    assert len(runner.load_records(tmp_path)) == 2  # untouched
+
+
+def test_resume_of_an_empty_folder_runs_everything(tmp_path):
+    metrics = runner.run_suite([FakeConfig(seed=0)], tmp_path / "new", workers=1, episode_fn=fake_episode,
+                               progress=False, write_report=False, resume=True)
+    assert metrics["progress"]["episodes_done"] == 1 and "resumes" not in metrics["config"]
+
+
+def test_plot_log_keeps_what_the_plots_draw(tmp_path):
+    log = fake_episode(FakeConfig()).log
+    assert report.plot_log("carry", ("wbc", "straight", "box", None), log) is None  # no carry plot uses a log
+    assert sorted(report.plot_log("carry", ("wbc", "stand", "desk", None), log)) == ["root_height_m", "t_s"]
+    assert sorted(report.plot_log("walk", ("wbc", "walk", None, None), log)) == [
+        "t_s", "vel_cmd_heading_mps", "vel_robot_heading_mps"]
+    force = {"t_s": np.arange(3.0), "force_disturbance_world_N": np.ones((3, 3)), "base_speed_mps": np.zeros(3),
+             "base_pos_world_m": np.zeros((3, 3)), "root_height_m": np.ones(3), "label": np.array(["x"] * 3, object)}
+    for suite, keys in report.CURVE_LOG_KEYS.items():
+        kept = report.plot_log(suite, ("wbc", "stand", None, "push"), force)
+        assert sorted(kept) == sorted(keys)
+        metrics = {"suite": suite, "rows": []}
+        full = report.write_plots(metrics, {("wbc", "stand", None, "push"): force}, tmp_path / suite / "full")
+        part = report.write_plots(metrics, {("wbc", "stand", None, "push"): kept}, tmp_path / suite / "kept")
+        assert [p.name for p in full] == [p.name for p in part] == [report.SUITE_CURVES[suite][0]]
+
+
+def test_atomic_writes_leave_no_tmp_and_keep_the_old_file_on_failure(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    from hybrid_cola import atomic_io
+
+    path = tmp_path / "metrics.json"
+    atomic_io.write_json_atomic(path, {"a": 1})
+    with pytest.raises(ValueError):  # NaN is not JSON: fails halfway through the dump
+        atomic_io.write_json_atomic(path, {"b": [1.0, float("nan")]})
+    assert json.loads(path.read_text()) == {"a": 1} and sorted(os.listdir(tmp_path)) == ["metrics.json"]
+
+    def refuse(src, dst):
+        raise OSError(errno.EACCES, "Permission denied", str(src))
+
+    monkeypatch.setattr(atomic_io.os, "replace", refuse)
+    for write in (lambda: atomic_io.write_json_atomic(path, {"c": 3}),
+                  lambda: atomic_io.write_bytes_atomic(path, b"{}"),
+                  lambda: report.write_table_md(_known_metrics(), path)):
+        with pytest.raises(PermissionError) as excinfo:
+            write()
+        assert excinfo.value.filename == str(path)  # the destination, not the tmp file
+    assert json.loads(path.read_text()) == {"a": 1} and sorted(os.listdir(tmp_path)) == ["metrics.json"]
+    monkeypatch.undo()
+
+    import matplotlib.figure
+
+    report.write_plots(_known_metrics(), {}, tmp_path / "plots")
+    before = (tmp_path / "plots" / "metrics_bars.png").read_bytes()
+
+    def broken_savefig(self, fname, **kwargs):
+        fname.write(b"half a PNG")
+        raise RuntimeError("renderer crashed")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", broken_savefig)
+    with pytest.raises(RuntimeError, match="renderer crashed"):
+        report.write_plots(_known_metrics(), {}, tmp_path / "plots")
+    assert os.listdir(tmp_path / "plots") == ["metrics_bars.png"]
+    assert (tmp_path / "plots" / "metrics_bars.png").read_bytes() == before
+
+
+def test_full_disk_names_the_file_and_keeps_the_finished_episodes(tmp_path):
+    """ENOSPC for real: metrics.json's temporary file is made a link to /dev/full after episode 1."""
+    import errno
+    import os
+
+    from hybrid_cola.atomic_io import temp_path
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    tmp = temp_path(tmp_path / "metrics.json")
+
+    def episode_fn(cfg):
+        if cfg.seed == 1:
+            os.symlink("/dev/full", tmp)
+        return fake_episode(cfg)
+
+    with pytest.raises(OSError) as excinfo:
+        runner.run_suite([FakeConfig(seed=s) for s in range(3)], tmp_path, workers=1, episode_fn=episode_fn,
+                         progress=False)
+    assert excinfo.value.errno == errno.ENOSPC and excinfo.value.filename == str(tmp_path / "metrics.json")
+    assert not os.path.lexists(tmp)
+    assert [r["seed"] for r in runner.load_records(tmp_path)] == [0, 1]  # appended before metrics.json
+    assert json.loads((tmp_path / "metrics.json").read_text())["progress"]["episodes_done"] == 1
+
+
+KILLED_SUITE = """
+import os, signal, sys
+sys.path.insert(0, sys.argv[2])
+import test_bench_runner as t
+from hybrid_cola.bench import runner
+
+def episode(cfg):
+    if (cfg.controller, cfg.seed) == ("admittance", 1):
+        os.kill(os.getpid(), signal.SIGKILL)
+    return t.fake_episode(cfg)
+
+runner.run_suite(t._walk_configs(), sys.argv[1], workers=1, episode_fn=episode, progress=False)
+"""
+
+
+def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path):
+    """A real SIGKILL of a bench process after 4 of 6 episodes; the resumed folder matches a full run."""
+    import signal
+    import subprocess
+    from pathlib import Path
+
+    out = tmp_path / "killed"
+    proc = subprocess.run([sys.executable, "-c", KILLED_SUITE, str(out), str(Path(__file__).parent)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert [r["index"] for r in runner.load_records(out)] == [0, 1, 2, 3]
+    assert json.loads((out / "metrics.json").read_text())["progress"]["episodes_done"] == 4
+    assert not (out / "table.md").exists() and not list(out.glob(".*.tmp*"))
+    calls = []
+
+    def episode_fn(cfg):
+        calls.append(cfg.seed)
+        return fake_episode(cfg)
+
+    resumed = runner.run_suite(_walk_configs(), out, workers=1, episode_fn=episode_fn, progress=False, resume=True)
+    full = runner.run_suite(_walk_configs(), tmp_path / "full", workers=1, episode_fn=fake_episode, progress=False)
+    assert calls == [1, 2]
+    assert _without_timing(resumed) == _without_timing(full)
+    assert sorted(p.name for p in out.glob("*.png")) == sorted(p.name for p in (tmp_path / "full").glob("*.png"))

@@ -141,8 +141,17 @@ def test_run_builds_viewer_and_recorder_from_the_episode_model(loop, tmp_path, c
     (["run", "--controller", "nope"], "unknown controller 'nope'"),
     (["run", "--scenario", "moonwalk"], "unknown scenario 'moonwalk'"),
     (["run", "--object", "piano"], "unknown object 'piano'"),
-    (["run", "--duration", "0"], "--duration: must be a finite number of seconds > 0"),
-    (["run", "--duration", "-5"], "--duration: must be a finite number of seconds > 0"),
+    (["run", "--duration", "0"], "--duration: must be a finite number of seconds in [0.1, 3600], got 0"),
+    (["run", "--duration", "-5"], "--duration: must be a finite number of seconds in [0.1, 3600], got -5"),
+    (["run", "--duration", "1e-9"], "--duration: must be a finite number of seconds in [0.1, 3600], got 1e-9"),
+    (["run", "--duration", "3600.5"], "--duration: must be a finite number of seconds in [0.1, 3600], got 3600.5"),
+    (["run", "--duration", "nan"], "--duration: must be a finite number of seconds in [0.1, 3600], got nan"),
+    (["run", "--duration", "inf"], "--duration: must be a finite number of seconds in [0.1, 3600], got inf"),
+    (["run", "--seed", "2147483648"], "--seed: must be <= 2147483647, got 2147483648"),
+    (["run", "--seed", "-1"], "--seed: must be >= 0, got -1"),
+    (["run", "--record", ""], "--record: must be a non-empty path, got ''"),
+    (["run", "--record", "{tmp}"], "--record: must be a file path, got the folder '{tmp}'"),
+    (["run", "--record", "{tmp}/new/"], "--record: must be a file path, got the folder '{tmp}/new/'"),
     (["run", "--seed", "abc"], "--seed: expected an integer, got 'abc'"),
     (["run", "--frobnicate"], "unrecognized arguments: --frobnicate"),
     (["run", "--suite", "jog"], "unknown suite 'jog'; choose from walk, carry"),
@@ -152,7 +161,32 @@ def test_run_builds_viewer_and_recorder_from_the_episode_model(loop, tmp_path, c
     (["bench", "--controllers", "wbc,wbc", "--out", "{tmp}/o"], "controllers: duplicate names"),
     (["bench", "--episodes", "0", "--out", "{tmp}/o"], "--episodes: must be >= 1, got 0"),
     (["bench", "--episodes", "-2", "--out", "{tmp}/o"], "--episodes: must be >= 1, got -2"),
-    (["bench", "--duration", "-1", "--out", "{tmp}/o"], "--duration: must be a finite number of seconds > 0"),
+    (["bench", "--duration", "-1", "--out", "{tmp}/o"], "--duration: must be a finite number of seconds in [2, 3600], got -1"),
+    (["bench", "--duration", "1e-9", "--out", "{tmp}/o"], "--duration: must be a finite number of seconds in [2, 3600]"),
+    (["bench", "--duration", "1.5", "--out", "{tmp}/o"], "--duration: must be a finite number of seconds in [2, 3600]"),
+    (["bench", "--duration", "4000", "--out", "{tmp}/o"], "--duration: must be a finite number of seconds in [2, 3600]"),
+    (["bench", "--episodes", "10001", "--out", "{tmp}/o"], "--episodes: must be <= 10000, got 10001"),
+    (["bench", "--suite", "collab", "--controllers", "wbc,admittance", "--episodes", "10000", "--out", "{tmp}/o"],
+     "--episodes: the suite would run 480000 episodes (controllers x cells x episodes), more than 100000"),
+    (["bench", "--workers", "0", "--out", "{tmp}/o"], "--workers: must be >= 1, got 0"),
+    (["bench", "--workers", "257", "--out", "{tmp}/o"], "--workers: must be <= 256, got 257"),
+    (["bench", "--seed", "4294967296", "--out", "{tmp}/o"], "--seed: must be <= 2147483647, got 4294967296"),
+    (["bench", "--out", ""], "--out: must be a non-empty path, got ''"),
+    (["bench", "--out", "  "], "--out: must be a non-empty path, got '"),
+    (["bench", "--out", "{tmp}/o", "--resume", "--force"], "argument --force: not allowed with argument --resume"),
+    (["train", "teacher", "--run-dir", ""], "--run-dir: must be a non-empty path, got ''"),
+    (["train", "teacher", "--run-dir", "{tmp}/o", "--iterations", "10000001"], "--iterations: must be <= 10000000"),
+    (["train", "student", "--run-dir", "{tmp}/o", "--iterations", "0"], "--iterations: must be >= 1, got 0"),
+    (["train", "teacher", "--run-dir", "{tmp}/o", "--num-envs", "4097"], "--num-envs: must be <= 4096, got 4097"),
+    (["train", "teacher", "--run-dir", "{tmp}/o", "--seed", "2147483648"], "--seed: must be <= 2147483647"),
+    (["train", "teacher", "--run-dir", "{tmp}/o", "--checkpoint-every", "0"],
+     "--checkpoint-every: must be a finite number of seconds in (0, 86400], got 0"),
+    (["train", "teacher", "--run-dir", "{tmp}/o", "--checkpoint-every", "inf"],
+     "--checkpoint-every: must be a finite number of seconds in (0, 86400], got inf"),
+    (["train", "teacher", "--run-dir", "{tmp}/o", "--checkpoint-every", "86401"],
+     "--checkpoint-every: must be a finite number of seconds in (0, 86400], got 86401"),
+    (["export-onnx", "--checkpoint", "{tmp}/p.pt", "--out", ""], "--out: must be a non-empty path, got ''"),
+    (["export-onnx", "--checkpoint", "{tmp}/p.pt", "--out", "{tmp}"], "--out: must be a file path, got the folder"),
     (["bench", "--suite", "walk"], "the following arguments are required: --out"),
     (["bench", "--out", "{tmp}/a_file/sub"], "--out '{tmp}/a_file/sub' is not writable"),
     ([], "the following arguments are required: {run,bench,train,export-onnx}"),
@@ -208,3 +242,73 @@ def test_bench_writes_results(loop, capsys, tmp_path):
     stdout = capsys.readouterr().out
     assert "| wbc | walk | none | 2/2 (100 %) | 0.125 ± 0.000 |" in stdout
     assert all(c.duration_s == 5.0 for c, _, _ in loop.calls)
+
+
+def _walk_bench(out, *extra):
+    return ["bench", "--suite", "walk", "--controllers", "wbc,admittance", "--episodes", "2", "--duration", "5",
+            "--out", str(out), "--workers", "1", "--no-progress", *extra]
+
+
+def test_bench_with_results_needs_resume_or_force(loop, capsys, tmp_path):
+    out = tmp_path / "walk"
+    assert cli.main(_walk_bench(out)) == 0
+    assert len(loop.calls) == 4
+    capsys.readouterr()
+    assert cli.main(_walk_bench(out)) == 2
+    line = _one_error_line(capsys)
+    assert f"output folder {out} already holds 4 finished episodes" in line and "--resume" in line and "--force" in line
+    assert len(loop.calls) == 4  # nothing ran
+    assert cli.main(_walk_bench(out, "--resume")) == 0  # everything finished: nothing to run, report rebuilt
+    assert len(loop.calls) == 4
+    assert "| wbc | walk | none | 2/2 (100 %) |" in capsys.readouterr().out
+    assert cli.main(_walk_bench(out, "--force")) == 0  # overwrite: every episode again
+    assert len(loop.calls) == 8 and len((out / "episodes.jsonl").read_text().splitlines()) == 4
+
+
+def test_bench_resume_continues_and_refuses_other_arguments(loop, capsys, tmp_path):
+    out = tmp_path / "walk"
+
+    def interrupt(cfg):
+        if cfg.controller == "admittance" and cfg.seed == 1:
+            raise KeyboardInterrupt
+
+    loop.behaviour = interrupt
+    assert cli.main(_walk_bench(out)) == 130
+    assert "continue it with --resume" in _one_error_line(capsys)
+    assert [c.controller for c, _, _ in loop.calls] == ["wbc", "wbc", "admittance", "admittance"]
+    loop.behaviour = None
+    assert cli.main(_walk_bench(out, "--duration", "6", "--resume")) == 2  # the last --duration wins: 6 s
+    line = _one_error_line(capsys)
+    assert f"episode 0 differs from {out / 'config.json'} in field 'duration_s' (5.0 there, 6.0 now)" in line
+    assert len(loop.calls) == 4
+    assert cli.main(_walk_bench(out, "--resume")) == 0
+    assert [(c.controller, c.seed) for c, _, _ in loop.calls[4:]] == [("admittance", 1)]  # only the unfinished one
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["progress"] == {"episodes_done": 4, "episodes_total": 4}
+    assert [r["index"] for r in map(json.loads, (out / "episodes.jsonl").read_text().splitlines())] == [0, 1, 2, 3]
+    assert [r["episodes_done"] for r in metrics["config"]["resumes"]] == [3]
+
+
+def test_full_disk_is_one_line_naming_the_file(loop, capsys, tmp_path):
+    """ENOSPC for real: the temporary file of metrics.json is a link to /dev/full."""
+    import os
+
+    from hybrid_cola.atomic_io import temp_path
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    out = tmp_path / "walk"
+    out.mkdir()
+    os.symlink("/dev/full", temp_path(out / "metrics.json"))
+    assert cli.main(_walk_bench(out)) == 2
+    assert _one_error_line(capsys) == f"hybrid-cola: error: {out / 'metrics.json'}: No space left on device"
+    assert not os.path.lexists(temp_path(out / "metrics.json")) and not (out / "metrics.json").exists()
+    assert json.loads((out / "config.json").read_text())["episodes_total"] == 4  # written before, intact
+
+
+def test_os_error_message_names_the_file_once():
+    import errno
+
+    assert cli.os_error_message(OSError(errno.ENOSPC, "No space left on device", "/o/m.json")) == \
+        "/o/m.json: No space left on device"
+    assert cli.os_error_message(OSError("cannot write /o/m.json: disk full")) == "cannot write /o/m.json: disk full"

@@ -148,6 +148,29 @@ def test_disturbance_suites_cells(fake_episode_module):
     assert runner.SuiteSpec("walk").controllers == ("wbc",) and runner.SuiteSpec("carry").episodes == 1
 
 
+@pytest.mark.parametrize("name, kwargs", [
+    ("walk", dict(episodes=3)), ("carry", dict(episodes=2)), ("carry", dict(episodes=2, objects=("rod",))),
+    ("collab", dict()), ("collab", dict(episodes=1, scenarios=("turn", "slope"))), ("force-ramp", dict()),
+    ("vertical-force", dict(episodes=2)), ("push", dict(controllers=("wbc",))),
+])
+def test_num_episodes_counts_the_configs_without_building_them(fake_episode_module, name, kwargs):
+    spec = runner.SuiteSpec(name, **kwargs)
+    assert spec.num_episodes() == len(spec.episode_configs())
+
+
+def test_cli_counts_a_huge_suite_before_building_it(fake_episode_module, monkeypatch, capsys, tmp_path):
+    from hybrid_cola import cli
+
+    def never(self, config_cls=None):
+        raise AssertionError("episode_configs built")
+
+    monkeypatch.setattr(runner.SuiteSpec, "episode_configs", never)
+    argv = ["bench", "--suite", "collab", "--episodes", "2500", "--out", str(tmp_path / "o")]
+    assert cli.main(argv) == 2  # 2 controllers x 24 cells x 2500 = 120000 episodes
+    assert "--episodes: the suite would run 120000 episodes" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
 # -- per-episode suite metrics -----------------------------------------------------------------
 
 def test_move_threshold_ignores_motion_before_the_force():

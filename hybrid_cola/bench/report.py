@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from hybrid_cola.atomic_io import atomic_open, write_text_atomic
 from hybrid_cola.bench.metrics import mean_ci95
 
 # Episode metrics aggregated per row, in table order: (key, table header, decimals).
@@ -229,9 +230,17 @@ def format_table_md(metrics: Mapping[str, Any]) -> str:
 
 
 def write_table_md(metrics: Mapping[str, Any], path: str | Path) -> Path:
-    """Write `format_table_md(metrics)` to `path` and return the path."""
-    path = Path(path)
-    path.write_text(format_table_md(metrics), encoding="utf-8")
+    """Write `format_table_md(metrics)` to `path` atomically (`atomic_io`) and return the path."""
+    return write_text_atomic(path, format_table_md(metrics))
+
+
+def _save_figure(plt, fig, path: Path) -> Path:
+    """Save `fig` as PNG to `path` atomically (`atomic_io.atomic_open`) and close it, also on error."""
+    try:
+        with atomic_open(path, "wb") as f:
+            fig.savefig(f, format="png", dpi=100)
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -274,9 +283,7 @@ def _plot_metric_bars(plt, rows: Sequence[Mapping[str, Any]], path: Path, suite:
     axes[0, 0].legend(loc="best")
     axes[0, 0].set_title("mean ± 95 % CI over episodes")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save_figure(plt, fig, path)
 
 
 def _velocity_pair(log: Mapping[str, Any]) -> tuple[str, str] | None:
@@ -305,9 +312,7 @@ def _plot_velocity_tracking(plt, logs: Mapping[RowKey, Mapping[str, Any]], path:
         ax.legend(loc="best")
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save_figure(plt, fig, path)
 
 
 def _plot_root_height(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path) -> Path | None:
@@ -326,9 +331,7 @@ def _plot_root_height(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path)
     ax.legend(loc="best")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save_figure(plt, fig, path)
 
 
 def _force_on(log: Mapping[str, Any]) -> np.ndarray | None:
@@ -378,6 +381,39 @@ SUITE_CURVES = {
              "push on the torso vs on the palms", None),
 }
 
+# The log keys each SUITE_CURVES curve reads.
+CURVE_LOG_KEYS: dict[str, tuple[str, ...]] = {
+    "force-ramp": ("force_disturbance_world_N", "base_speed_mps"),
+    "vertical-force": ("t_s", "root_height_m"),
+    "push": ("t_s", "force_disturbance_world_N", "base_pos_world_m"),
+}
+# Every figure `write_plots` may write.
+PLOT_FILES: tuple[str, ...] = ("metrics_bars.png", "velocity_tracking.png", "root_height.png") + tuple(
+    curve[0] for curve in SUITE_CURVES.values())
+
+
+def plot_log(suite: str | None, key: RowKey, log: Mapping[str, Any]) -> dict[str, np.ndarray] | None:
+    """The part of one cell's log that `write_plots` draws for `suite`; None when it draws none.
+
+    Args:
+        suite: the suite name (metrics["suite"]).
+        key: the cell's (controller, scenario, object, condition).
+        log: the episode log, name -> array with time along axis 0.
+
+    Returns:
+        The numeric arrays among: the velocity pair and t_s (walk), t_s and root_height_m (`stand`
+        with an object), the suite's `CURVE_LOG_KEYS`; None if there is none.
+    """
+    keys: set[str] = set()
+    if suite == "walk" and "t_s" in log and (pair := _velocity_pair(log)):
+        keys |= {"t_s", *pair}
+    if key[1] == "stand" and key[2] is not None:
+        keys |= {"t_s", "root_height_m"}
+    keys |= set(CURVE_LOG_KEYS.get(suite, ()))
+    arrays = {k: np.asarray(log[k]) for k in sorted(keys) if k in log}
+    kept = {k: a for k, a in arrays.items() if a.dtype.kind in "biuf"}
+    return kept or None
+
 
 def _plot_curves(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path, curve, xlabel: str, ylabel: str,
                  title: str, hline: float | None) -> Path | None:
@@ -396,9 +432,7 @@ def _plot_curves(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path, curv
     ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save_figure(plt, fig, path)
 
 
 def write_plots(

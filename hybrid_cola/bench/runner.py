@@ -4,11 +4,19 @@
 processes and keeps `out_dir` up to date after EVERY finished episode, so that a killed run
 keeps what finished:
 
-- `config.json`    written at the start: resolved suite config, every episode config, versions.
+- `config.json`    written at the start: resolved suite config, every episode config, versions
+                   (and, after a resume, "resumes": when, at which commit, how many were done).
 - `episodes.jsonl` one record per finished episode (appended, flushed and fsync'ed).
-- `metrics.json`   rows + per-controller summary (`hybrid_cola.bench.report.build_metrics`),
-                   rewritten atomically (tmp file + os.replace).
+- `metrics.json`   rows + per-controller summary (`hybrid_cola.bench.report.build_metrics`).
+- `plot_logs/<index>.npz` the part of the first episode of each cell's log that a plot draws
+                   (`report.plot_log`), written before that episode's record.
 - `table.md`, `metrics_bars.png`, ... at the end (`hybrid_cola.bench.report`).
+
+Every file but episodes.jsonl is written atomically (`hybrid_cola.atomic_io`: tmp file, fsync,
+os.replace). `run_suite(..., resume=True)` continues a killed run: it keeps the finished records
+(a truncated last line is dropped), runs the rest and rebuilds metrics.json, table.md and the
+plots from all records and the stored plot logs; the result equals an uninterrupted run's but
+for the timing fields (wall_time_s, realtime_factor, started_utc, resumes).
 
 The episode loop (`hybrid_cola.sim.episode`) is imported lazily, only when a suite is built or
 run with the default episode function.
@@ -23,10 +31,12 @@ import math
 import multiprocessing
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
 import traceback
+import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from importlib import metadata
@@ -35,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from hybrid_cola.atomic_io import atomic_open, write_json_atomic, write_text_atomic
 from hybrid_cola.bench import report
 from hybrid_cola.robots.g1 import RobotDescriptionError
 from hybrid_cola.procenv import THREAD_ENV_VARS, single_threaded_env
@@ -90,6 +101,14 @@ MAX_LOG_SAMPLES = 2000
 # Exceptions that abort the whole suite instead of being recorded as a failed episode.
 FATAL_EXCEPTIONS: tuple[type[BaseException], ...] = (RobotDescriptionError,)
 EpisodeFn = Callable[[Any], Any]
+# The files and folder `run_suite` writes into out_dir (`force=True` removes them first).
+PLOT_LOG_DIR = "plot_logs"
+RESULT_FILES: tuple[str, ...] = ("config.json", "episodes.jsonl", "metrics.json", "table.md") + report.PLOT_FILES
+
+
+class BenchOutputError(ValueError):
+    """An output folder that cannot be used as asked (results there without resume / force, a
+    resume whose episodes differ from the saved ones); the message names the folder or file."""
 
 
 @dataclass(frozen=True)
@@ -208,6 +227,12 @@ class SuiteSpec:
         if len({c for c, _ in pairs}) != len(pairs):
             raise ValueError(f"policy_files: one file per controller, got {pairs!r}")
         object.__setattr__(self, "policy_files", pairs)
+
+    def num_episodes(self) -> int:
+        """The number of episode configs `episode_configs` builds, without building them."""
+        if self.name == "heldout":
+            return len(self.controllers) * self.episodes
+        return len(self.controllers) * sum(cell.episodes or self.episodes for cell in self.episode_cells())
 
     def episode_cells(self) -> list[Cell]:
         """The suite's cells, in suite order (the same for every controller)."""
@@ -596,16 +621,6 @@ def resolved_config(configs: Sequence[Any], workers: int, spec: SuiteSpec | None
     }
 
 
-def write_json_atomic(path: Path, document: Any) -> None:
-    """Write JSON to `path` via a temporary file in the same folder and os.replace."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(document, f, indent=1, allow_nan=False)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def resolve_workers(workers: int | None, n_episodes: int) -> int:
     """`workers` (default os.cpu_count()), capped at the number of episodes; >= 1."""
     if workers is None:
@@ -613,6 +628,114 @@ def resolve_workers(workers: int | None, n_episodes: int) -> int:
     if not _is_int(workers) or workers < 1:
         raise ValueError(f"workers: must be an integer >= 1, got {workers!r}")
     return max(1, min(int(workers), n_episodes))
+
+
+def _first_difference(old: Any, new: Any, path: str = "") -> str | None:
+    """The dotted path of the first leaf where two JSON documents differ ("" at the top), or None."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        for key in list(old) + [k for k in new if k not in old]:
+            if key not in old or key not in new:
+                return f"{path}{key}"
+            found = _first_difference(old[key], new[key], f"{path}{key}.")
+            if found is not None:
+                return found
+        return None
+    if isinstance(old, list) and isinstance(new, list) and len(old) == len(new):
+        for i, (a, b) in enumerate(zip(old, new)):
+            found = _first_difference(a, b, f"{path}{i}.")
+            if found is not None:
+                return found
+        return None
+    return None if old == new else path.rstrip(".")
+
+
+def _lookup(document: Any, dotted: str) -> Any:
+    for part in dotted.split(".") if dotted else ():
+        document = document[int(part)] if isinstance(document, list) else document.get(part)
+    return document
+
+
+def check_resume_episodes(config_path: Path, saved: Sequence[Any], episodes: Sequence[Any]) -> None:
+    """BenchOutputError naming the first episode field where `episodes` (the JSON episode configs
+    of this invocation) differ from `saved` (config.json["episodes"] of the run to resume)."""
+    if len(saved) != len(episodes):
+        raise BenchOutputError(f"--resume: {config_path} holds {len(saved)} episodes, this invocation "
+                               f"has {len(episodes)}; resume with the arguments of the original run")
+    for i, (old, new) in enumerate(zip(saved, episodes)):
+        field = _first_difference(old, new)
+        if field is not None:
+            raise BenchOutputError(
+                f"--resume: episode {i} differs from {config_path} in field {field!r} "
+                f"({_lookup(old, field)!r} there, {_lookup(new, field)!r} now); "
+                "resume with the arguments of the original run")
+
+
+def _remove_results(out_dir: Path) -> None:
+    """Remove the files `run_suite` writes (RESULT_FILES, PLOT_LOG_DIR) from out_dir; others stay."""
+    for name in RESULT_FILES:
+        (out_dir / name).unlink(missing_ok=True)
+    if (out_dir / PLOT_LOG_DIR).is_dir():
+        shutil.rmtree(out_dir / PLOT_LOG_DIR)
+
+
+def _finished_records(out_dir: Path, episodes: Sequence[Any], resume: bool,
+                      force: bool) -> tuple[dict[str, Any] | None, dict[int, dict[str, Any]]]:
+    """(the saved config.json or None, {index: record} of the finished episodes to keep).
+
+    Without resume: {} (BenchOutputError if episodes.jsonl holds a record and not force), after
+    removing the old result files (`_remove_results`). With resume: the records whose config equals the
+    episode config of their index, after `check_resume_episodes`.
+    """
+    records = load_records(out_dir) if (out_dir / "episodes.jsonl").is_file() else []
+    if not resume:
+        if records and not force:
+            raise BenchOutputError(f"output folder {out_dir} already holds {len(records)} finished episodes "
+                                   "(episodes.jsonl): continue them with --resume or overwrite them with --force")
+        _remove_results(out_dir)  # nothing finished there, or force: start afresh
+        return None, {}
+    config_path = out_dir / "config.json"
+    if not config_path.is_file():
+        if records:
+            raise BenchOutputError(f"--resume: {out_dir} has episodes.jsonl but no config.json")
+        _remove_results(out_dir)
+        return None, {}
+    try:
+        saved = json.loads(config_path.read_text(encoding="utf-8"))
+        saved_episodes = saved["episodes"]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise BenchOutputError(f"--resume: {config_path} is not a bench config.json ({exc})") from None
+    check_resume_episodes(config_path, saved_episodes, episodes)
+    done: dict[int, dict[str, Any]] = {}
+    for record in records:
+        index = record.get("index")
+        if _is_int(index) and 0 <= index < len(episodes) and record.get("config") == episodes[index]:
+            done.setdefault(int(index), record)
+    return saved, done
+
+
+def _write_plot_log(path: Path, log: Mapping[str, np.ndarray]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_open(path, "wb") as f:
+        np.savez(f, **log)
+
+
+def load_plot_log(path: str | Path) -> dict[str, np.ndarray] | None:
+    """A `plot_logs/<index>.npz` file as {name: array}; None if it is missing or unreadable."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile):
+        return None
+
+
+def _append_record(jsonl: Any, path: Path, record: Mapping[str, Any]) -> None:
+    """Append one JSON line to the open episodes.jsonl, flushed and fsync'ed (OSError names `path`)."""
+    try:
+        jsonl.write(json.dumps(record, allow_nan=False) + "\n")
+        jsonl.flush()
+        os.fsync(jsonl.fileno())
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
 
 
 def run_suite(
@@ -624,13 +747,15 @@ def run_suite(
     spec: SuiteSpec | None = None,
     progress: bool = True,
     write_report: bool = True,
+    resume: bool = False,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Run every episode config and write the results to `out_dir` (see the module docstring).
 
     Args:
         configs: episode configs (`make_suite`); dataclasses with controller, scenario, object,
             seed, suite fields.
-        out_dir: output folder (created; an existing episodes.jsonl is replaced).
+        out_dir: output folder (created).
         workers: processes (default os.cpu_count()); 1 runs in this process, more use a
             `spawn` multiprocessing pool with single-threaded BLAS/OpenMP and imap_unordered.
         episode_fn: cfg -> EpisodeResult, picklable (module level) when workers > 1; default
@@ -640,42 +765,71 @@ def run_suite(
         spec: the suite spec, recorded in config.json.
         progress: show a tqdm progress bar on stderr.
         write_report: write table.md and the plots at the end.
+        resume: continue the run in out_dir: its config.json must hold the same episode configs
+            (else BenchOutputError naming the first differing field); the episodes recorded in
+            episodes.jsonl are kept (an episode that raised counts as finished), the others run.
+            Without config.json and records it starts afresh.
+        force: remove the results in out_dir (RESULT_FILES, plot_logs/) first. Without resume
+            or force, an episodes.jsonl with a finished episode is a BenchOutputError.
 
     Returns:
-        The metrics.json document ({"suite", "rows", "summary", "config", "progress"}).
+        The metrics.json document ({"suite", "rows", "summary", "config", "progress"}), over all
+        finished episodes (kept and new).
     """
     configs = list(configs)
     if not configs:
         raise ValueError("configs: no episodes to run")
+    if resume and force:
+        raise ValueError("resume and force exclude each other (--resume continues a run, --force overwrites it)")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    episodes = json.loads(json.dumps([_config_dict(c) for c in configs], allow_nan=False))
+    saved, done = _finished_records(out_dir, episodes, resume, force)
     episode_fn = episode_fn or _episode_module().run_episode
-    workers = resolve_workers(workers, len(configs))
-    config = resolved_config(configs, workers, spec)
-    write_json_atomic(out_dir / "config.json", {**config, "episodes": [_config_dict(c) for c in configs]})
+    remaining = [i for i in range(len(configs)) if i not in done]
+    workers = resolve_workers(workers, len(remaining))
+    if saved is None:
+        config = resolved_config(configs, workers, spec)
+    else:
+        config = {k: v for k, v in saved.items() if k != "episodes"}
+        config["resumes"] = list(config.get("resumes") or []) + [{
+            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "episodes_done": len(done),
+            "workers": workers, "git_commit": _git_commit()}]
+    write_json_atomic(out_dir / "config.json", {**config, "episodes": episodes})
+    suite = config["suite"]
 
     first_of_cell: dict[report.RowKey, int] = {}
     for i, cfg in enumerate(configs):
         first_of_cell.setdefault(cell_key(cfg), i)
     keep = set(first_of_cell.values())
-    tasks = [(i, cfg, i in keep, episode_fn) for i, cfg in enumerate(configs)]
+    logs: dict[report.RowKey, dict[str, np.ndarray]] = {}
+    for key, i in first_of_cell.items():
+        if i in done and (log := load_plot_log(out_dir / PLOT_LOG_DIR / f"{i}.npz")) is not None:
+            logs[key] = log
+    tasks = [(i, configs[i], i in keep, episode_fn) for i in remaining]
 
     from tqdm import tqdm
 
-    records: list[dict[str, Any]] = []
-    logs: dict[report.RowKey, dict[str, np.ndarray]] = {}
-    metrics = report.build_metrics(config["suite"], records, config, len(configs))
+    records: list[dict[str, Any]] = sorted(done.values(), key=lambda r: r["index"])
+    jsonl_path = out_dir / "episodes.jsonl"
+    write_text_atomic(jsonl_path, "".join(json.dumps(r, allow_nan=False) + "\n" for r in records))
+    metrics = report.build_metrics(suite, records, config, len(configs))
     write_json_atomic(out_dir / "metrics.json", metrics)
-    bar = tqdm(total=len(configs), desc=f"{config['suite']} suite", unit="ep", disable=not progress)
-    with open(out_dir / "episodes.jsonl", "w", encoding="utf-8") as jsonl, bar:
+    bar = tqdm(total=len(configs), initial=len(records), desc=f"{suite} suite", unit="ep", disable=not progress)
+    try:
+        jsonl = open(jsonl_path, "a", encoding="utf-8")
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror or str(exc), str(jsonl_path)) from exc
+    with jsonl, bar:
         for index, record, log in _iter_results(tasks, workers):
+            key = report.row_key(record)
+            plotted = None if log is None else report.plot_log(suite, key, log)
+            if plotted is not None:  # before the record: a recorded episode has its plot log
+                _write_plot_log(out_dir / PLOT_LOG_DIR / f"{index}.npz", plotted)
+                logs[key] = plotted
             records.append(record)
-            jsonl.write(json.dumps(record, allow_nan=False) + "\n")
-            jsonl.flush()
-            os.fsync(jsonl.fileno())
-            if log is not None:
-                logs[report.row_key(record)] = log
-            metrics = report.build_metrics(config["suite"], records, config, len(configs))
+            _append_record(jsonl, jsonl_path, record)
+            metrics = report.build_metrics(suite, records, config, len(configs))
             write_json_atomic(out_dir / "metrics.json", metrics)
             bar.update(1)
             bar.set_postfix(failed=sum(1 for r in records if r["fell"]))
@@ -690,7 +844,9 @@ def load_records(out_dir: str | Path) -> list[dict[str, Any]]:
     records = []
     for line in (Path(out_dir) / "episodes.jsonl").read_text(encoding="utf-8").splitlines():
         try:
-            records.append(json.loads(line))
+            record = json.loads(line)
         except json.JSONDecodeError:
             continue
+        if isinstance(record, dict):
+            records.append(record)
     return records

@@ -29,6 +29,16 @@ class WalkConfig:
     max_dy_m: float = 0.08
     max_dtheta_rad: float = 0.3
     planned_steps: int = 4  # footsteps per plan: 6 walked the same with a 2x slower replan
+    # step location adaptation: at each replan the step displacement gets this x the capture-point
+    # error (measured - planned, heading frame), clipped by the step limits; 0 = the plan alone
+    step_dcm_gain: float = 1.5
+    step_dcm_deadband_m: float = 0.03  # the part of the error norm below this is not corrected
+
+    def __post_init__(self) -> None:
+        for name in ("step_dcm_gain", "step_dcm_deadband_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"wbc.walk.{name} must be finite and >= 0, got {value}")
 
 
 @dataclass(frozen=True)
@@ -84,7 +94,9 @@ class StandConfig:
     this far inside the double-support polygon to start standing; exit_margin_m: standing ends (a
     step is taken) when it comes closer than this to the polygon's edge (may be negative: outside).
     push_start_ds_ratio: PlaCo's start double-support ratio of a plan that a capture point outside
-    the polygon starts (short, so that the first step comes quickly).
+    the polygon starts (short, so that the first step comes quickly; below ~0.5 PlaCo's CoM
+    planner finds no trajectory). capture_step_gain: that plan's step displacement is this x the
+    capture point's offset from the centre of the feet (heading frame), less walk.step_dcm_deadband_m.
     """
 
     enabled: bool = True
@@ -93,10 +105,12 @@ class StandConfig:
     com_blend_s: float = 0.6
     enter_margin_m: float = 0.04
     exit_margin_m: float = 0.0
-    push_start_ds_ratio: float = 0.25
+    push_start_ds_ratio: float = 0.5
+    capture_step_gain: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("max_speed_mps", "max_yaw_rate_radps", "com_blend_s", "enter_margin_m", "push_start_ds_ratio"):
+        for name in ("max_speed_mps", "max_yaw_rate_radps", "com_blend_s", "enter_margin_m", "push_start_ds_ratio",
+                     "capture_step_gain"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"wbc.stand.{name} must be finite and >= 0, got {value}")
@@ -108,12 +122,14 @@ class StandConfig:
 class DisturbanceObserverConfig:
     """enabled: estimate and compensate the unknown force. time_constant_s: convergence time of the
     estimate (s, > 0). max_force_N: norm limit of the estimate (N, > 0). horizontal_only: estimate
-    only the x, y components (the z component is the CoM height task's business)."""
+    only the x, y components (the z component is the CoM height task's business). frame: the
+    PlaCo frame at whose origin the QP applies the estimate and about which it is leaned into."""
 
     enabled: bool = True
     time_constant_s: float = 0.2
     max_force_N: float = 80.0
     horizontal_only: bool = True
+    frame: str = "trunk"  # the force is taken to act at this frame's origin (a push on the torso)
 
     def __post_init__(self) -> None:
         for name in ("time_constant_s", "max_force_N"):

@@ -116,11 +116,12 @@ class QPWholeBodyController:
         return out
 
     def static_lean_m(self, com_m: np.ndarray, ground_z_m: float, hands_T: dict[str, np.ndarray], wrench: dict[str, np.ndarray],
-                      force_body_N: np.ndarray | None = None) -> np.ndarray:
-        """CoM shift (2,) that keeps the ZMP in place under the hand forces and a force on the body.
+                      force_body_N: np.ndarray | None = None, force_body_height_m: float = 0.0) -> np.ndarray:
+        """CoM shift (2,) that keeps the ZMP in place under the hand forces and a horizontal force
+        on the body acting at height `force_body_height_m` above the ground.
 
-        c_xy = [sum_hands((p_xy - c_xy) F_z - (p_z - z_ground) F_xy) - (c_z - z_ground) F_body_xy] / (m g)
-        (moment balance about the ground; the body force acts at the CoM).
+        c_xy = [sum_hands((p_xy - c_xy) F_z - (p_z - z_ground) F_xy) - h_body F_body_xy] / (m g)
+        (moment balance about the ground).
         """
         lean = np.zeros(2)
         for s in SIDES:
@@ -128,7 +129,7 @@ class QPWholeBodyController:
             F = wrench[s][:3]
             lean += (p[:2] - com_m[:2]) * F[2] - (p[2] - ground_z_m) * F[:2]
         if force_body_N is not None:
-            lean -= (com_m[2] - ground_z_m) * np.asarray(force_body_N, dtype=float)[:2]
+            lean -= force_body_height_m * np.asarray(force_body_N, dtype=float)[:2]
         return lean / (self.total_mass_kg * GRAVITY_MPS2)
 
     def step(self, state: MeasuredState, command: RobotCommand, hand_offset_trunk_m: np.ndarray | None = None,
@@ -166,7 +167,9 @@ class QPWholeBodyController:
         hands_world = {s: np.array(self.robot.get_T_world_frame(f"{s}_hand")) for s in SIDES}
         ground_z = 0.5 * (float(self.qp.T_world_stance['left'][2, 3]) + float(self.qp.T_world_stance['right'][2, 3]))
         if c.hand_load_lean:
-            lean = self.static_lean_m(np.array(self.robot.com_world()), ground_z, hands_world, load, force_body_N)
+            h_body_m = float(self.robot.get_T_world_frame(c.disturbance.frame)[2, 3]) - ground_z
+            lean = self.static_lean_m(np.array(self.robot.com_world()), ground_z, hands_world, load,
+                                      force_body_N if c.disturbance.enabled else None, h_body_m)
             alpha = dt / (c.lean_filter_s + dt)
             self._lean_xy_m += alpha * (lean - self._lean_xy_m)
             n = np.linalg.norm(self._lean_xy_m)
@@ -185,7 +188,8 @@ class QPWholeBodyController:
         self.last_targets = targets
         self.qp.update_contacts(targets, state.foot_force_N)
         tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=load,
-                                                 force_body_world_N=force_body_N if c.disturbance.enabled else None))
+                                                 force_body_world_N=force_body_N if c.disturbance.enabled else None,
+                                                 force_body_frame=c.disturbance.frame))
         self.disturbance.set_prediction(self.qp.predicted_com_acc_mps2())
         if dq_residual_rad is not None:
             tau = tau + self.K_residual * np.asarray(dq_residual_rad, dtype=float)

@@ -8,9 +8,9 @@ that difference, so its estimate converges to the steady part of the unknown for
     F_hat <- F_hat + (dt / time_constant_s) * (m (a_meas - a_pred) - (F_hat - F_hat_used)),
 
 where a_pred is the acceleration the QP predicted WITH F_hat_used, the estimate it was given,
-so m (a_meas - a_pred) ~ F_true - F_hat_used. The estimate is a force on the whole body
-(distributed by mass, like gravity): its generalised force is J_com^T F_hat, and it has no
-moment about the CoM.
+so m (a_meas - a_pred) ~ F_true - F_hat_used. The QP applies the estimate at one frame of the
+robot (`DisturbanceObserverConfig.frame`, the torso: where a push acts): its generalised force is
+J_frame^T F_hat.
 """
 
 from __future__ import annotations

@@ -59,7 +59,8 @@ class HandTargets:
 
     T_trunk_hand: dict[str, np.ndarray]
     wrench_ext_world: dict[str, np.ndarray]
-    force_body_world_N: np.ndarray | None = None  # (3,) unknown-force estimate on the whole body (at the CoM)
+    force_body_world_N: np.ndarray | None = None  # (3,) unknown-force estimate, acting at `force_body_frame`
+    force_body_frame: str = "trunk"
 
 
 class DynamicsQP:
@@ -262,7 +263,8 @@ class DynamicsQP:
             self.hand_tasks[side].T_a_b = hands.T_trunk_hand[side]
         extra = self.hand_load_generalized_force(hands.wrench_ext_world)
         if hands.force_body_world_N is not None and np.any(hands.force_body_world_N):
-            extra = extra - np.asarray(self.robot.com_jacobian()).T @ np.asarray(hands.force_body_world_N, dtype=float)
+            J = np.asarray(self.robot.frame_jacobian(hands.force_body_frame, "local_world_aligned"))[:3]
+            extra = extra - J.T @ np.asarray(hands.force_body_world_N, dtype=float)
         self.solver.extra_force = extra
         self.slope_sensed_s = self.slope_sensed_s + self.dt_s if rise != 0.0 else 0.0
         self.set_posture_weight(self.posture_weight_for(self.slope_sensed_s))

@@ -17,6 +17,7 @@ from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.support_polygon import depth_inside_m, double_support_hull_xy
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
+from hybrid_cola.sim.types import GRAVITY_MPS2
 
 LEFT, RIGHT = placo.HumanoidRobot_Side.left, placo.HumanoidRobot_Side.right
 
@@ -208,6 +209,8 @@ class WalkReference:
             left_dir = st["T_left"][:2, 3] - mid
             flying = LEFT if float(np.dot(np.asarray(dcm_world_xy) - mid, left_dir)) >= 0.0 else RIGHT
             self.params.startend_double_support_ratio = self.cfg.stand.push_start_ds_ratio
+            step_cmd = step_cmd + self._heading_step_offset(np.asarray(dcm_world_xy) - mid, st["yaw"],
+                                                            self.cfg.stand.capture_step_gain)
         centre = np.array(self.robot.com_world(), dtype=float)
         centre[:2] = 0.5 * (st["T_left"][:2, 3] + st["T_right"][:2, 3])
         attempts = ((None, self.params.startend_double_support_ratio), (centre, self.params.startend_double_support_ratio),
@@ -225,6 +228,16 @@ class WalkReference:
             self.params.startend_double_support_ratio = ratio
         self.standing = False
         self._stand = None
+
+    def _heading_step_offset(self, error_world_xy: np.ndarray, yaw_rad: float, gain: float | None = None) -> np.ndarray:
+        """[dx, dy, 0]: `gain` (default `walk.step_dcm_gain`) x a world-frame capture-point error
+        (its norm less `walk.step_dcm_deadband_m`), in the heading frame `yaw_rad`."""
+        c, s_ = np.cos(yaw_rad), np.sin(yaw_rad)
+        e = np.array([[c, s_], [-s_, c]]) @ np.asarray(error_world_xy, dtype=float)
+        norm = float(np.linalg.norm(e))
+        dead = self.cfg.walk.step_dcm_deadband_m
+        e = e * (max(norm - dead, 0.0) / norm) if norm > 1e-12 else e
+        return np.array([e[0], e[1], 0.0]) * (self.cfg.walk.step_dcm_gain if gain is None else gain)
 
     def _standing_targets(self, t: float, com_z_offset_m: float, com_xy_offset_m: np.ndarray | None) -> WalkTargets:
         st = self._stand
@@ -281,6 +294,10 @@ class WalkReference:
                 feet = T_world_feet_measured() if callable(T_world_feet_measured) else T_world_feet_measured
                 support = traj0.support_side(t)
                 self.re_anchor(support, feet["left" if support == LEFT else "right"])
+            if dcm_world_xy is not None and self.cfg.walk.step_dcm_gain > 0.0:
+                omega = float(np.sqrt(GRAVITY_MPS2 / self.cfg.walk.com_height_m))
+                error = np.asarray(dcm_world_xy, dtype=float) - np.asarray(self.trajectory.get_p_world_DCM(t, omega), dtype=float)
+                step_cmd = step_cmd + self._heading_step_offset(error, _yaw_of(np.array(self.trajectory.get_T_world_left(t))))
             self.planner.configure(float(step_cmd[0]), float(step_cmd[1]), float(step_cmd[2]), self.cfg.walk.planned_steps)
             supports = self.walk.replan_supports(self.planner, self.trajectory, t, self._last_replan_s)
             self.trajectory = self.walk.replan(supports, self.trajectory, t)

@@ -162,3 +162,99 @@ def test_placo_robot_has_same_joints(desc):
     assert list(robot.joint_names()) == list(desc.joint_names)
     for name in ("trunk", *FRAMES):
         assert name in list(robot.frame_names()), name
+
+
+# -- a broken URDF names the user's file, the link or joint, the element and the attribute -------------
+HIP = "left_hip_pitch_joint"
+HIP_LIMIT = '<limit lower="-2.5307" upper="2.8798" effort="88" velocity="32"/>'
+HIP_ORIGIN = '<origin xyz="0 0.064452 -0.1027" rpy="0 0 0"/>'
+PELVIS_MASS = '<mass value="3.813"/>'
+PELVIS_INERTIA = '<inertia ixx="0.010549"'
+
+
+def write_urdf(tmp_path, old: str, new: str):
+    """A copy of the G1 URDF at tmp_path/urdf/g1.urdf (meshes linked) with the first `old` replaced by `new`."""
+    real = g1.find_g1_urdf()
+    text = real.read_text()
+    assert old in text, old
+    (tmp_path / "urdf").mkdir()
+    (tmp_path / "meshes").symlink_to(real.parent.parent / "meshes")
+    path = tmp_path / "urdf" / "g1.urdf"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.mark.parametrize(
+    "old, new, message",
+    [
+        (HIP_LIMIT, HIP_LIMIT.replace('effort="88"', 'effort="abc"'), f"joint '{HIP}': <limit effort='abc'>: not a number"),
+        (HIP_LIMIT, HIP_LIMIT.replace('velocity="32"', 'velocity="fast"'),
+         f"joint '{HIP}': <limit velocity='fast'>: not a number"),
+        (HIP_LIMIT, HIP_LIMIT.replace('lower="-2.5307"', 'lower="nan"'),
+         f"joint '{HIP}': <limit lower='nan'>: not a finite number"),
+        (HIP_LIMIT, HIP_LIMIT.replace('upper="2.8798" ', ""), f"joint '{HIP}': <limit>: upper missing"),
+        (HIP_LIMIT, HIP_LIMIT.replace('upper="2.8798"', 'upper="-3"'),
+         f"joint '{HIP}': <limit lower='-2.5307' upper='-3'>: lower above upper"),
+        (HIP_LIMIT, HIP_LIMIT.replace('effort="88"', 'effort="-88"'), f"joint '{HIP}': <limit effort='-88'>: must be > 0"),
+        (HIP_LIMIT, "", f"joint '{HIP}': <limit> missing"),
+        (HIP_ORIGIN, HIP_ORIGIN.replace('xyz="0 0.064452 -0.1027"', 'xyz="0 0.064452"'),
+         f"joint '{HIP}': <origin xyz='0 0.064452'>: not 3 numbers"),
+        (HIP_ORIGIN, HIP_ORIGIN.replace('rpy="0 0 0"', 'rpy="0 0 x"'), f"joint '{HIP}': <origin rpy='0 0 x'>: not 3 numbers"),
+        (PELVIS_MASS, '<mass value="heavy"/>', "link 'pelvis': <mass value='heavy'>: not a number"),
+        (PELVIS_MASS, '<mass value="-1"/>', "link 'pelvis': <mass value='-1'>: must be >= 0"),
+        (PELVIS_INERTIA, '<inertia ixx="0.01O549"', "link 'pelvis': <inertia ixx='0.01O549'>: not a number"),
+        ('<origin xyz="0 0 -0.07605" rpy="0 0 0"/>', '<origin xyz="0 0 -0.07605" rpy="0 inf 0"/>',
+         "link 'pelvis': <origin rpy='0 inf 0'>: not finite"),
+        (f'<joint name="{HIP}" type="revolute">\n    {HIP_ORIGIN}\n    <parent link="pelvis"/>',
+         f'<joint name="{HIP}" type="revolute">\n    {HIP_ORIGIN}\n    <parent link="pelvis_"/>',
+         f"joint '{HIP}': <parent link='pelvis_'>: no such link"),
+    ],
+)
+def test_broken_urdf_names_file_joint_and_field(tmp_path, old, new, message):
+    path = write_urdf(tmp_path, old, new)
+    with pytest.raises(g1.RobotDescriptionError) as err:
+        g1.load_g1(str(path))
+    assert str(err.value) == f"robot description {path}: {message}"
+
+
+def test_urdf_from_the_environment_variable_is_checked_and_named(tmp_path, monkeypatch):
+    real_text = g1.find_g1_urdf().read_text()
+    path = write_urdf(tmp_path, HIP_LIMIT, HIP_LIMIT.replace('effort="88"', 'effort="abc"'))
+    monkeypatch.setenv(g1.ENV_URDF, str(path))
+    with pytest.raises(g1.RobotDescriptionError) as err:
+        g1.load_g1()
+    assert str(err.value) == f"robot description {path}: joint '{HIP}': <limit effort='abc'>: not a number"
+    path.write_text(real_text)  # fixed: loaded from the same path (the cache follows the file)
+    fixed = g1.load_g1()
+    assert fixed.urdf_path == path and fixed.effort_limits_Nm[0] == 88.0
+
+
+def test_loader_errors_on_the_generated_copy_name_the_users_file(desc, tmp_path, monkeypatch):
+    """Pinocchio / PlaCo read a generated copy (cache folder); their errors name the user's URDF."""
+    import placo
+
+    from hybrid_cola.robots import models
+
+    monkeypatch.setenv("HYBRID_COLA_CACHE", str(tmp_path / "cache"))
+
+    def refuse(path, *args):
+        raise ValueError(f"The file {path} does not contain a valid URDF model.")
+
+    monkeypatch.setattr(pin, "buildModelFromUrdf", refuse)
+    monkeypatch.setattr(placo, "HumanoidRobot", refuse)
+    for load, loader in ((models.pinocchio_model, "Pinocchio"), (models.placo_robot, "PlaCo")):
+        with pytest.raises(g1.RobotDescriptionError) as err:
+            load(desc)
+        assert str(err.value) == (f"robot description {desc.urdf_path}: {loader} cannot load it: "
+                                  f"The file {desc.urdf_path} does not contain a valid URDF model.")
+        assert str(tmp_path) not in str(err.value)
+
+
+def test_run_with_a_broken_urdf_exits_2_with_one_line(tmp_path, monkeypatch, capsys):
+    from hybrid_cola import cli
+
+    path = write_urdf(tmp_path, HIP_LIMIT, HIP_LIMIT.replace('effort="88"', 'effort="abc"'))
+    monkeypatch.setenv(g1.ENV_URDF, str(path))
+    assert cli.main(["run", "--scenario", "stand", "--object", "none", "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"hybrid-cola: error: robot description {path}: joint '{HIP}': <limit effort='abc'>: not a number"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 import os
 import re
 import site
@@ -161,35 +162,158 @@ def find_g1_urdf() -> Path:
     )
 
 
-@functools.lru_cache(maxsize=4)
+_INERTIA = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+# Numeric attributes of a URDF, all checked when it is loaded: the element (a path under <link> or
+# <joint>, "*" = any child) -> {attribute: how many numbers}. URDF defaults the optional ones.
+_URDF_NUMBERS: dict[str, dict[str, dict[str, int]]] = {
+    "link": {
+        "*/origin": {"xyz": 3, "rpy": 3},  # inertial, visual and collision frames
+        "inertial/mass": {"value": 1},
+        "inertial/inertia": {k: 1 for k in _INERTIA},
+        "*/geometry/box": {"size": 3},
+        "*/geometry/sphere": {"radius": 1},
+        "*/geometry/cylinder": {"radius": 1, "length": 1},
+        "*/geometry/mesh": {"scale": 3},
+    },
+    "joint": {
+        "origin": {"xyz": 3, "rpy": 3},
+        "axis": {"xyz": 3},
+        "limit": {"lower": 1, "upper": 1, "effort": 1, "velocity": 1},
+        "dynamics": {"damping": 1, "friction": 1},
+        "safety_controller": {"soft_lower_limit": 1, "soft_upper_limit": 1, "k_position": 1, "k_velocity": 1},
+        "calibration": {"rising": 1, "falling": 1},
+        "mimic": {"multiplier": 1, "offset": 1},
+    },
+}
+# (owner tag, element path, attribute) that URDF requires whenever the element is present
+_URDF_REQUIRED: set[tuple[str, str, str]] = {
+    ("link", "inertial/mass", "value"),
+    *(("link", "inertial/inertia", k) for k in _INERTIA),
+    ("link", "*/geometry/box", "size"),
+    ("link", "*/geometry/sphere", "radius"),
+    ("link", "*/geometry/cylinder", "radius"),
+    ("link", "*/geometry/cylinder", "length"),
+}
+
+
+def _owner_label(owner: ET.Element) -> str:
+    """"joint 'left_knee_joint'" / "link 'pelvis'" (or "a <joint> without a name")."""
+    name = owner.get("name")
+    return f"{owner.tag} {name!r}" if name else f"a <{owner.tag}> without a name"
+
+
+def urdf_error(path: Path, owner: ET.Element, element: ET.Element, attributes: tuple[str, ...], problem: str
+               ) -> RobotDescriptionError:
+    """RobotDescriptionError "robot description <path>: joint 'x': <limit effort='abc'>: not a number".
+
+    Args:
+        path: the URDF file the user gave (or found), never a generated copy.
+        owner: the <link> / <joint> element; element: its child at fault; attributes: the ones quoted.
+        problem: what is wrong, e.g. "not a number".
+    """
+    quoted = "".join(f" {a}={element.get(a)!r}" for a in attributes if element.get(a) is not None)
+    return RobotDescriptionError(f"robot description {path}: {_owner_label(owner)}: <{element.tag}{quoted}>: {problem}")
+
+
+def urdf_numbers(path: Path, owner: ET.Element, element: ET.Element, attribute: str, count: int = 1,
+                 required: bool = False) -> tuple[float, ...] | None:
+    """The `count` finite numbers of `element`'s `attribute` (None when absent and not required).
+
+    Raises:
+        RobotDescriptionError: naming the file, the link / joint, the element and the attribute,
+            e.g. "... joint 'left_hip_pitch_joint': <limit effort='abc'>: not a number".
+    """
+    text = element.get(attribute)
+    if text is None:
+        if required:
+            raise urdf_error(path, owner, element, (), f"{attribute} missing")
+        return None
+    what = "a number" if count == 1 else f"{count} numbers"
+    try:
+        values = tuple(float(v) for v in text.split())
+    except ValueError:
+        raise urdf_error(path, owner, element, (attribute,), f"not {what}") from None
+    if len(values) != count:
+        raise urdf_error(path, owner, element, (attribute,), f"not {what}")
+    if not all(math.isfinite(v) for v in values):
+        raise urdf_error(path, owner, element, (attribute,), f"not {'a finite number' if count == 1 else 'finite'}")
+    return values
+
+
+def check_urdf_numbers(path: Path, root: ET.Element) -> None:
+    """Check every numeric attribute of `_URDF_NUMBERS` in a parsed URDF (`urdf_numbers` raises)."""
+    for tag, elements in _URDF_NUMBERS.items():
+        for owner in root.findall(tag):
+            for element_path, attributes in elements.items():
+                for element in owner.findall(element_path):
+                    for attribute, count in attributes.items():
+                        urdf_numbers(path, owner, element, attribute, count,
+                                     required=(tag, element_path, attribute) in _URDF_REQUIRED)
+
+
+def check_urdf_tree(path: Path, root: ET.Element) -> None:
+    """Every <joint> has a <parent link> and a <child link> naming a <link> of the file."""
+    links = {link.get("name") for link in root.findall("link")}
+    for joint in root.findall("joint"):
+        for tag in ("parent", "child"):
+            element = joint.find(tag)
+            if element is None:
+                raise RobotDescriptionError(f"robot description {path}: {_owner_label(joint)}: <{tag}> missing")
+            if element.get("link") not in links:
+                raise urdf_error(path, joint, element, ("link",), "no such link" if element.get("link") else "link missing")
+
+
+def _joint_spec(path: Path, joint: ET.Element) -> JointSpec:
+    """JointSpec of an actuated joint: its <limit> needs lower <= upper, effort > 0, velocity > 0."""
+    lim = joint.find("limit")
+    if lim is None:
+        raise RobotDescriptionError(f"robot description {path}: {_owner_label(joint)}: <limit> missing")
+    lower, upper, effort, velocity = (urdf_numbers(path, joint, lim, a, required=True)[0]
+                                      for a in ("lower", "upper", "effort", "velocity"))
+    if lower > upper:
+        raise urdf_error(path, joint, lim, ("lower", "upper"), "lower above upper")
+    for attribute, value in (("effort", effort), ("velocity", velocity)):
+        if value <= 0.0:
+            raise urdf_error(path, joint, lim, (attribute,), "must be > 0")
+    return JointSpec(name=joint.get("name"), lower_rad=lower, upper_rad=upper, effort_Nm=effort,
+                     velocity_radps=velocity, armature_kgm2=_ARMATURE_BY_EFFORT_NM.get(effort, 0.005))
+
+
 def load_g1(urdf_path: str | None = None) -> G1Description:
-    """Parse the G1 URDF into a `G1Description` (cached)."""
+    """Parse the G1 URDF (`urdf_path`, else `find_g1_urdf()`) into a `G1Description`.
+
+    Cached per file path and modification time. Every numeric attribute is checked
+    (`check_urdf_numbers`); a problem raises RobotDescriptionError naming this file, the link or
+    joint, the element and the attribute.
+    """
     path = Path(urdf_path) if urdf_path else find_g1_urdf()
+    try:
+        stat = path.stat()
+    except OSError as exc:
+        raise RobotDescriptionError(f"robot description unreadable: {path}: {exc.strerror or exc}") from None
+    return _load_g1_cached(str(path), stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=4)
+def _load_g1_cached(path_str: str, mtime_ns: int, size: int) -> G1Description:
+    path = Path(path_str)
     try:
         root = ET.parse(path).getroot()
     except (ET.ParseError, OSError) as exc:
         raise RobotDescriptionError(f"robot description unreadable: {path}: {exc}") from None
-    joints = []
-    for j in root.findall("joint"):
-        if j.get("type") not in ("revolute", "continuous"):
-            continue
-        lim = j.find("limit")
-        if lim is None:
-            raise RobotDescriptionError(f"joint {j.get('name')} has no <limit> in {path}")
-        effort = float(lim.get("effort"))
-        joints.append(
-            JointSpec(
-                name=j.get("name"),
-                lower_rad=float(lim.get("lower")),
-                upper_rad=float(lim.get("upper")),
-                effort_Nm=effort,
-                velocity_radps=float(lim.get("velocity")),
-                armature_kgm2=_ARMATURE_BY_EFFORT_NM.get(effort, 0.005),
-            )
-        )
+    check_urdf_numbers(path, root)
+    check_urdf_tree(path, root)
+    joints = [_joint_spec(path, j) for j in root.findall("joint") if j.get("type") in ("revolute", "continuous")]
     if len(joints) != 29:
-        raise RobotDescriptionError(f"expected 29 actuated joints in {path}, found {len(joints)}")
-    mass = sum(float(l.find("inertial/mass").get("value")) for l in root.findall("link") if l.find("inertial/mass") is not None)
+        raise RobotDescriptionError(f"robot description {path}: expected 29 actuated joints, found {len(joints)}")
+    mass = 0.0
+    for link in root.findall("link"):
+        element = link.find("inertial/mass")
+        if element is not None:
+            (value,) = urdf_numbers(path, link, element, "value", required=True)
+            if value < 0.0:
+                raise urdf_error(path, link, element, ("value",), "must be >= 0")
+            mass += value
     mesh_dir = path.parent.parent / "meshes"
     if not mesh_dir.is_dir():
         raise RobotDescriptionError(f"robot description incomplete: mesh folder {mesh_dir} missing")

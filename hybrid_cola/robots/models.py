@@ -10,7 +10,10 @@ root, rotor inertia set so that both mass matrices agree.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
 
 import mujoco
 import numpy as np
@@ -51,7 +54,7 @@ def g1_mjspec(desc: G1Description | None = None, cfg: MujocoRobotConfig = Mujoco
     try:
         spec = mujoco.MjSpec.from_string(text)
     except ValueError as exc:
-        raise g1.RobotDescriptionError(f"MuJoCo cannot load {desc.urdf_path}: {exc}") from None
+        raise g1.RobotDescriptionError(f"robot description {desc.urdf_path}: MuJoCo cannot load it: {exc}") from None
     spec.modelname = "g1_29dof"
     spec.option.timestep = cfg.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -102,6 +105,17 @@ def g1_mjspec(desc: G1Description | None = None, cfg: MujocoRobotConfig = Mujoco
     return spec
 
 
+@contextlib.contextmanager
+def _blame_the_source(desc: G1Description, generated_path: Path, loader: str) -> Iterator[None]:
+    """Turn a loader's ValueError / RuntimeError on the generated URDF into a RobotDescriptionError
+    that names the user's file (`desc.urdf_path`), which the generated copy is made from."""
+    try:
+        yield
+    except (ValueError, RuntimeError) as exc:
+        message = str(exc).replace(str(generated_path), str(desc.urdf_path))
+        raise g1.RobotDescriptionError(f"robot description {desc.urdf_path}: {loader} cannot load it: {message}") from None
+
+
 def pinocchio_model(desc: G1Description | None = None):
     """Pinocchio model (free-flyer root) of the generated URDF, rotor inertia set.
 
@@ -112,7 +126,8 @@ def pinocchio_model(desc: G1Description | None = None):
 
     desc = desc or g1.load_g1()
     path = g1.write_generated_urdf(desc)
-    model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+    with _blame_the_source(desc, path, "Pinocchio"):
+        model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
     for j in desc.joints:
         jid = model.getJointId(j.name)
         model.armature[model.idx_vs[jid]] = j.armature_kgm2
@@ -125,7 +140,8 @@ def placo_robot(desc: G1Description | None = None):
 
     desc = desc or g1.load_g1()
     path = g1.write_generated_urdf(desc, strip_geometry=True)
-    robot = placo.HumanoidRobot(str(path), placo.Flags.ignore_collisions)
+    with _blame_the_source(desc, path, "PlaCo"):
+        robot = placo.HumanoidRobot(str(path), placo.Flags.ignore_collisions)
     for j in desc.joints:
         robot.set_rotor_inertia(j.name, j.armature_kgm2)
         robot.set_torque_limit(j.name, j.effort_Nm)

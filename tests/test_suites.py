@@ -142,9 +142,21 @@ def test_disturbance_suites_cells(fake_episode_module):
     assert vertical[0].duration_s == 8.0
 
     push = runner.make_suite("push", episodes=1)  # default: every controller
-    assert [(c.controller, c.disturbance.target, c.disturbance.end_N) for c in push] == [
-        ("wbc", "torso", 20.0), ("wbc", "hands", 20.0), ("admittance", "torso", 20.0), ("admittance", "hands", 20.0)]
-    assert {(c.disturbance.ramp_start_s, c.disturbance.ramp_duration_s, c.duration_s) for c in push} == {(2.0, 1.0, 8.0)}
+    torso_steady = [(d, f) for f in (20.0, 40.0) for d in ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))]
+    impulses = [(d, 100.0) for d in ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))]
+    for controller in ("wbc", "admittance"):
+        rows = [c for c in push if c.controller == controller]
+        got = [(c.disturbance.target, c.disturbance.direction_world, c.disturbance.end_N, c.disturbance.hold_s) for c in rows]
+        assert got == ([("torso", d, f, None) for d, f in torso_steady] + [("torso", d, f, 0.1) for d, f in impulses]
+                       + [("hands", (1.0, 0.0, 0.0), 20.0, None)])
+    steady = [c for c in push if c.disturbance.hold_s is None]
+    assert {(c.disturbance.ramp_start_s, c.disturbance.ramp_duration_s, c.duration_s) for c in steady} == {(2.0, 1.0, 8.0)}
+    impulse = next(c.disturbance for c in push if c.disturbance.hold_s is not None)
+    # 100 N x 0.1 s from t = 2 s: on at 2.05 s, off from 2.1 s
+    assert (impulse.magnitude_N(1.99), impulse.magnitude_N(2.05), impulse.magnitude_N(2.1)) == (0.0, 100.0, 0.0)
+    assert impulse.label == "torso 100 N for 0.1 s forward"
+    walk_wide = runner.make_suite("walk-wide", ["wbc"], episodes=2)
+    assert [(c.scenario, c.object, c.seed, c.duration_s) for c in walk_wide] == [("walk-wide", None, 0, 20.0), ("walk-wide", None, 1, 20.0)]
     assert runner.SuiteSpec("walk").controllers == ("wbc",) and runner.SuiteSpec("carry").episodes == 1
 
 
@@ -282,13 +294,16 @@ def test_vertical_force_and_push_suites(fake_episode_module, tmp_path):
 
     push = runner.run_suite(runner.make_suite("push", ["wbc"], episodes=1), tmp_path / "p",
                             workers=1, episode_fn=synthetic_episode, progress=False)
-    torso, hands = push["rows"]
-    assert (torso["condition"], hands["condition"]) == ("torso 20 N forward, 1 s ramp", "hands 20 N forward (10 N/palm), 1 s ramp")
+    rows = {r["condition"]: r for r in push["rows"]}
+    assert len(rows) == 10
+    torso, hands = rows["torso 20 N forward, 1 s ramp"], rows["hands 20 N forward (10 N/palm), 1 s ramp"]
     # force on from 2 s (the first sample with a force is t = 2.1 s, 0.1 s into the ramp) to 8 s
     assert hands["displacement_m"] == pytest.approx(0.1 * (8.0 - 2.1))
     assert torso["displacement_m"] == pytest.approx(-0.01 * (8.0 - 2.1))
-    # the hands cell has seed 1; force on at samples 21..80: 0.01 m/s at 21..49, 0.2 m/s from sample 50
-    assert hands["seeds"] == [1] and hands["mean_speed_mps"] == pytest.approx((29 * 0.01 + 31 * 0.2) / 60)
+    # the hands cell (the last of 10) has seed 9: its speed switch (sample 40 + 10 x 9) is past the
+    # end, so it moves at 0.01 m/s throughout; the torso cell of seed 0 switches at sample 40
+    assert hands["seeds"] == [9] and hands["mean_speed_mps"] == pytest.approx(0.01)
+    assert torso["seeds"] == [0] and torso["mean_speed_mps"] == pytest.approx((19 * 0.01 + 41 * 0.2) / 60)
     assert all(_every_metric_has_a_ci(r) for r in push["rows"])
     assert (tmp_path / "p" / "push.png").read_bytes().startswith(PNG_SIGNATURE)
 

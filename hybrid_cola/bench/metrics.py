@@ -104,6 +104,18 @@ def mean_ci95(values: np.ndarray) -> tuple[float, float]:
     return mean, float(student_t.ppf(0.975, n - 1)) * std_error
 
 
+def instantaneous_velocity_errors(log: dict[str, np.ndarray], skip_s: float, dt_s: float) -> dict[str, float]:
+    """`lin_vel_err_inst_mps` and `yaw_rate_err_inst_radps`: the velocity errors of the raw samples
+    (no gait-cycle averaging), samples with t < skip_s left out; log keys as `summarise_episode`."""
+    start = math.ceil(skip_s / dt_s - 1e-9)
+    return {
+        "lin_vel_err_inst_mps": lin_vel_err_mps(log["vel_robot_xy_world_mps"], log["vel_ref_xy_world_mps"],
+                                                start_index=start),
+        "yaw_rate_err_inst_radps": yaw_rate_err_radps(log["yaw_rate_robot_radps"], log["yaw_rate_ref_radps"],
+                                                      start_index=start),
+    }
+
+
 def summarise_episode(log: dict[str, np.ndarray], skip_s: float, dt_s: float) -> dict[str, float | None]:
     """The four Table III metrics of one logged episode (keys: METRIC_NAMES).
 

@@ -34,6 +34,9 @@ METRIC_COLUMNS: tuple[tuple[str, str, int], ...] = (
     ("yaw_rate_err_radps", "Yaw rate err. (rad/s)", 3),
     ("height_err_m", "Height err. (m)", 3),
     ("partner_force_N", "Partner force (N)", 2),
+    ("lin_vel_err_inst_mps", "Lin. vel. err. inst. (m/s)", 3),
+    ("yaw_rate_err_inst_radps", "Yaw rate err. inst. (rad/s)", 3),
+    ("steps", "Steps", 1),
     ("root_height_drift_m", "Root height drift (m)", 4),
     ("move_threshold_N", "Move threshold (N)", 1),
     ("root_height_drop_m", "Root height change (m)", 3),
@@ -50,7 +53,8 @@ SUITE_TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "vertical-force": ("root_height_drop_m",),
     "push": ("displacement_m", "mean_speed_mps"),
 }
-OPTIONAL_KEYS: tuple[str, ...] = ("root_height_drift_m", "force_estimation_rms_N")
+OPTIONAL_KEYS: tuple[str, ...] = ("lin_vel_err_inst_mps", "yaw_rate_err_inst_radps", "steps", "root_height_drift_m",
+                                   "force_estimation_rms_N")
 CI_SUFFIX = "_ci95"
 MISSING = "–"
 # (commanded, measured) velocity log keys, same frame in each pair, (T, 2); first found is plotted.
@@ -405,7 +409,7 @@ def plot_log(suite: str | None, key: RowKey, log: Mapping[str, Any]) -> dict[str
         with an object), the suite's `CURVE_LOG_KEYS`; None if there is none.
     """
     keys: set[str] = set()
-    if suite == "walk" and "t_s" in log and (pair := _velocity_pair(log)):
+    if suite in ("walk", "walk-wide") and "t_s" in log and (pair := _velocity_pair(log)):
         keys |= {"t_s", *pair}
     if key[1] == "stand" and key[2] is not None:
         keys |= {"t_s", "root_height_m"}
@@ -460,7 +464,7 @@ def write_plots(
     plt = _pyplot()
     suite = metrics.get("suite")
     written = [_plot_metric_bars(plt, metrics["rows"], out_dir / "metrics_bars.png", suite)]
-    if suite == "walk":
+    if suite in ("walk", "walk-wide"):
         written.append(_plot_velocity_tracking(plt, episode_logs, out_dir / "velocity_tracking.png"))
     written.append(_plot_root_height(plt, episode_logs, out_dir / "root_height.png"))
     if suite in SUITE_CURVES:

@@ -51,10 +51,11 @@ from hybrid_cola.robots.g1 import RobotDescriptionError
 from hybrid_cola.procenv import THREAD_ENV_VARS, single_threaded_env
 from hybrid_cola.sim.disturbance import ForceDisturbance
 
-SUITES = ("walk", "carry", "collab", "force-ramp", "vertical-force", "push", "heldout")
+SUITES = ("walk", "walk-wide", "carry", "collab", "force-ramp", "vertical-force", "push", "heldout")
 # The walk suite's scenario: no object, the seeded random goal-command schedule
 # (`hybrid_cola.sim.scenarios.make_command_schedule`), accepted by EpisodeConfig besides SCENARIOS.
 WALK_SCENARIO = "walk"
+WALK_WIDE_SCENARIO = "walk-wide"  # the same with the paper's WBC command ranges (sim.scenarios.WALK_COMMAND_RANGES)
 CARRY_OBJECTS = ("box", "rod")
 CARRY_SCENARIOS = ("straight", "turn", "backward", "squat")
 CARRY_SPEEDS_MPS = (0.2, 0.3, 0.4)  # partner speed of episode k of a cell: CARRY_SPEEDS_MPS[k % 3]
@@ -79,12 +80,16 @@ FORCE_RAMP_END_N = 40.0  # force-ramp (Fig. 5a): forward on the palms, 0 -> 40 N
 FORCE_RAMP_DURATION_S = 10.0
 VERTICAL_FORCES_PER_PALM_N = (10.0, 20.0)  # vertical-force (Fig. 5b): downward on each palm
 PUSH_FORCE_N = 20.0  # push (Fig. 6): forward, on the torso vs on the palms, ramped in 1 s, held 5 s
+PUSH_TORSO_FORCES_N = (20.0, 40.0)  # push: torso forces, ramped in 1 s and held, in each PUSH_DIRECTIONS
+PUSH_DIRECTIONS = ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))  # forward, backward, left
+PUSH_IMPULSE_N, PUSH_IMPULSE_S = 100.0, 0.1  # push: a 100 N x 0.1 s step on the torso, each direction
 STEP_RAMP_S = 1.0  # ramp of the vertical-force and push forces
 MOVE_SPEED_MPS = report.MOVE_SPEED_MPS  # move_threshold_N: gait-averaged base speed that counts as moving
 ROOT_HEIGHT_WINDOW_S = 2.0  # root_height_drop_m: mean over the last 2 s minus the mean before the force
 # Default (controllers, episodes per cell, episode length s) of each suite; None = every controller.
 SUITE_DEFAULTS: dict[str, tuple[tuple[str, ...] | None, int, float]] = {
     "walk": (("wbc",), 1, 20.0),
+    "walk-wide": (("wbc",), 40, 20.0),
     "carry": (("wbc",), 1, 20.0),
     "collab": (None, 5, 8.0),  # 480 episodes with 4 controllers: ~8-11 min on 2 cores (docs/suites.md)
     "force-ramp": (None, 5, DISTURBANCE_SETTLE_S + FORCE_RAMP_DURATION_S + 1.0),
@@ -138,7 +143,9 @@ def disturbance_cells(name: str, duration_s: float) -> list[Cell]:
     elif name == "vertical-force":  # the disturbance is the TOTAL force: per palm x 2
         forces = [ForceDisturbance("hands", down, 0.0, 2.0 * f, t0, STEP_RAMP_S) for f in VERTICAL_FORCES_PER_PALM_N]
     elif name == "push":
-        forces = [ForceDisturbance(target, forward, 0.0, PUSH_FORCE_N, t0, STEP_RAMP_S) for target in ("torso", "hands")]
+        forces = [ForceDisturbance("torso", d, 0.0, f, t0, STEP_RAMP_S) for f in PUSH_TORSO_FORCES_N for d in PUSH_DIRECTIONS]
+        forces += [ForceDisturbance("torso", d, 0.0, PUSH_IMPULSE_N, t0, 0.0, hold_s=PUSH_IMPULSE_S) for d in PUSH_DIRECTIONS]
+        forces.append(ForceDisturbance("hands", forward, 0.0, PUSH_FORCE_N, t0, STEP_RAMP_S))
     else:
         raise ValueError(f"suite: {name!r} is not a disturbance suite")
     return [Cell(DISTURBANCE_SCENARIO, None, duration_s, disturbance=f, randomize=True) for f in forces]
@@ -149,7 +156,8 @@ class SuiteSpec:
     """A benchmark suite: which episodes to run.
 
     name: one of SUITES:
-        "walk": no object, `WALK_SCENARIO`, seeds seed, seed + 1, ... per controller;
+        "walk" / "walk-wide": no object, the scenario of that name (random goal commands in the
+            walk or the paper's wider ranges), seeds seed, seed + 1, ... per controller;
         "carry": objects `CARRY_OBJECTS` x scenarios `CARRY_SCENARIOS` (partner speed cycling
             `CARRY_SPEEDS_MPS`, randomised), plus one `DESK_SCENARIO` episode with the `DESK_OBJECT`
             of `desk_duration_s`;
@@ -236,8 +244,8 @@ class SuiteSpec:
 
     def episode_cells(self) -> list[Cell]:
         """The suite's cells, in suite order (the same for every controller)."""
-        if self.name == "walk":
-            return [Cell(WALK_SCENARIO, None, self.duration_s)]
+        if self.name in (WALK_SCENARIO, WALK_WIDE_SCENARIO):
+            return [Cell(self.name, None, self.duration_s)]
         if self.name in ("carry", "collab"):
             carry = self.name == "carry"
             objects = self.objects or (CARRY_OBJECTS if carry else COLLAB_OBJECTS)

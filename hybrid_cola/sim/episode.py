@@ -32,7 +32,7 @@ from hybrid_cola.sim import scene as scene_mod
 from hybrid_cola.sim.disturbance import ForceDisturbance, apply_force, disturbance_body_ids
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerController, PartnerGains
-from hybrid_cola.sim.scenarios import SCENARIOS, make_command_schedule, make_scenario, oracle_command
+from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES, make_command_schedule, make_scenario, oracle_command
 from hybrid_cola.sim.types import RobotCommand
 
 SIDES = ("left", "right")
@@ -51,7 +51,8 @@ class FallCriteria:
 
 @dataclass(frozen=True)
 class EpisodeConfig:
-    """One episode. `scenario="walk"` (walk suite) has no object and a random command schedule.
+    """One episode. The walk scenarios (`WALK_COMMAND_RANGES`: "walk", "walk-wide") have no object
+    and a random command schedule.
 
     speed_mps: partner speed of the carry scenarios. log_dt_s: logging period.
     settle_s: metrics skip the first settle_s seconds. velocity_window_s: robot and reference
@@ -87,8 +88,9 @@ class EpisodeConfig:
             raise ValueError(f"unknown controller {self.controller!r}; choose from {', '.join(CONTROLLERS)}")
         if self.policy_file and not is_learned(self.controller):
             raise ValueError(f"policy_file is for a learned controller, not {self.controller!r}")
-        if self.scenario != "walk" and self.scenario not in SCENARIOS:
-            raise ValueError(f"unknown scenario {self.scenario!r}; choose from walk, {', '.join(SCENARIOS)}")
+        if self.scenario not in WALK_COMMAND_RANGES and self.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {self.scenario!r}; choose from "
+                             f"{', '.join((*WALK_COMMAND_RANGES, *SCENARIOS))}")
         if self.object is not None and self.object not in OBJECTS:
             raise ValueError(f"unknown object {self.object!r}; choose from {', '.join(OBJECTS)} or none")
         if self.suite not in SUITES:
@@ -99,8 +101,8 @@ class EpisodeConfig:
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         if not 0.0 <= self.speed_mps <= 1.0:
             raise ValueError(f"speed_mps must be in [0, 1] m/s, got {self.speed_mps}")
-        if self.scenario == "walk" and self.object is not None:
-            raise ValueError("the walk scenario has no object: use object=None")
+        if self.scenario in WALK_COMMAND_RANGES and self.object is not None:
+            raise ValueError(f"the {self.scenario} scenario has no object: use object=None")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -255,7 +257,8 @@ class _Episode:
         else:
             self.scenario = None
             self.partner = None
-            self.schedule = make_command_schedule(cfg.seed, cfg.duration_s) if cfg.scenario == "walk" else None
+            self.schedule = (make_command_schedule(cfg.seed, cfg.duration_s, ranges=WALK_COMMAND_RANGES[cfg.scenario])
+                             if cfg.scenario in WALK_COMMAND_RANGES else None)
         self.foot_bodies = {s: m.body(f"{s}_ankle_roll_link").id for s in SIDES}
         self.imu_gyro_adr = int(m.sensor_adr[m.sensor("imu_gyro").id])
         self.hand_mass_kg = {s: float(m.body_subtreemass[b]) for s, b in zip(SIDES, self.scene.hand_body_ids)}
@@ -452,7 +455,9 @@ def score(log: dict[str, np.ndarray], cfg: EpisodeConfig) -> dict[str, float | N
     smoothed = dict(log)
     for key in ("vel_robot_xy_world_mps", "vel_ref_xy_world_mps", "yaw_rate_robot_radps", "yaw_rate_ref_radps"):
         smoothed[key] = moving_average(log[key], window)
-    return metrics_mod.summarise_episode(smoothed, skip_s=cfg.settle_s, dt_s=cfg.log_dt_s)
+    metrics = metrics_mod.summarise_episode(smoothed, skip_s=cfg.settle_s, dt_s=cfg.log_dt_s)
+    metrics.update(metrics_mod.instantaneous_velocity_errors(log, skip_s=cfg.settle_s, dt_s=cfg.log_dt_s))
+    return metrics
 
 
 class EpisodeSim(_Episode):
@@ -598,6 +603,7 @@ class EpisodeSim(_Episode):
         except ValueError as exc:  # e.g. NaNs in what was logged
             metrics = {name: None for name in metrics_mod.METRIC_NAMES}
             reason = reason or f"metrics undefined: {exc}"
+        metrics["steps"] = float(self.wbc.qp.liftoffs)
         extras = {}
         if "root_height_m" in log and len(log["root_height_m"]) > int(2.0 / cfg.log_dt_s):
             h = log["root_height_m"]

@@ -161,6 +161,15 @@ def _check_range(name: str, bounds: tuple[float, float]) -> None:
         raise ValueError(f"{name} must be a finite (low, high) with low <= high, got {bounds}")
 
 
+# The walk scenarios (no object, seeded random goal commands) and their command ranges: "walk" is
+# the WBC's comfortable range, "walk-wide" the ranges of the paper's WBC (cola-method section 3).
+WALK_COMMAND_RANGES: dict[str, WalkCommandRanges] = {
+    "walk": WalkCommandRanges(),
+    "walk-wide": WalkCommandRanges(vx_mps=(-0.6, 1.0), vy_mps=(-0.3, 0.3), wz_radps=(-0.8, 0.8),
+                                   root_height_m=(0.55, 0.80)),
+}
+
+
 def _intersect(bounds: tuple[float, float], limit: float) -> tuple[float, float]:
     low, high = max(bounds[0], -limit), min(bounds[1], limit)
     if low > high:

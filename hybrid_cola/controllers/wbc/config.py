@@ -93,9 +93,9 @@ class StandConfig:
     walk plan's to the centre of the feet (s). enter_margin_m: the measured capture point must lie
     this far inside the double-support polygon to start standing; exit_margin_m: standing ends (a
     step is taken) when it comes closer than this to the polygon's edge (may be negative: outside).
-    push_start_ds_ratio: PlaCo's start double-support ratio of a plan that a capture point outside
-    the polygon starts (short, so that the first step comes quickly; below ~0.5 PlaCo's CoM
-    planner finds no trajectory). capture_step_gain: that plan's step displacement is this x the
+    start_ds_ratio: PlaCo's start double-support ratio (x the single-support time) of the plan
+    that ends standing (short, so that the first step comes quickly; below ~0.5 PlaCo's CoM
+    planner finds no trajectory from a pushed state). capture_step_gain: that plan's step displacement is this x the
     capture point's offset from the centre of the feet (heading frame), less walk.step_dcm_deadband_m.
     """
 
@@ -105,11 +105,11 @@ class StandConfig:
     com_blend_s: float = 0.6
     enter_margin_m: float = 0.04
     exit_margin_m: float = 0.0
-    push_start_ds_ratio: float = 0.5
+    start_ds_ratio: float = 0.5
     capture_step_gain: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("max_speed_mps", "max_yaw_rate_radps", "com_blend_s", "enter_margin_m", "push_start_ds_ratio",
+        for name in ("max_speed_mps", "max_yaw_rate_radps", "com_blend_s", "enter_margin_m", "start_ds_ratio",
                      "capture_step_gain"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):

@@ -198,17 +198,17 @@ class WalkReference:
         self.standing = True
 
     def _leave_standing(self, step_cmd: np.ndarray, dcm_world_xy: np.ndarray | None) -> None:
-        """Start walking from the standing pose: a plan from the kinematic robot at rest. Started by
-        a capture point outside the polygon, the first step is by the foot on its side, after a
-        short start double support."""
+        """Start walking from the standing pose: a plan from the kinematic robot at rest, with a
+        short start double support (`stand.start_ds_ratio`). Started by a capture point outside
+        the polygon, the first step is by the foot on its side, towards the capture point."""
         flying = LEFT
         ratio = self.params.startend_double_support_ratio
+        self.params.startend_double_support_ratio = self.cfg.stand.start_ds_ratio
         st = self._stand
         if dcm_world_xy is not None and depth_inside_m(dcm_world_xy, st["hull"]) < self.cfg.stand.exit_margin_m:
             mid = 0.5 * (st["T_left"][:2, 3] + st["T_right"][:2, 3])
             left_dir = st["T_left"][:2, 3] - mid
             flying = LEFT if float(np.dot(np.asarray(dcm_world_xy) - mid, left_dir)) >= 0.0 else RIGHT
-            self.params.startend_double_support_ratio = self.cfg.stand.push_start_ds_ratio
             step_cmd = step_cmd + self._heading_step_offset(np.asarray(dcm_world_xy) - mid, st["yaw"],
                                                             self.cfg.stand.capture_step_gain)
         centre = np.array(self.robot.com_world(), dtype=float)

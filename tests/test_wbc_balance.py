@@ -1,0 +1,219 @@
+"""The WBC's balance layer: capture-point geometry, step adaptation, the disturbance observer, the
+QP's fallback levels, the standing mode and a torso push survived in a short real episode."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hybrid_cola.bench import metrics as metrics_mod
+from hybrid_cola.controllers.wbc.config import DisturbanceObserverConfig, StandConfig, WalkConfig, WBCConfig
+from hybrid_cola.controllers.wbc.disturbance_observer import DisturbanceObserver
+from hybrid_cola.controllers.wbc.support_polygon import (
+    capture_point_xy,
+    convex_hull_xy,
+    depth_inside_m,
+    double_support_hull_xy,
+    lipm_omega_per_s,
+)
+from hybrid_cola.controllers.wbc.walk_reference import cubic_blend
+from hybrid_cola.sim.disturbance import ForceDisturbance
+from hybrid_cola.sim.episode import EpisodeConfig, EpisodeSim, run_episode
+
+
+def _foot(x: float, y: float, yaw: float = 0.0) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, :2] = [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
+    T[:2, 3] = x, y
+    return T
+
+
+# -- geometry ----------------------------------------------------------------------------------------
+def test_capture_point_hand_computed():
+    omega = lipm_omega_per_s(0.981)  # sqrt(9.81 / 0.981) = sqrt(10)
+    assert omega == pytest.approx(math.sqrt(10.0))
+    xi = capture_point_xy(np.array([0.1, -0.2, 0.9]), np.array([math.sqrt(10.0) * 0.05, 0.0, 1.0]), omega)
+    np.testing.assert_allclose(xi, [0.15, -0.2])
+    with pytest.raises(ValueError, match="com_height_m"):
+        lipm_omega_per_s(0.0)
+
+
+def test_double_support_polygon_and_depth():
+    # feet 0.2 m long, 0.1 m wide, centred at y = +-0.1: the hull is the box x in [-0.1, 0.1], y in [-0.15, 0.15]
+    hull = double_support_hull_xy(_foot(0.0, 0.1), _foot(0.0, -0.1), 0.1, 0.05)
+    assert len(hull) == 4
+    assert depth_inside_m(np.zeros(2), hull) == pytest.approx(0.1)  # nearest edges: the toes and heels
+    assert depth_inside_m(np.array([0.0, 0.12]), hull) == pytest.approx(0.03)
+    assert depth_inside_m(np.array([0.15, 0.0]), hull) == pytest.approx(-0.05)  # 5 cm beyond the toe line
+    # rotated feet: a quarter turn swaps the roles of x and y
+    hull_r = double_support_hull_xy(_foot(-0.1, 0.0, math.pi / 2), _foot(0.1, 0.0, math.pi / 2), 0.1, 0.05)
+    assert depth_inside_m(np.array([0.0, 0.15]), hull_r) == pytest.approx(-0.05)
+
+
+def test_convex_hull_drops_inner_and_collinear_points():
+    pts = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5], [0.5, 0.0]])
+    hull = convex_hull_xy(pts)
+    assert sorted(map(tuple, hull)) == [(0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0)]
+    # counter-clockwise: positive signed area
+    x, y = hull[:, 0], hull[:, 1]
+    assert 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) == pytest.approx(1.0)
+
+
+def test_cubic_blend_endpoints():
+    p0, v0, p1 = np.array([0.0, 1.0]), np.array([0.2, 0.0]), np.array([0.1, 0.0])
+    p, v, _ = cubic_blend(p0, v0, p1, 0.5, 0.0)
+    np.testing.assert_allclose(p, p0)
+    np.testing.assert_allclose(v, v0)
+    p, v, a = cubic_blend(p0, v0, p1, 0.5, 0.5)
+    np.testing.assert_allclose(p, p1)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    p, v, a = cubic_blend(p0, v0, p1, 0.5, 2.0)  # held after the blend
+    np.testing.assert_allclose(p, p1)
+    np.testing.assert_allclose(a, 0.0)
+    # the derivative of the position is the velocity (finite difference)
+    h = 1e-6
+    pa, va, _ = cubic_blend(p0, v0, p1, 0.5, 0.2)
+    pb, _, _ = cubic_blend(p0, v0, p1, 0.5, 0.2 + h)
+    np.testing.assert_allclose((pb - pa) / h, va, atol=1e-5)
+
+
+# -- step adaptation ---------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def walk_reference():
+    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
+
+    return QPWholeBodyController(WBCConfig(walk=WalkConfig(step_dcm_gain=1.5, step_dcm_deadband_m=0.03))).walk
+
+
+def test_step_offset_dead_band_and_direction(walk_reference):
+    wr = walk_reference
+    np.testing.assert_allclose(wr._heading_step_offset(np.array([0.02, 0.01]), 0.0), 0.0)  # inside the dead-band
+    # 5 cm forward error: (0.05 - 0.03) x 1.5 = 3 cm longer step, forward
+    np.testing.assert_allclose(wr._heading_step_offset(np.array([0.05, 0.0]), 0.0), [0.03, 0.0, 0.0])
+    # the same world error seen by a robot heading +y (yaw 90 deg) is a step to its right (-y heading)
+    np.testing.assert_allclose(wr._heading_step_offset(np.array([0.05, 0.0]), math.pi / 2), [0.0, -0.03, 0.0], atol=1e-12)
+    np.testing.assert_allclose(wr._heading_step_offset(np.array([0.05, 0.0]), 0.0, gain=3.0), [0.06, 0.0, 0.0])
+
+
+def test_zero_command_threshold(walk_reference):
+    st = StandConfig()
+    assert walk_reference.is_zero_command(st.max_speed_mps, -st.max_speed_mps, st.max_yaw_rate_radps)
+    assert not walk_reference.is_zero_command(2 * st.max_speed_mps, 0.0, 0.0)
+    assert not walk_reference.is_zero_command(0.0, 0.0, 2 * st.max_yaw_rate_radps)
+
+
+def test_stand_config_checks():
+    with pytest.raises(ValueError, match="exit_margin_m"):
+        StandConfig(enter_margin_m=0.01, exit_margin_m=0.02)
+    with pytest.raises(ValueError, match="com_blend_s"):
+        StandConfig(com_blend_s=float("nan"))
+    with pytest.raises(ValueError, match="step_dcm_gain"):
+        WalkConfig(step_dcm_gain=-1.0)
+
+
+# -- disturbance observer ----------------------------------------------------------------------------
+def test_observer_converges_to_an_unmodelled_force():
+    m, dt, F = 35.0, 0.01, np.array([20.0, -10.0, 50.0])
+    obs = DisturbanceObserver(DisturbanceObserverConfig(time_constant_s=0.1, horizontal_only=True), m, dt)
+    v = np.zeros(3)
+    for _ in range(200):  # 2 s = 20 time constants
+        # the QP predicts the acceleration of the force it knows; the rest shows in the measurement
+        obs.set_prediction(obs.force_N / m)
+        v = v + dt * F / m
+        obs.update(v)
+    np.testing.assert_allclose(obs.force_N, [20.0, -10.0, 0.0], atol=1e-3)  # z left to the height task
+
+
+def test_observer_limit_and_disabled():
+    m, dt = 35.0, 0.01
+    obs = DisturbanceObserver(DisturbanceObserverConfig(time_constant_s=0.01, max_force_N=30.0), m, dt)
+    v = np.zeros(3)
+    for _ in range(50):
+        obs.set_prediction(np.zeros(3))
+        v = v + dt * np.array([100.0, 0.0, 0.0]) / m
+        obs.update(v)
+    assert np.linalg.norm(obs.force_N) == pytest.approx(30.0)
+    off = DisturbanceObserver(DisturbanceObserverConfig(enabled=False), m, dt)
+    off.update(np.zeros(3))
+    off.set_prediction(np.zeros(3))
+    off.update(np.ones(3))
+    np.testing.assert_allclose(off.force_N, 0.0)
+    with pytest.raises(ValueError, match="time_constant_s"):
+        DisturbanceObserverConfig(time_constant_s=0.0)
+
+
+# -- QP fallback levels ------------------------------------------------------------------------------
+def test_qp_degrades_through_its_levels(monkeypatch):
+    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
+    from hybrid_cola.controllers.wbc.dynamics_qp import SOLVE_LEVELS
+    from hybrid_cola.sim.types import RobotCommand
+
+    wbc = QPWholeBodyController()
+    qp = wbc.qp
+    state_q = wbc.q_init_pin.copy()
+    from hybrid_cola.controllers.wbc.controller import MeasuredState
+
+    state = MeasuredState(q_pin=state_q, v_pin=np.zeros(35), foot_force_N={"left": 150.0, "right": 150.0})
+    tau_nominal = wbc.step(state, RobotCommand(0.0, 0.0, 0.0, wbc.root_height0_m))
+    assert qp.last_level == "nominal" and np.isfinite(tau_nominal).all()
+
+    big = 10.0 * qp.effort_limits_Nm
+    results = iter([None, None, big])  # nominal and soft stance fail; without torque limits: too big
+    monkeypatch.setattr(qp, "_qp_torques", lambda: next(results))
+    tau = qp._solve_degrading(wbc.last_targets)
+    assert qp.last_level == "no_torque_limits"
+    np.testing.assert_allclose(tau, qp.effort_limits_Nm)  # clipped to the limits
+    assert all(qp.stance.values())  # the stance tasks are hard again
+
+    monkeypatch.setattr(qp, "_qp_torques", lambda: None)
+    tau = qp._solve_degrading(wbc.last_targets)
+    assert qp.last_level == "joint_pd" and np.isfinite(tau).all()
+    assert np.all(np.abs(tau) <= qp.effort_limits_Nm + 1e-12)
+    assert qp.predicted_com_acc_mps2() is None
+    assert [qp.level_counts[k] for k in SOLVE_LEVELS] == [1, 0, 1, 1]
+
+
+# -- instantaneous velocity errors -------------------------------------------------------------------
+def test_instantaneous_errors_hand_computed():
+    # the robot sways +-0.1 m/s sideways around the reference: the gait average hides it, the
+    # instantaneous error is 0.1 m/s at every sample
+    n = 100
+    sway = 0.1 * np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    log = {"vel_robot_xy_world_mps": np.stack([np.full(n, 0.3), sway], axis=1),
+           "vel_ref_xy_world_mps": np.tile([0.3, 0.0], (n, 1)),
+           "yaw_rate_robot_radps": np.full(n, 0.25), "yaw_rate_ref_radps": np.full(n, 0.2)}
+    out = metrics_mod.instantaneous_velocity_errors(log, skip_s=0.5, dt_s=0.02)
+    assert out["lin_vel_err_inst_mps"] == pytest.approx(0.1)
+    assert out["yaw_rate_err_inst_radps"] == pytest.approx(0.05)
+
+
+# -- real, short episodes ----------------------------------------------------------------------------
+def test_standing_mode_takes_no_step():
+    r = run_episode(EpisodeConfig(controller="wbc", scenario="stand", object=None, duration_s=5.0, suite="push"))
+    assert not r.fell, r.failure_reason
+    assert r.metrics["steps"] == 0.0
+    drift_m = np.linalg.norm(r.log["base_pos_world_m"][-1, :2] - r.log["base_pos_world_m"][0, :2])
+    assert drift_m < 0.01
+
+
+def test_without_standing_mode_it_steps_in_place():
+    cfg = EpisodeConfig(controller="wbc", scenario="stand", object=None, duration_s=3.0, suite="push",
+                        wbc=WBCConfig(stand=StandConfig(enabled=False)))
+    r = run_episode(cfg)
+    assert not r.fell and r.metrics["steps"] >= 4
+
+
+def test_torso_push_of_20_N_is_survived_and_estimated():
+    cfg = EpisodeConfig(controller="wbc", scenario="stand", object=None, duration_s=4.0, suite="push",
+                        disturbance=ForceDisturbance("torso", (1.0, 0.0, 0.0), 0.0, 20.0, 1.0, 0.5))
+    sim = EpisodeSim(cfg)
+    while not sim.physics_step():
+        pass
+    r = sim.result()
+    assert not r.fell, r.failure_reason
+    # the observer's estimate of the steady push (it is taken to act at the torso frame)
+    assert 12.0 < sim.wbc.disturbance.force_N[0] < 30.0
+    # and the robot leans into it: the CoM reference moved backwards
+    assert sim.wbc._lean_xy_m[0] < -0.02

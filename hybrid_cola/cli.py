@@ -275,7 +275,11 @@ def _add_train_parsers(sub) -> None:
         p.add_argument("--seed", type=_seed, default=None, help="seed of the run and its episodes (default 0)")
         p.add_argument("--checkpoint-every", type=_seconds_in(0.0, MAX_CHECKPOINT_EVERY_S, open_low=True),
                        default=None, metavar="SECONDS",
-                       help="wall time between checkpoints (default 300)")
+                       help="wall time after which the next segment boundary writes a checkpoint; it does not "
+                            "change what is trained (default 300)")
+        p.add_argument("--restart-every", type=_int_in(1, MAX_ITERATIONS), default=None, metavar="ITERATIONS",
+                       help="segment length: every env restarts at the multiples of it (and at the BC -> PPO "
+                            "switch), checkpoints are written only there; fixed for a run (default 100)")
         p.add_argument("--run-dir", type=_out_path, required=True, metavar="DIR",
                        help="run folder: checkpoints, policy.pt, config.json, TensorBoard logs")
         p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --run-dir")
@@ -456,11 +460,11 @@ def train_config_from_args(args: argparse.Namespace):
     teacher = getattr(args, "teacher", None)
     if teacher is not None:
         top["teacher"] = str(teacher)
-    if args.resume:
-        path = train.latest_checkpoint(args.run_dir)
-        if path is None:
-            raise UsageError(f"--resume: no checkpoint in {args.run_dir / 'checkpoints'}")
-        base = train.config_from_dict(cls, train.load_training_checkpoint(path)["config"])
+    if getattr(args, "restart_every", None) is not None:
+        top["restart_every_iterations"] = args.restart_every
+    if args.resume:  # the newest intact checkpoint (train() warns about skipped ones); CheckpointError otherwise
+        _, ckpt = train.resume_checkpoint(args.run_dir, warn=False)
+        base = train.config_from_dict(cls, ckpt["config"])
         if regularisation is not None:
             top["bc"] = replace(base.bc, ppo_regularisation=regularisation)
         if reward_overrides:
@@ -473,7 +477,10 @@ def train_config_from_args(args: argparse.Namespace):
             raise UsageError("train student: --teacher is required (unless --resume)")
         from hybrid_cola.learning.policy import load_policy_file
 
-        env_fields.setdefault("role", load_policy_file(teacher).meta.role)
+        try:
+            env_fields.setdefault("role", load_policy_file(teacher).meta.role)
+        except ValueError as exc:  # CheckpointError: missing, corrupt or refused, naming the file
+            raise UsageError(f"--teacher: {exc}") from None
     from hybrid_cola.learning.env import CollabEnvConfig
     from hybrid_cola.learning.rewards import RewardWeights
 
@@ -515,15 +522,27 @@ def _cmd_train(args: argparse.Namespace) -> int:
     ensure_writable_dir(args.run_dir, "--run-dir")
     try:
         summary = train.train(cfg, args.run_dir, resume=args.resume, progress=not args.no_progress)
-    except ValueError as exc:  # resume mismatch, bad checkpoint
+    except ValueError as exc:  # resume mismatch or --iterations below the run's, bad checkpoint
         raise UsageError(str(exc)) from None
+    except OSError as exc:  # a full disk, a read-only run folder: name the file
+        raise UsageError(_train_os_error(exc)) from None
     except KeyboardInterrupt:
         last = train.latest_checkpoint(args.run_dir)
         _error(f"interrupted; continue with --resume (newest checkpoint: {last or 'none yet'})")
         return EXIT_INTERRUPTED
+    if summary.start_iteration == summary.end_iteration:
+        print(f"nothing to do: {args.run_dir} is at iteration {summary.end_iteration} = --iterations "
+              f"(a larger --iterations continues it)")
+        return EXIT_OK
     print(f"trained {args.kind} iterations {summary.start_iteration} -> {summary.end_iteration} in {args.run_dir}/; "
           f"policy file {summary.policy_path}")
     return EXIT_OK
+
+
+def _train_os_error(exc: OSError) -> str:
+    """One line of an OSError of `train` / `export-onnx`: 'cannot write FILE: reason' (or its text)."""
+    reason = exc.strerror or str(exc)
+    return f"cannot write {exc.filename}: {reason}" if exc.filename else reason
 
 
 def _cmd_export_onnx(args: argparse.Namespace) -> int:
@@ -534,6 +553,8 @@ def _cmd_export_onnx(args: argparse.Namespace) -> int:
         out = export_onnx(args.checkpoint, args.out)
     except ValueError as exc:  # CheckpointError names the file
         raise UsageError(str(exc)) from None
+    except OSError as exc:  # a full disk, a read-only folder: name the file
+        raise UsageError(_train_os_error(exc)) from None
     print(f"ONNX policy {out}")
     return EXIT_OK
 

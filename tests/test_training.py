@@ -1,9 +1,17 @@
 """Training: rsl_rl configs from the typed ones, 2-iteration PPO and distillation runs on tiny networks,
-exact resume after a kill, checkpoint files and their errors, the `train` CLI's configs."""
+bit-identical results for any checkpoint interval and after a kill + resume, the fallback to an intact
+checkpoint, checkpoint files and their errors, failed writes, quiet workers, the `train` CLI's configs."""
 
 from __future__ import annotations
 
+import errno
 import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
 from dataclasses import replace
 
 import numpy as np
@@ -17,8 +25,10 @@ from hybrid_cola.learning.env import CollabEnvConfig
 
 ENV = CollabEnvConfig(duration_s=0.3)  # 15 policy steps: the rollouts cross episode ends
 TINY = tr.NetworkConfig(hidden_dims=(16,))
+# segments of 2 iterations: the envs restart after iterations 2, 4, ...; checkpoints at every boundary
 TEACHER = tr.TeacherTrainConfig(iterations=2, num_envs=2, num_steps_per_env=4, checkpoint_every_s=0.0, env=ENV,
-                                actor=TINY, critic=TINY, ppo=tr.PPOConfig(), bc_iterations=0)
+                                actor=TINY, critic=TINY, ppo=tr.PPOConfig(), bc_iterations=0,
+                                restart_every_iterations=2)
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +42,7 @@ def vec_env():
 
 @pytest.fixture(scope="module")
 def teacher_run(vec_env, tmp_path_factory):
-    """3 uninterrupted iterations, a checkpoint (and env reset) after each."""
+    """3 uninterrupted iterations: an env restart and a checkpoint after iteration 2, a checkpoint after 3."""
     run_dir = tmp_path_factory.mktemp("teacher")
     summary = tr.train(replace(TEACHER, iterations=3), run_dir, env=vec_env, progress=False, store_code_state=False)
     return run_dir, summary
@@ -40,6 +50,33 @@ def teacher_run(vec_env, tmp_path_factory):
 
 def _state(run_dir):
     return tr.load_training_checkpoint(tr.latest_checkpoint(run_dir))
+
+
+def _assert_same_training_state(a: dict, b: dict) -> None:
+    """Bit-identical networks, optimiser state, RNG states and env counters of two training checkpoints."""
+    assert a["iteration"] == b["iteration"]
+    for key in ("actor_state_dict", "critic_state_dict"):
+        for name, tensor in a["runner"][key].items():
+            assert torch.equal(tensor, b["runner"][key][name]), f"{key}.{name}"
+    opt_a, opt_b = a["runner"]["optimizer_state_dict"], b["runner"]["optimizer_state_dict"]
+    assert opt_a["param_groups"] == opt_b["param_groups"]
+    for k, state in opt_a["state"].items():
+        assert all(torch.equal(v, opt_b["state"][k][n]) for n, v in state.items()), f"optimizer state {k}"
+    assert torch.equal(a["rng"]["torch"], b["rng"]["torch"])
+    assert torch.equal(a["rng"]["numpy"]["keys"], b["rng"]["numpy"]["keys"])
+    assert torch.equal(a["env_counters"], b["env_counters"])
+
+
+def _kill_at(monkeypatch, iteration: int) -> None:
+    """Make `train` die (KeyboardInterrupt, as a kill would) when it starts iteration `iteration`."""
+    original = tr._Run.iteration
+
+    def iteration_or_die(self, obs, it, start_it, log_file):
+        if it == iteration:
+            raise KeyboardInterrupt
+        return original(self, obs, it, start_it, log_file)
+
+    monkeypatch.setattr(tr._Run, "iteration", iteration_or_die)
 
 
 # -- configs -----------------------------------------------------------------------------------------
@@ -70,7 +107,7 @@ def test_two_iteration_ppo_run_writes_checkpoints_logs_and_a_policy(vec_env, tmp
     summary = tr.train(TEACHER, tmp_path, env=vec_env, progress=False, store_code_state=False)
     assert sorted(summary.losses) == [0, 1]
     assert all(np.isfinite(v) for losses in summary.losses.values() for v in losses.values())
-    assert [p.name for p in summary.checkpoints] == ["model_000001.pt", "model_000002.pt"]
+    assert [p.name for p in summary.checkpoints] == ["model_000002.pt"]  # the boundary after iteration 2 = the end
     assert list(tmp_path.glob("events.out.tfevents.*")), "TensorBoard event file"
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["kind"] == "teacher" and config["config"]["num_steps_per_env"] == 4
@@ -81,14 +118,18 @@ def test_two_iteration_ppo_run_writes_checkpoints_logs_and_a_policy(vec_env, tmp
     net = policy_mod.load_policy_file(summary.policy_path)
     assert (net.meta.obs_group, net.meta.obs_dim, net.meta.role, net.meta.history) == ("teacher", 1290, "follower", 10)
     # the output layer starts at 1 % of its default scale: the policy begins as the WBC alone
-    with torch.no_grad():
-        actions = net(torch.from_numpy(np.stack([vec_env.get_observations()["teacher"][i].numpy() for i in range(2)])))
+    with torch.no_grad():  # on episode starts (states the observation normaliser has seen)
+        actions = net(vec_env.reset_all(0)["teacher"])
     assert float(actions.abs().max()) < 0.05
 
 
-def test_resume_after_a_kill_continues_exactly(vec_env, teacher_run, tmp_path):
+def test_resume_after_a_kill_continues_exactly(vec_env, teacher_run, tmp_path, monkeypatch):
     full_dir, full = teacher_run
-    tr.train(TEACHER, tmp_path, env=vec_env, progress=False, store_code_state=False)  # 2 iterations, then "killed"
+    _kill_at(monkeypatch, 2)  # killed in the third iteration, after the checkpoint at the boundary 2
+    with pytest.raises(KeyboardInterrupt):
+        tr.train(replace(TEACHER, iterations=3), tmp_path, env=vec_env, progress=False, store_code_state=False)
+    monkeypatch.undo()
+    assert tr.latest_checkpoint(tmp_path).name == "model_000002.pt"
     (tmp_path / "checkpoints" / "model_000003.pt.tmp999").write_bytes(b"half-written")  # a write the kill cut
     torch.manual_seed(12345)  # a new process: other RNG states, envs in other episodes
     np.random.seed(7)
@@ -99,12 +140,45 @@ def test_resume_after_a_kill_continues_exactly(vec_env, teacher_run, tmp_path):
     assert resumed.losses[2] == full.losses[2]  # the same third iteration, bit for bit
     a, b = _state(full_dir), _state(tmp_path)
     assert a["iteration"] == b["iteration"] == 3
-    for key in ("actor_state_dict", "critic_state_dict"):
-        for name, tensor in a["runner"][key].items():
-            assert torch.equal(tensor, b["runner"][key][name]), f"{key}.{name}"
-    assert a["runner"]["optimizer_state_dict"]["param_groups"][0]["lr"] == b["runner"]["optimizer_state_dict"]["param_groups"][0]["lr"]
-    assert torch.equal(a["rng"]["torch"], b["rng"]["torch"])
-    np.testing.assert_array_equal(a["env_counters"], b["env_counters"])
+    _assert_same_training_state(a, b)
+
+
+def test_the_checkpoint_interval_does_not_change_what_is_trained(vec_env, teacher_run, tmp_path):
+    """teacher_run checkpoints at every boundary (checkpoint_every_s 0); this run only at its end:
+    the same envs restarts (after iteration 2), so the same parameters, bit for bit."""
+    full_dir, full = teacher_run
+    rare = tr.train(replace(TEACHER, iterations=3, checkpoint_every_s=1e6), tmp_path, env=vec_env, progress=False,
+                    store_code_state=False)
+    assert rare.losses == full.losses
+    _assert_same_training_state(_state(full_dir), _state(tmp_path))
+    assert [p.name for p in rare.checkpoints] == ["model_000003.pt"]
+    assert sorted(p.name for p in (full_dir / "checkpoints").glob("model_*.pt")) == ["model_000002.pt", "model_000003.pt"]
+    # the checkpoint holds tensors and plain data only: it loads with weights_only
+    ckpt = torch.load(tr.latest_checkpoint(tmp_path), weights_only=True)
+    assert ckpt["format"] == tr.TRAIN_FORMAT and isinstance(ckpt["rng"]["python"]["internal"], torch.Tensor)
+
+
+def test_resume_falls_back_to_the_newest_intact_checkpoint(vec_env, teacher_run, tmp_path, capsys):
+    full_dir, full = teacher_run
+    run_dir = tmp_path / "run"
+    shutil.copytree(full_dir, run_dir)
+    newest = run_dir / "checkpoints" / "model_000003.pt"
+    data = newest.read_bytes()
+    newest.write_bytes(data[: len(data) // 2])  # truncated (a disk that lost its tail)
+    path, ckpt = tr.resume_checkpoint(run_dir)
+    err = capsys.readouterr().err
+    assert path.name == "model_000002.pt" and ckpt["iteration"] == 2
+    assert err.count("\n") == 1 and "warning" in err and str(newest) in err and "truncated" in err
+    # the run resumed from it ends as the uninterrupted one, bit for bit
+    resumed = tr.train(replace(TEACHER, iterations=3), run_dir, env=vec_env, resume=True, progress=False,
+                       store_code_state=False)
+    assert resumed.start_iteration == 2 and resumed.losses[2] == full.losses[2]
+    _assert_same_training_state(_state(full_dir), _state(run_dir))
+    # none intact: an error naming the folder and the files
+    for p in (run_dir / "checkpoints").glob("model_*.pt"):
+        p.write_bytes(b"")
+    with pytest.raises(policy_mod.CheckpointError, match="no intact checkpoint in .*model_000003.pt is corrupt"):
+        tr.resume_checkpoint(run_dir)
 
 
 def test_resume_rejects_a_changed_config_and_a_corrupt_checkpoint(vec_env, teacher_run, tmp_path):
@@ -119,6 +193,17 @@ def test_resume_rejects_a_changed_config_and_a_corrupt_checkpoint(vec_env, teach
     bad.write_bytes(b"\x00garbage\xff" * 10)
     with pytest.raises(policy_mod.CheckpointError, match=str(bad)):
         tr.train(TEACHER, tmp_path, resume=True, env=vec_env, progress=False)
+    # a total below the run's iteration is refused before anything is written; equal: nothing to do
+    config = run_dir / "config.json"
+    before = (config.read_bytes(), config.stat().st_mtime_ns)
+    with pytest.raises(ValueError, match="--iterations 2 is below the iteration 3 of .*model_000003.pt"):
+        tr.train(replace(TEACHER, iterations=2), run_dir, resume=True, env=vec_env, progress=False)
+    done = tr.train(replace(TEACHER, iterations=3), run_dir, resume=True, env=vec_env, progress=False)
+    assert (done.start_iteration, done.end_iteration, done.checkpoints, done.losses) == (3, 3, [], {})
+    assert (config.read_bytes(), config.stat().st_mtime_ns) == before
+    with pytest.raises(ValueError, match="restart_every_iterations"):  # part of the trained result: fixed
+        tr.train(replace(TEACHER, iterations=4, restart_every_iterations=3), run_dir, resume=True, env=vec_env,
+                 progress=False)
 
 
 def test_export_policy_checkpoint_equals_the_run_policy(teacher_run, tmp_path):
@@ -132,7 +217,7 @@ def test_export_policy_checkpoint_equals_the_run_policy(teacher_run, tmp_path):
 
 # -- behaviour-cloning start -------------------------------------------------------------------------
 def test_bc_start_clones_the_expert_then_ppo_and_resumes_exactly_across_the_switch(vec_env, tmp_path):
-    cfg = replace(TEACHER, iterations=3, bc_iterations=2)
+    cfg = replace(TEACHER, iterations=3, bc_iterations=2, restart_every_iterations=1)
     full = tr.train(cfg, tmp_path / "full", env=vec_env, progress=False, store_code_state=False)
     assert set(full.losses[0]) == set(full.losses[1]) == {"behaviour_cloning", "value", "dataset"}
     assert [full.losses[k]["dataset"] for k in (0, 1)] == [8.0, 16.0]  # DAgger aggregates: 2 envs x 4 steps each
@@ -158,12 +243,12 @@ def test_init_from_a_teacher_checkpoint_and_a_critic_warmup_leave_the_actor_as_l
     run_dir, _ = teacher_run
     source = run_dir / "checkpoints" / "model_000003.pt"
     start = tr.load_training_checkpoint(source)["runner"]
-    cfg = replace(TEACHER, iterations=2, init_from=str(source), critic_warmup_iterations=1)
+    cfg = replace(TEACHER, iterations=2, init_from=str(source), critic_warmup_iterations=1, restart_every_iterations=1)
     out = tr.train(cfg, tmp_path / "ft", env=vec_env, progress=False, store_code_state=False)
     assert set(out.losses[0]) == {"value"} and "surrogate" in out.losses[1]
     ckpts = sorted((tmp_path / "ft" / "checkpoints").iterdir())
-    after_warmup = torch.load(ckpts[0], weights_only=False)["runner"]
-    after_ppo = torch.load(ckpts[1], weights_only=False)["runner"]
+    after_warmup = torch.load(ckpts[0], weights_only=True)["runner"]
+    after_ppo = torch.load(ckpts[1], weights_only=True)["runner"]
     for k, v in start["actor_state_dict"].items():  # weights, std and the observation normaliser
         assert torch.equal(after_warmup["actor_state_dict"][k], v), k
     assert not all(torch.equal(after_warmup["critic_state_dict"][k], v) for k, v in start["critic_state_dict"].items())
@@ -171,7 +256,7 @@ def test_init_from_a_teacher_checkpoint_and_a_critic_warmup_leave_the_actor_as_l
     # joint_action_std: the 29 joint-target dims start with that std, the command dims keep theirs
     quiet = replace(cfg, iterations=1, joint_action_std=0.005)
     tr.train(quiet, tmp_path / "quiet", env=vec_env, progress=False, store_code_state=False)
-    std = torch.load(tmp_path / "quiet" / "checkpoints" / "model_000001.pt", weights_only=False)["runner"][
+    std = torch.load(tmp_path / "quiet" / "checkpoints" / "model_000001.pt", weights_only=True)["runner"][
         "actor_state_dict"]["distribution.std_param"]
     assert torch.equal(std[:29], torch.full((29,), 0.005)) and torch.equal(std[29:], start["actor_state_dict"]["distribution.std_param"][29:])
     with pytest.raises(ValueError, match="joint_action_std"):
@@ -246,6 +331,9 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     assert isinstance(cfg, tr.TeacherTrainConfig)
     assert (cfg.iterations, cfg.num_envs, cfg.seed, cfg.env.seed, cfg.env.role) == (7, 3, 4, 4, "leader")
     assert cfg.actor.hidden_dims == (256, 128, 64) and cfg.checkpoint_every_s == 300.0 and cfg.bc_iterations == 500
+    assert cfg.restart_every_iterations == 100
+    args = parser.parse_args(["train", "teacher", "--restart-every", "25", "--run-dir", str(tmp_path)])
+    assert cli.train_config_from_args(args).restart_every_iterations == 25
     args = parser.parse_args(["train", "teacher", "--bc-iterations", "0", "--run-dir", str(tmp_path)])
     assert cli.train_config_from_args(args).bc_iterations == 0
     args = parser.parse_args(["train", "teacher", "--ppo-regularisation", "0.5", "--run-dir", str(tmp_path)])
@@ -277,3 +365,121 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     cfg = cli.train_config_from_args(args)
     assert isinstance(cfg, tr.StudentTrainConfig) and cfg.env.role == "follower"  # the teacher's role
     assert cli.main(["train", "student", "--run-dir", str(tmp_path)]) == cli.EXIT_USAGE
+
+
+# -- failed writes -----------------------------------------------------------------------------------
+def _full_disk(monkeypatch):
+    """Every fsync fails as on a full disk (the atomic writers fsync each file before renaming it)."""
+    def fsync(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", fsync)
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_tmp_and_names_the_file(vec_env, teacher_run, tmp_path,
+                                                                          monkeypatch, capsys):
+    run_dir, _ = teacher_run
+    target = tmp_path / "policy.pt"
+    shutil.copyfile(run_dir / "policy.pt", target)
+    before = target.read_bytes()
+    meta, state = tr.policy_meta_of(_state(run_dir))
+    _full_disk(monkeypatch)
+    with pytest.raises(OSError) as info:
+        policy_mod.save_policy_file(target, meta, state)
+    assert info.value.errno == errno.ENOSPC and info.value.filename == str(target)
+    assert target.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["policy.pt"]
+    # a training run: its first write (config.json) fails, the error names it, no tmp file is left
+    with pytest.raises(OSError) as info:
+        tr.train(TEACHER, tmp_path / "run", env=vec_env, progress=False, store_code_state=False)
+    assert info.value.filename == str(tmp_path / "run" / "config.json")
+    assert not [p for p in (tmp_path / "run").rglob("*") if ".tmp" in p.name]
+    # the CLI: exit 2, one line naming the file
+    def full_disk_train(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "run" / "checkpoints" / "model_000010.pt"))
+
+    monkeypatch.setattr(tr, "train", full_disk_train)
+    rc = cli.main(["train", "teacher", "--run-dir", str(tmp_path / "run"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == cli.EXIT_USAGE and err.count("\n") == 1
+    assert f"cannot write {tmp_path / 'run' / 'checkpoints' / 'model_000010.pt'}: No space left on device" in err
+
+
+# -- workers -----------------------------------------------------------------------------------------
+class _FakeConn:
+    """A worker's pipe end: poll() answers `ready`, recv() gives `commands` then raises `end`, send() raises `send_error`."""
+
+    def __init__(self, commands=(), end=EOFError, send_error=None, ready=True):
+        self.commands, self.end, self.send_error, self.ready, self.sent = list(commands), end, send_error, ready, []
+
+    def poll(self, timeout):
+        return self.ready
+
+    def recv(self):
+        if self.commands:
+            return self.commands.pop(0)
+        raise self.end()
+
+    def send(self, msg):
+        if self.send_error is not None:
+            raise self.send_error()
+        self.sent.append(msg)
+
+
+def test_a_worker_ends_quietly_when_its_pipe_or_parent_is_gone(monkeypatch):
+    from hybrid_cola.learning import env as env_mod
+    from hybrid_cola.learning.residual import ACTION_DIM
+
+    rows = bytearray(4 * env_mod.wire_width(env_mod.wire_dims(ENV)))
+    actions = bytearray(8 * ACTION_DIM)
+    sigint = signal.getsignal(signal.SIGINT)
+    try:
+        for conn in (_FakeConn(end=EOFError), _FakeConn(end=ConnectionResetError), _FakeConn(end=KeyboardInterrupt),
+                     _FakeConn([("close", None)], send_error=BrokenPipeError)):
+            assert env_mod.worker_main(conn, ENV, (0,), rows, actions) is None  # returns: no exception
+        # the parent died while the pipe stays open (e.g. a grandchild holds it): os.getppid() changes
+        pids = iter([12345])  # the parent's pid at the start, then another one (reparented)
+        monkeypatch.setattr(env_mod.os, "getppid", lambda: next(pids, 54321))
+        idle = _FakeConn(ready=False)
+        assert env_mod.worker_main(idle, ENV, (0,), rows, actions) is None and idle.sent == []
+    finally:
+        signal.signal(signal.SIGINT, sigint)
+
+
+def test_a_dead_worker_is_a_one_line_worker_error():
+    from hybrid_cola.learning.vec_env import CollabVecEnv, WorkerError
+
+    env = CollabVecEnv(ENV, num_envs=1)
+    try:
+        env._procs[0].kill()
+        env._procs[0].join()
+        with pytest.raises(WorkerError, match=r"^learning env 0 failed: worker process of envs 0 died \(exit code -9\)$"):
+            env.step(torch.zeros(1, 33))
+    finally:
+        env.close()
+
+
+def test_a_worker_whose_parent_dies_mid_request_exits_without_a_traceback(tmp_path):
+    """The parent sends a reset and dies at once: the worker's reply hits a broken pipe; it exits quietly
+    (no BrokenPipeError traceback on the stderr it shares with the parent)."""
+    script = tmp_path / "parent.py"
+    script.write_text(textwrap.dedent("""
+        import multiprocessing, os
+        from hybrid_cola.learning.env import CollabEnvConfig, wire_dims, wire_width, worker_main
+
+        if __name__ == "__main__":
+            ctx = multiprocessing.get_context("spawn")
+            cfg = CollabEnvConfig(duration_s=0.3)
+            rows, actions = ctx.RawArray("f", wire_width(wire_dims(cfg))), ctx.RawArray("d", 33)
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=worker_main, args=(child, cfg, (0,), rows, actions, None), daemon=True)
+            proc.start()
+            child.close()
+            parent.send(("get_counters", None))  # the worker is up and serving
+            print(parent.recv()[0], proc.pid, flush=True)
+            parent.send(("reset", 0))
+            os._exit(0)  # dies without closing anything
+    """))
+    # stderr is read to its end: until the worker, which shares it, has exited too
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert out.returncode == 0 and out.stdout.split()[0] == "ok", out.stderr
+    assert "Traceback" not in out.stderr and "Error" not in out.stderr, out.stderr

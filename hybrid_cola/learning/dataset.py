@@ -71,16 +71,27 @@ class AggregateDataset:
         return self.obs[idx].to(torch.float32), self.labels[idx]
 
     def state_dict(self) -> dict:
+        """Tensors and ints only (a training checkpoint is loaded with weights_only): capacity, obs_dim,
+        label_dim, added (int), obs (n, obs_dim) float16, labels (n, label_dim) float32, n = len(self)."""
         n = len(self)
-        return {"capacity": self.capacity, "obs_dim": self.obs_dim, "label_dim": self.label_dim, "added": self.added,
-                "obs": self.obs[:n].clone(), "labels": self.labels[:n].clone()}
+        return {"capacity": int(self.capacity), "obs_dim": int(self.obs_dim), "label_dim": int(self.label_dim),
+                "added": int(self.added), "obs": self.obs[:n].clone(), "labels": self.labels[:n].clone()}
 
     def load_state_dict(self, state: dict) -> None:
-        if (state["capacity"], state["obs_dim"], state["label_dim"]) != (self.capacity, self.obs_dim, self.label_dim):
+        """Restore `state_dict()`; ValueError if it has another capacity or shape, or bad entries."""
+        try:
+            sizes = (int(state["capacity"]), int(state["obs_dim"]), int(state["label_dim"]))
+            obs, labels, added = state["obs"], state["labels"], int(state["added"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"AggregateDataset: bad checkpoint dataset ({type(exc).__name__}: {exc})") from None
+        if sizes != (self.capacity, self.obs_dim, self.label_dim):
             raise ValueError("AggregateDataset: the checkpoint's dataset has another capacity or shape")
-        n = state["obs"].shape[0]
+        n = min(added, self.capacity)
+        if not (isinstance(obs, torch.Tensor) and isinstance(labels, torch.Tensor)
+                and obs.shape == (n, self.obs_dim) and labels.shape == (n, self.label_dim)):
+            raise ValueError(f"AggregateDataset: the checkpoint's dataset does not hold {n} samples of its sizes")
         self.obs.zero_()
         self.labels.zero_()
-        self.obs[:n] = state["obs"]
-        self.labels[:n] = state["labels"]
-        self.added = int(state["added"])
+        self.obs[:n] = obs
+        self.labels[:n] = labels
+        self.added = added

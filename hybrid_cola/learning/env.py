@@ -9,8 +9,8 @@ Episodes: `episode_config(cfg, env_index, epoch, episode)` draws scenario, objec
 seed from numpy.random.default_rng([cfg.seed, env_index, epoch, episode]) (deterministic): the
 paper's `random` partner (Table II ranges, re-sampled every 2 s, twice the goal-command rate) with
 probability `random_fraction`, otherwise one of `carry_scenarios`; every object; domain
-randomisation on. `epoch` is set by `reset(epoch)` (the trainer resets every env at each checkpoint
-with epoch = iteration, so that a resumed run sees the same episodes as an uninterrupted one).
+randomisation on. `epoch` is set by `reset(epoch)` (the trainer resets every env at each segment
+boundary with epoch = iteration, so that a resumed run sees the same episodes as an uninterrupted one).
 """
 
 from __future__ import annotations
@@ -317,6 +317,11 @@ def wire_width(dims: dict[str, int]) -> int:
     return sum(dims[g] for g in WIRE_GROUPS) + STEP_SCALARS
 
 
+PARENT_CHECK_S = 1.0  # a worker waiting for a command checks this often whether its parent is gone
+# the pipe is gone (the parent died or closed it) or the process is being interrupted: end quietly
+_PIPE_GONE = (EOFError, BrokenPipeError, ConnectionResetError, KeyboardInterrupt)
+
+
 def worker_main(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_buffer, actions_buffer,
                 cpu: int | None = None) -> None:
     """Serve the `CollabEnv`s `env_indices` (one or more, stepped one after the other) over `conn` until "close".
@@ -330,20 +335,33 @@ def worker_main(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_b
     reads the actions, writes observations and scalars, ("ok",); ("get_counters", None) -> ("ok",
     counters (k, 3)); ("set_counters", counters (k, 3)) -> ("ok",); ("close", None) -> exits. Any
     exception is sent back as ("error", env_index, "Type: message", traceback).
+    The worker returns quietly (no traceback) when the pipe ends (EOF, broken pipe, connection
+    reset: the parent died or closed it), on KeyboardInterrupt, and when its parent process is gone
+    (checked every PARENT_CHECK_S while it waits: os.getppid() changes when the parent dies).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it closes the workers
-    if cpu is not None:
-        os.sched_setaffinity(0, {cpu})  # one core per worker: no migrations (cold caches) between steps
+    parent_pid = os.getppid()
+    try:
+        if cpu is not None:
+            os.sched_setaffinity(0, {cpu})  # one core per worker: no migrations (cold caches) between steps
+        _serve(conn, cfg, env_indices, rows_buffer, actions_buffer, parent_pid)
+    except _PIPE_GONE:
+        return
+
+
+def _serve(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_buffer, actions_buffer,
+           parent_pid: int) -> None:
+    """`worker_main`'s loop; returns on "close" or when the parent is gone, raises _PIPE_GONE when the pipe ends."""
     dims = wire_dims(cfg)
     rows = np.frombuffer(rows_buffer, dtype=np.float32).reshape(-1, wire_width(dims))
     actions = np.frombuffer(actions_buffer, dtype=np.float64).reshape(-1, ACTION_DIM)
     layout = wire_layout(dims)
     envs: dict[int, CollabEnv] = {}
     while True:
-        try:
-            cmd, arg = conn.recv()
-        except (EOFError, KeyboardInterrupt):
-            return
+        while not conn.poll(PARENT_CHECK_S):
+            if os.getppid() != parent_pid:
+                return
+        cmd, arg = conn.recv()
         i = env_indices[0]
         try:
             if cmd == "close":
@@ -375,6 +393,8 @@ def worker_main(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_b
                 conn.send(("ok",))
             else:
                 raise ValueError(f"unknown worker command {cmd!r}")
+        except _PIPE_GONE:
+            raise
         except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises
             conn.send(("error", i, f"{type(exc).__name__}: {exc}", traceback.format_exc()))
 

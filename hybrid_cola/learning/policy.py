@@ -1,6 +1,8 @@
 """Policy files (the shipped checkpoints), their loading, ONNX export, and the deployed policy controllers.
 
-A policy file is a plain dict saved with `torch.save` and loaded with `torch.load(weights_only=True)`:
+A policy file is a plain dict saved with `torch.save` (atomically, `torch_files.atomic_torch_save`) and
+loaded with `torch.load(weights_only=True)` (`torch_files.safe_torch_load`: a file that asks for any
+Python object other than tensors and plain data is refused, so that loading one runs no code):
 
     {"format": "hybrid-cola-policy-v1", "obs_group": "student" | "teacher", "obs_dim": int,
      "action_dim": 33, "hidden_dims": [...], "activation": "elu", "obs_normalization": bool,
@@ -20,7 +22,6 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
-import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +31,8 @@ import torch
 from rsl_rl.modules import MLP, EmpiricalNormalization
 
 from hybrid_cola.controllers.base import Action, Observation
+from hybrid_cola.atomic_io import write_bytes_atomic
+from hybrid_cola.learning.torch_files import UnreadableFileError, UnsafeFileError, atomic_torch_save, safe_torch_load
 from hybrid_cola.learning.observations import PolicyObserver
 from hybrid_cola.learning.residual import (
     ACTION_DIM,
@@ -45,12 +48,27 @@ POLICY_GROUPS = ("student", "teacher")
 SHIPPED = {"teacher": "teacher.pt", "student": "student.pt", "student-leader": "student_leader.pt",
            "teacher-leader": "teacher_leader.pt"}
 
-__all__ = ["CheckpointError", "PolicyMeta", "PolicyNetwork", "save_policy_file", "load_policy_file",
+__all__ = ["CheckpointError", "UnsafeCheckpointError", "PolicyMeta", "PolicyNetwork", "save_policy_file", "load_policy_file",
            "export_policy_checkpoint", "export_onnx", "PolicyController", "make_policy_controller", "CHECKPOINT_DIR"]
 
 
 class CheckpointError(ValueError):
     """A missing, corrupt or incompatible checkpoint; the message names the file."""
+
+
+class UnsafeCheckpointError(CheckpointError):
+    """A file that asks to rebuild a Python object (code) other than tensors and plain data: refused."""
+
+
+def load_plain_file(path: Path, what: str):
+    """`safe_torch_load(path)`; UnsafeCheckpointError (refused) / CheckpointError (unreadable) naming
+    the file as `what` ("checkpoint", "training checkpoint")."""
+    try:
+        return safe_torch_load(path)
+    except UnsafeFileError as exc:
+        raise UnsafeCheckpointError(f"{what} {path} {exc}") from None
+    except UnreadableFileError as exc:
+        raise CheckpointError(f"{what} {path} is corrupt: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -92,15 +110,13 @@ class PolicyNetwork(torch.nn.Module):
 
 
 def save_policy_file(path: str | Path, meta: PolicyMeta, actor_state_dict: dict) -> Path:
-    """Write a policy file atomically (tmp + os.replace); returns the path."""
+    """Write a policy file atomically and durably (`torch_files.atomic_torch_save`: tmp + fsync +
+    os.replace); returns the path. An OSError with `filename` = the file if it cannot be written."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"format": POLICY_FORMAT, **meta.to_dict(),
                "state_dict": {k: v.detach().cpu().clone() for k, v in actor_state_dict.items()}}
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-    return path
+    return atomic_torch_save(payload, path)
 
 
 def _meta_from(payload: dict, path: Path) -> PolicyMeta:
@@ -122,22 +138,22 @@ def _meta_from(payload: dict, path: Path) -> PolicyMeta:
 
 
 def load_policy_file(path: str | Path) -> PolicyNetwork:
-    """Load a policy file (weights_only) into an eval-mode `PolicyNetwork`; CheckpointError naming the file."""
+    """Load a policy file (weights_only: tensors and plain data only, nothing of the file runs) into an
+    eval-mode `PolicyNetwork`; CheckpointError naming the file (UnsafeCheckpointError if it asks for
+    a Python object)."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} not found (train one: see docs/learning.md)")
-    try:
-        with warnings.catch_warnings():  # torch warns about the pickle protocol of a garbage file
-            warnings.simplefilter("ignore")
-            payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is a corrupt checkpoint
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a policy file: {type(exc).__name__}: {exc}") from None
+    payload = load_plain_file(path, "checkpoint")
     if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise CheckpointError(f"checkpoint {path}: expected format {POLICY_FORMAT!r}, got {found!r}")
     meta = _meta_from(payload, path)
     net = PolicyNetwork(meta)
-    state = {k: v for k, v in payload["state_dict"].items() if k.startswith(("obs_normalizer.", "mlp."))}
+    raw = payload.get("state_dict")
+    if not isinstance(raw, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in raw.items()):
+        raise CheckpointError(f"checkpoint {path}: state_dict is not a dict of tensors")
+    state = {k: v for k, v in raw.items() if k.startswith(("obs_normalizer.", "mlp."))}
     try:
         net.load_state_dict(state, strict=True)
     except RuntimeError as exc:
@@ -155,7 +171,10 @@ def export_policy_checkpoint(run_checkpoint: str | Path, out_path: str | Path) -
 
 
 def export_onnx(policy_path: str | Path, out_path: str | Path) -> Path:
-    """Write the policy of a policy file as ONNX: input "obs" (batch, obs_dim), output "actions" (batch, 33)."""
+    """Write the policy of a policy file as ONNX: input "obs" (batch, obs_dim), output "actions" (batch, 33).
+
+    The file is written atomically and durably (`atomic_io.write_bytes_atomic`); an OSError with
+    `filename` = the file if it cannot be written."""
     net = load_policy_file(policy_path)
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
@@ -171,10 +190,7 @@ def export_onnx(policy_path: str | Path, out_path: str | Path) -> Path:
                                         output_names=["actions"], opset_version=18, dynamo=True, verbose=False)
     finally:
         onnx_logger.setLevel(level)
-    tmp = out_path.with_name(out_path.name + f".tmp{os.getpid()}")
-    program.save(str(tmp))
-    os.replace(tmp, out_path)
-    return out_path
+    return write_bytes_atomic(out_path, program.model_proto.SerializeToString())
 
 
 class PolicyController(ResidualPolicyController):

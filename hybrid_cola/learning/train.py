@@ -3,22 +3,37 @@
 `train(cfg, run_dir)` builds the `CollabVecEnv`, rsl_rl's `OnPolicyRunner` (teacher) or
 `DistillationRunner` (student) from the typed configs below (`ppo_runner_cfg`, `distillation_runner_cfg`
 give the rsl_rl dicts), and drives the iterations itself (rollout, update, log: the body of
-`OnPolicyRunner.learn`) so that it can checkpoint:
+`OnPolicyRunner.learn`) in segments, so that it can checkpoint and resume exactly:
 
-- every `checkpoint_every_s` of wall time, after the last iteration and (teacher) at the switch
-  from BC to PPO, atomically (tmp + os.replace) to `run_dir/checkpoints/model_<iteration>.pt` (the
-  last `keep_checkpoints` kept): runner state (models with their observation normalisers,
-  optimiser), iteration, torch / numpy / python RNG states, the envs' episode counters, the DAgger
-  dataset; plus `run_dir/policy.pt`, the policy file of the trained actor
-  (`policy.save_policy_file`, what `hybrid_cola/checkpoints/` ships), and at the switch
-  `run_dir/policy_bc.pt` (the cloned teacher);
-- after each checkpoint every env is reset deterministically (reset epoch = iteration), in the
-  uninterrupted run as in a resumed one, so `resume=True` continues exactly: the same parameters
-  and losses as if the run had not been stopped. A killed run loses at most one interval.
+- segments: every env is restarted deterministically (reset epoch = iteration, `CollabVecEnv.reset_all`)
+  at the segment boundaries, the iterations that are multiples of `restart_every_iterations` and
+  (teacher) the switch from BC to PPO (`bc_iterations`). They depend on the iteration only, never
+  on the wall clock or on checkpointing, so what is trained is the same for every
+  `checkpoint_every_s`, and a resumed run restarts the envs at its checkpoint's boundary exactly
+  as the uninterrupted run did: `resume=True` gives the same parameters and losses, bit for bit,
+  as if the run had not been stopped;
+- checkpoints, only at boundaries: the first boundary after `checkpoint_every_s` of wall time since
+  the last checkpoint, the switch from BC to PPO and the last iteration (a boundary or not), to
+  `run_dir/checkpoints/model_<iteration>.pt` (the last `keep_checkpoints` kept): runner state
+  (models with their observation normalisers, optimiser), iteration, torch / numpy / python RNG
+  states, the envs' episode counters, the DAgger dataset; plus `run_dir/policy.pt`, the policy
+  file of the trained actor (`policy.save_policy_file`, what `hybrid_cola/checkpoints/` ships), and
+  at the switch `run_dir/policy_bc.pt` (the cloned teacher). A killed run loses at most
+  `checkpoint_every_s` of wall time plus one segment.
+
+A checkpoint holds tensors and plain Python data only (the numpy and python RNG states and the
+env counters converted to tensors and ints), written atomically and durably (`hybrid_cola.atomic_io`:
+tmp file, fsync, os.replace) and loaded with `torch.load(weights_only=True)`, so that loading a file runs no
+code (one that asks for a Python object is refused: `UnsafeCheckpointError`). Resuming uses the
+newest intact checkpoint (a truncated or corrupt newer one is skipped with a one-line warning on
+stderr); resuming a run from its last checkpoint when that is not a boundary (a finished run
+extended with a larger `iterations`) restarts the envs there, so it differs from a run trained to
+the larger total in one go (a warning says so).
 
 `run_dir` also gets `config.json` (the resolved config and the rsl_rl dicts), TensorBoard event
 files (rsl_rl's logger), `train_log.txt` (rsl_rl's per-iteration printout) and, on the terminal,
-a progress bar with ETA. `iterations` is the TOTAL: resuming with the same command finishes the run.
+a progress bar with ETA. `iterations` is the TOTAL: resuming with the same command finishes the run
+(a total below the checkpoint's iteration is refused; equal to it: nothing to do).
 
 Teacher: the first `bc_iterations` clone the env's privileged expert (`expert.py`, `BCConfig`),
 the rest are PPO. Student: the student acts (DAgger), the teacher labels each visited state with
@@ -33,30 +48,32 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import os
 import random
 import re
-import shutil
+import sys
 import time
 import typing
-import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from hybrid_cola.atomic_io import write_text_atomic
 from hybrid_cola.learning.dataset import AggregateDataset, DatasetConfig
 from hybrid_cola.learning.env import CollabEnvConfig, default_num_envs
 from hybrid_cola.learning.policy import (
     CheckpointError,
     PolicyMeta,
+    UnsafeCheckpointError,
+    load_plain_file,
     load_policy_file,
     save_policy_file,
 )
 from hybrid_cola.learning.residual import ACTION_DIM, NUM_JOINTS
+from hybrid_cola.learning.torch_files import atomic_torch_save
 from hybrid_cola.procenv import temporary_env
 
-TRAIN_FORMAT = "hybrid-cola-train-v1"
+TRAIN_FORMAT = "hybrid-cola-train-v2"  # v2: tensors and plain data only (weights_only loading)
 KINDS = ("teacher", "student")
 CHECKPOINT_RE = re.compile(r"^model_(\d+)\.pt$")
 # config fields a resumed run may change (the others must match the run's)
@@ -64,7 +81,7 @@ RESUMABLE_OVERRIDES = ("iterations", "checkpoint_every_s", "keep_checkpoints")
 
 __all__ = ["NetworkConfig", "PPOConfig", "BCConfig", "DatasetConfig", "DistillationConfig", "TeacherTrainConfig", "StudentTrainConfig",
            "ppo_runner_cfg", "distillation_runner_cfg", "train", "TrainSummary", "latest_checkpoint",
-           "load_training_checkpoint", "policy_meta_of", "config_to_dict", "config_from_dict"]
+           "resume_checkpoint", "load_training_checkpoint", "policy_meta_of", "config_to_dict", "config_from_dict"]
 
 
 def _check_positive(owner: str, name: str, value, integer: bool = False) -> None:
@@ -198,8 +215,15 @@ class _RunConfig:
     iterations: TOTAL learning iterations. num_envs: envs (default one per core; beyond the core
     count several share a worker process, `CollabVecEnv`). num_steps_per_env: policy steps per env
     and iteration. seed: torch / numpy / python seed (the env's episode draws use env.seed).
-    checkpoint_every_s: wall time between checkpoints (one is always written after the last
-    iteration). keep_checkpoints: newest checkpoints kept.
+    restart_every_iterations: segment length: every env restarts (deterministically) at the
+    iterations that are multiples of it (and at the teacher's switch from BC to PPO); checkpoints
+    are written only there (see the module docstring). 100 iterations x 48 steps = 4800 policy
+    steps per env (~5 episodes of 20 s), so a restart cuts off little of the episodes' later parts,
+    and a checkpoint comes at most 100 iterations (~50 s on the 2-core machine) after
+    `checkpoint_every_s`. Part of the trained result: a resumed run must keep it.
+    checkpoint_every_s: wall time after which the next boundary writes a checkpoint (one is always
+    written after the last iteration); it does not change what is trained. keep_checkpoints:
+    newest checkpoints kept.
     torch_threads: intra-op threads of the learner (the workers use the other cores).
     """
 
@@ -207,6 +231,7 @@ class _RunConfig:
     num_envs: int = field(default_factory=default_num_envs)
     num_steps_per_env: int = 24
     seed: int = 0
+    restart_every_iterations: int = 100
     checkpoint_every_s: float = 300.0
     keep_checkpoints: int = 3
     torch_threads: int = 1
@@ -214,7 +239,8 @@ class _RunConfig:
 
     def __post_init__(self) -> None:
         name = type(self).__name__
-        for f in ("iterations", "num_envs", "num_steps_per_env", "keep_checkpoints", "torch_threads"):
+        for f in ("iterations", "num_envs", "num_steps_per_env", "restart_every_iterations", "keep_checkpoints",
+                  "torch_threads"):
             _check_positive(name, f, getattr(self, f), integer=True)
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"{name}.seed must be an integer >= 0, got {self.seed!r}")
@@ -358,30 +384,75 @@ def distillation_runner_cfg(cfg: StudentTrainConfig, teacher: PolicyMeta) -> dic
 
 
 # -- checkpoints -------------------------------------------------------------------------------------
-def latest_checkpoint(run_dir: str | Path) -> Path | None:
-    """The newest `checkpoints/model_<iteration>.pt` of a run folder, or None."""
+def _checkpoints(run_dir: str | Path) -> list[tuple[int, Path]]:
+    """(iteration, path) of every `checkpoints/model_<iteration>.pt` of a run folder, oldest first."""
     folder = Path(run_dir) / "checkpoints"
     if not folder.is_dir():
-        return None
-    found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := CHECKPOINT_RE.match(p.name))]
-    return max(found)[1] if found else None
+        return []
+    return sorted((int(m.group(1)), p) for p in folder.iterdir() if (m := CHECKPOINT_RE.match(p.name)))
+
+
+def latest_checkpoint(run_dir: str | Path) -> Path | None:
+    """The newest `checkpoints/model_<iteration>.pt` of a run folder (by name, intact or not), or None."""
+    found = _checkpoints(run_dir)
+    return found[-1][1] if found else None
+
+
+def resume_checkpoint(run_dir: str | Path, *, warn: bool = True) -> tuple[Path, dict]:
+    """(path, checkpoint) of the newest INTACT training checkpoint of a run folder.
+
+    A newer file that cannot be loaded (truncated, corrupt, not a checkpoint) is skipped, with a
+    one-line warning on stderr per skipped file if `warn`. CheckpointError if there is no checkpoint
+    or none is intact (naming the folder and the files), UnsafeCheckpointError (no fallback) if the
+    newest loadable candidate asks for a Python object: a tampered folder is not resumed.
+    """
+    folder = Path(run_dir) / "checkpoints"
+    found = _checkpoints(run_dir)
+    if not found:
+        raise CheckpointError(f"--resume: no checkpoint in {folder}")
+    skipped = []
+    for _, path in reversed(found):
+        try:
+            ckpt = load_training_checkpoint(path)
+        except UnsafeCheckpointError:
+            raise
+        except CheckpointError as exc:
+            skipped.append(str(exc))
+            continue
+        if warn:
+            for reason in skipped:
+                print(f"hybrid-cola: warning: {' '.join(reason.split())}; resuming from the newest intact one, {path}",
+                      file=sys.stderr, flush=True)
+        return path, ckpt
+    raise CheckpointError(f"--resume: no intact checkpoint in {folder}: {'; '.join(' '.join(r.split()) for r in skipped)}")
+
+
+# the checkpoint's entries and their types (anything else is not a checkpoint of this module)
+_CHECKPOINT_FIELDS = {"format": str, "kind": str, "iteration": int, "runner": dict, "rng": dict, "config": dict,
+                      "logger": dict}
 
 
 def load_training_checkpoint(path: str | Path) -> dict:
-    """A training checkpoint written by `train` (trusted file: full pickle); CheckpointError naming the file."""
+    """A training checkpoint written by `train`, loaded with weights_only (tensors and plain data: the
+    file runs no code); CheckpointError naming the file if it is missing, unreadable or not one
+    (UnsafeCheckpointError if it asks for a Python object)."""
     import torch
 
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"training checkpoint {path} not found")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001
-        raise CheckpointError(f"training checkpoint {path} is corrupt: {type(exc).__name__}: {exc}") from None
+    ckpt = load_plain_file(path, "training checkpoint")
     if not isinstance(ckpt, dict) or ckpt.get("format") != TRAIN_FORMAT:
-        raise CheckpointError(f"training checkpoint {path}: not a {TRAIN_FORMAT!r} file")
+        found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise CheckpointError(f"training checkpoint {path}: not a {TRAIN_FORMAT!r} file (format {found!r})")
+    bad = [k for k, t in _CHECKPOINT_FIELDS.items() if not isinstance(ckpt.get(k), t)]
+    counters = ckpt.get("env_counters")
+    if not (isinstance(counters, torch.Tensor) and counters.ndim == 2 and counters.shape[1] == 3):
+        bad.append("env_counters")
+    if ckpt.get("kind") not in KINDS:
+        bad.append("kind")
+    if bad:
+        raise CheckpointError(f"training checkpoint {path}: missing or bad {', '.join(dict.fromkeys(bad))}")
     return ckpt
 
 
@@ -398,20 +469,6 @@ def policy_meta_of(ckpt: dict) -> tuple[PolicyMeta, dict]:
                       obs_normalization=net.obs_normalization, role=cfg.env.role, history=history,
                       policy_dt_s=cfg.env.policy_dt_s, action=cfg.env.action)
     return meta, state
-
-
-def _atomic_torch_save(obj, path: Path) -> None:
-    import torch
-
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 # -- the run -----------------------------------------------------------------------------------------
@@ -456,17 +513,26 @@ def _scale_output_layer(model, scale: float) -> None:
 
 
 def _rng_state() -> dict:
+    """torch / numpy / python global RNG states as tensors and plain data (`_set_rng_state` restores them)."""
     import torch
 
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+    name, keys, pos, has_gauss, cached_gaussian = np.random.get_state(legacy=True)
+    version, internal, gauss_next = random.getstate()
+    return {"torch": torch.get_rng_state(),
+            "numpy": {"bit_generator": str(name), "keys": torch.from_numpy(np.asarray(keys, dtype=np.int64)),
+                      "pos": int(pos), "has_gauss": int(has_gauss), "cached_gaussian": float(cached_gaussian)},
+            "python": {"version": int(version), "internal": torch.tensor(internal, dtype=torch.int64),
+                       "gauss_next": None if gauss_next is None else float(gauss_next)}}
 
 
 def _set_rng_state(state: dict) -> None:
     import torch
 
     torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
-    random.setstate(state["python"])
+    n, p = state["numpy"], state["python"]
+    np.random.set_state((n["bit_generator"], n["keys"].numpy().astype(np.uint32), int(n["pos"]), int(n["has_gauss"]),
+                         float(n["cached_gaussian"])))
+    random.setstate((int(p["version"]), tuple(int(x) for x in p["internal"].tolist()), p["gauss_next"]))
 
 
 def check_teacher(cfg: StudentTrainConfig) -> PolicyMeta:
@@ -509,74 +575,80 @@ class _Run:
             self.dataset_group = group
             self.dataset = AggregateDataset(dcfg.capacity, env.get_observations()[group].shape[1], ACTION_DIM)
 
-    def initialise(self) -> None:
-        """Fresh run: episode counters at zero, near-zero initial actions; a student also loads its teacher."""
+    def initialise(self, init_ckpt: tuple[Path, dict] | None = None) -> None:
+        """Fresh run: episode counters at zero, near-zero initial actions; a student also loads its
+        teacher. init_ckpt: the (path, checkpoint) of `init_from` (`_init_from_checkpoint`)."""
         import torch
 
         self.env.set_counters(np.zeros((self.env.num_envs, 3), dtype=np.int64))
 
         if self.kind == "teacher":
-            if self.cfg.init_from:
-                self._load_init_from(Path(self.cfg.init_from))
+            if init_ckpt is not None:
+                self._load_init_from(*init_ckpt)
             else:
                 _scale_output_layer(self.alg.actor, self.cfg.actor.output_init_scale)
             if self.cfg.joint_action_std is not None:
                 with torch.no_grad():
                     self.alg.actor.distribution.std_param[:NUM_JOINTS] = self.cfg.joint_action_std
         else:
-            payload = torch.load(self.cfg.teacher, map_location="cpu", weights_only=True)
+            payload = load_plain_file(Path(self.cfg.teacher), "teacher")  # checked by check_teacher
             self.alg.load({"actor_state_dict": payload["state_dict"]}, {"teacher": True}, strict=True)
             # the student starts as the WBC alone too (a random student's actions make the first rollouts falls)
             _scale_output_layer(self.alg.student, self.cfg.student.output_init_scale)
 
-    def _load_init_from(self, path: Path) -> None:
+    def _load_init_from(self, path: Path, ckpt: dict) -> None:
         """Actor, critic (with normalisers) and DAgger dataset of a teacher training checkpoint (`init_from`)."""
-        ckpt = load_training_checkpoint(path)
-        if ckpt["kind"] != "teacher":
-            raise CheckpointError(f"init_from {path}: a {ckpt['kind']} checkpoint, not a teacher's")
-        saved = config_from_dict(TeacherTrainConfig, ckpt["config"])
-        mismatch = [name for name, a, b in (("actor", saved.actor.hidden_dims, self.cfg.actor.hidden_dims),
-                                              ("critic", saved.critic.hidden_dims, self.cfg.critic.hidden_dims),
-                                              ("env.role", saved.env.role, self.cfg.env.role),
-                                              ("env.teacher_history", saved.env.teacher_history, self.cfg.env.teacher_history),
-                                              ("env.action", saved.env.action, self.cfg.env.action)) if a != b]
-        if mismatch:
-            raise CheckpointError(f"init_from {path}: its config differs in {', '.join(mismatch)}")
         try:
             self.alg.load(ckpt["runner"], {"actor": True, "critic": True}, strict=True)
-        except RuntimeError as exc:
-            raise CheckpointError(f"init_from {path}: its networks do not fit this run: {exc}") from None
-        if "dataset" in ckpt:
-            self.dataset.load_state_dict(ckpt["dataset"])
+            if "dataset" in ckpt:
+                self.dataset.load_state_dict(ckpt["dataset"])
+        except (RuntimeError, KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise CheckpointError(f"init_from {path}: its networks do not fit this run: {' '.join(str(exc).split())}") from None
 
-    def restore(self, ckpt: dict) -> int:
-        """Load a training checkpoint's runner state, RNGs and env counters; returns its iteration."""
-        self.alg.load(ckpt["runner"], None, strict=True)
-        if self.dataset is not None and "dataset" in ckpt:
-            self.dataset.load_state_dict(ckpt["dataset"])
-        if "ppo_learning_rate" in ckpt:  # rsl_rl's load reads it off the optimiser, which BC iterations set to theirs
-            self.alg.learning_rate = ckpt["ppo_learning_rate"]
-        self.env.set_counters(ckpt["env_counters"])
-        self.runner.logger.tot_timesteps = ckpt["logger"]["tot_timesteps"]
-        self.runner.logger.tot_time = ckpt["logger"]["tot_time"]
-        _set_rng_state(ckpt["rng"])
+    def restore(self, path: Path, ckpt: dict) -> int:
+        """Load a training checkpoint's runner state, RNGs and env counters; returns its iteration.
+        CheckpointError naming the file if its contents do not fit this run."""
+        try:
+            self.alg.load(ckpt["runner"], None, strict=True)
+            if self.dataset is not None and "dataset" in ckpt:
+                self.dataset.load_state_dict(ckpt["dataset"])
+            if "ppo_learning_rate" in ckpt:  # rsl_rl's load reads it off the optimiser, which BC iterations set to theirs
+                self.alg.learning_rate = float(ckpt["ppo_learning_rate"])
+            self.env.set_counters(ckpt["env_counters"].numpy())
+            self.runner.logger.tot_timesteps = int(ckpt["logger"]["tot_timesteps"])
+            self.runner.logger.tot_time = float(ckpt["logger"]["tot_time"])
+            _set_rng_state(ckpt["rng"])
+        except (RuntimeError, KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+            raise CheckpointError(f"training checkpoint {path}: does not fit this run: "
+                                  f"{type(exc).__name__}: {' '.join(str(exc).split())}") from None
         return int(ckpt["iteration"])
 
-    def save(self, iteration: int) -> Path:
-        """Checkpoint after `iteration` iterations (atomic), prune old ones, write policy.pt."""
-        ckpt = {"format": TRAIN_FORMAT, "kind": self.kind, "iteration": iteration, "runner": self.alg.save(),
-                "rng": _rng_state(), "env_counters": self.env.counters(), "config": config_to_dict(self.cfg),
-                "logger": {"tot_timesteps": self.runner.logger.tot_timesteps, "tot_time": self.runner.logger.tot_time}}
+    def is_boundary(self, iteration: int) -> bool:
+        """True if the envs restart after `iteration` iterations (a segment boundary, module docstring)."""
+        return iteration % self.cfg.restart_every_iterations == 0 or (
+            self.kind == "teacher" and iteration == self.cfg.bc_iterations)
+
+    def save(self, iteration: int, bc_copy: bool = False) -> Path:
+        """Checkpoint after `iteration` iterations (atomic, durable), prune old ones, write policy.pt
+        (and policy_bc.pt if `bc_copy`: the cloned teacher at the switch to PPO)."""
+        import torch
+
+        ckpt = {"format": TRAIN_FORMAT, "kind": self.kind, "iteration": int(iteration), "runner": self.alg.save(),
+                "rng": _rng_state(), "env_counters": torch.from_numpy(np.asarray(self.env.counters(), dtype=np.int64)),
+                "config": config_to_dict(self.cfg),
+                "logger": {"tot_timesteps": int(self.runner.logger.tot_timesteps),
+                           "tot_time": float(self.runner.logger.tot_time)}}
         if self.kind == "teacher":
             ckpt["ppo_learning_rate"] = float(self.alg.learning_rate)
         if self.dataset is not None:
             ckpt["dataset"] = self.dataset.state_dict()
         path = self.ckpt_dir / f"model_{iteration:06d}.pt"
-        _atomic_torch_save(ckpt, path)
+        atomic_torch_save(ckpt, path)
         meta, state = policy_meta_of(ckpt)
         save_policy_file(self.run_dir / "policy.pt", meta, state)
-        found = sorted((int(m.group(1)), p) for p in self.ckpt_dir.iterdir() if (m := CHECKPOINT_RE.match(p.name)))
-        for _, old in found[:-self.cfg.keep_checkpoints]:
+        if bc_copy:
+            save_policy_file(self.run_dir / "policy_bc.pt", meta, state)
+        for _, old in _checkpoints(self.run_dir)[:-self.cfg.keep_checkpoints]:
             old.unlink()
         return path
 
@@ -725,28 +797,57 @@ def _progress_bar(total: int, initial: int, enabled: bool, kind: str):
     return tqdm(total=total, initial=initial, disable=not enabled, desc=f"train {kind}", unit="it", dynamic_ncols=True)
 
 
+def _init_from_checkpoint(cfg: TeacherTrainConfig) -> tuple[Path, dict]:
+    """(path, checkpoint) of `cfg.init_from`: a teacher training checkpoint whose networks, role and
+    observation sizes are this config's; CheckpointError naming the file otherwise."""
+    path = Path(cfg.init_from)
+    ckpt = load_training_checkpoint(path)
+    if ckpt["kind"] != "teacher":
+        raise CheckpointError(f"init_from {path}: a {ckpt['kind']} checkpoint, not a teacher's")
+    try:
+        saved = config_from_dict(TeacherTrainConfig, ckpt["config"])
+    except (TypeError, ValueError, KeyError) as exc:
+        raise CheckpointError(f"init_from {path}: bad config: {exc}") from None
+    mismatch = [name for name, a, b in (("actor", saved.actor.hidden_dims, cfg.actor.hidden_dims),
+                                          ("critic", saved.critic.hidden_dims, cfg.critic.hidden_dims),
+                                          ("env.role", saved.env.role, cfg.env.role),
+                                          ("env.teacher_history", saved.env.teacher_history, cfg.env.teacher_history),
+                                          ("env.action", saved.env.action, cfg.env.action)) if a != b]
+    if mismatch:
+        raise CheckpointError(f"init_from {path}: its config differs in {', '.join(mismatch)}")
+    return path, ckpt
+
+
 def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=None, progress: bool = True,
           store_code_state: bool = True) -> TrainSummary:
     """Train a teacher (`TeacherTrainConfig`) or a student (`StudentTrainConfig`) up to `cfg.iterations`.
 
-    run_dir: the run folder (see the module docstring). resume: continue from the newest checkpoint
-    of run_dir (ValueError if there is none or the config differs beyond RESUMABLE_OVERRIDES).
+    run_dir: the run folder (see the module docstring). resume: continue from the newest intact
+    checkpoint of run_dir (`resume_checkpoint`); ValueError (nothing in run_dir written) if there is
+    none, if the config differs beyond RESUMABLE_OVERRIDES or if `cfg.iterations` is below the
+    checkpoint's iteration; equal to it: nothing to do (no iteration, nothing written, no env built).
     env: an existing `CollabVecEnv` with `cfg.env` and `cfg.num_envs` (not closed here; default: one
     is built and closed). store_code_state: let rsl_rl's logger write the git state to run_dir/git.
+    Every file given (checkpoint, init_from, teacher) is checked before any env is built.
     """
     from hybrid_cola.learning.vec_env import CollabVecEnv
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    ckpt = None
+    ckpt = init_ckpt = None
     if resume:
-        path = latest_checkpoint(run_dir)
-        if path is None:
-            raise ValueError(f"--resume: no checkpoint in {run_dir / 'checkpoints'}")
-        ckpt = load_training_checkpoint(path)
+        path, ckpt = resume_checkpoint(run_dir)
         if ckpt["kind"] != _kind(cfg):
             raise ValueError(f"cannot resume from {path}: it is a {ckpt['kind']} run")
         _check_resumable(ckpt["config"], cfg, path)
+        done = int(ckpt["iteration"])
+        if cfg.iterations < done:
+            raise ValueError(f"--iterations {cfg.iterations} is below the iteration {done} of {path}: "
+                             f"iterations is the run's TOTAL (give at least {done})")
+        if cfg.iterations == done:
+            return TrainSummary(run_dir, done, done, [], {}, run_dir / "policy.pt")
+    elif isinstance(cfg, TeacherTrainConfig) and cfg.init_from:
+        init_ckpt = _init_from_checkpoint(cfg)
     if isinstance(cfg, StudentTrainConfig):
         check_teacher(cfg)
     if env is not None and (env.num_envs != cfg.num_envs or env.env_cfg != cfg.env):
@@ -759,11 +860,15 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
         try:
             run = _Run(cfg, run_dir, env, log_file)
             if ckpt is None:
-                run.initialise()
+                run.initialise(init_ckpt)
                 start_it = 0
             else:
-                start_it = run.restore(ckpt)
-            _atomic_write_text(run_dir / "config.json", json.dumps(
+                start_it = run.restore(path, ckpt)
+                if not run.is_boundary(start_it):
+                    print(f"hybrid-cola: warning: {path} is not at a segment boundary (restart_every_iterations "
+                          f"{cfg.restart_every_iterations}): the envs restart at iteration {start_it}, so this run "
+                          f"differs from one trained to {cfg.iterations} iterations in one go", file=sys.stderr, flush=True)
+            write_text_atomic(run_dir / "config.json", json.dumps(
                 {"kind": run.kind, "config": config_to_dict(cfg), "rsl_rl": run.train_cfg,
                  "resumed_from_iteration": start_it if resume else None}, indent=2, default=str))
             obs = run.restart_envs(start_it)
@@ -772,8 +877,6 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
             with contextlib.redirect_stdout(log_file), temporary_env({"GIT_OPTIONAL_LOCKS": "0"}):
                 run.runner.logger.init_logging_writer()
             run.alg.train_mode()
-            if start_it >= cfg.iterations:
-                checkpoints.append(run.save(start_it))
             last_ckpt_s = time.monotonic()
             with _progress_bar(cfg.iterations, start_it, progress, run.kind) as bar:
                 for it in range(start_it, cfg.iterations):
@@ -782,12 +885,13 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
                     bar.set_postfix({k: f"{v:.3g}" for k, v in losses[it].items()}, refresh=False)
                     done_it = it + 1
                     switch = run.kind == "teacher" and done_it == cfg.bc_iterations  # BC ends: keep the clone
-                    if switch or done_it == cfg.iterations or time.monotonic() - last_ckpt_s >= cfg.checkpoint_every_s:
-                        checkpoints.append(run.save(done_it))
-                        if switch:
-                            shutil.copyfile(run_dir / "policy.pt", run_dir / "policy_bc.pt")
-                        obs = run.restart_envs(done_it)
+                    boundary = run.is_boundary(done_it)
+                    due = boundary and time.monotonic() - last_ckpt_s >= cfg.checkpoint_every_s
+                    if switch or done_it == cfg.iterations or due:
+                        checkpoints.append(run.save(done_it, bc_copy=switch))
                         last_ckpt_s = time.monotonic()
+                    if boundary and done_it < cfg.iterations:  # never depends on the checkpoints
+                        obs = run.restart_envs(done_it)
         finally:
             writer = run.runner.logger.writer if run is not None else None
             if writer is not None and hasattr(writer, "close"):  # TensorBoard's SummaryWriter

@@ -15,8 +15,10 @@ behaviour-cloning start). rewards (N,) float32, dones (N,) long (fall or timeout
 extras["time_outs"] (N,) bool (timeouts, for PPO's bootstrap), extras["log"]: "/reward/<term>"
 (N,) the weighted terms of this step, and for the episodes that ended at this step
 "/episode/<metric>" (env.EPISODE_METRICS). A Python exception in a worker (a failed QP or a fall
-is NOT one: it ends the episode) closes the env and raises `WorkerError` (a RuntimeError) naming
-the env index and the exception.
+is NOT one: it ends the episode) or a worker that died closes the env and raises `WorkerError` (a
+RuntimeError, one line) naming the env index and the exception or the exit code. The workers end
+quietly (no traceback) when the pipe to the parent ends or the parent process is gone
+(`env.worker_main`).
 """
 
 from __future__ import annotations
@@ -113,13 +115,21 @@ class CollabVecEnv(VecEnv):
         """Send message w to worker w, then gather every reply; WorkerError (env closed) on a failure."""
         if self._closed:
             raise RuntimeError("CollabVecEnv is closed")
+        sent = []
         for conn, msg in zip(self._conns, messages):
-            conn.send(msg)
+            try:
+                conn.send(msg)
+                sent.append(True)
+            except OSError:  # BrokenPipeError, ConnectionResetError: the worker died
+                sent.append(False)
         replies, failure = [], None
         for w, conn in enumerate(self._conns):
             try:
+                if not sent[w]:
+                    raise EOFError
                 reply = conn.recv()
             except (EOFError, OSError):
+                self._procs[w].join(timeout=1.0)  # its exit code
                 code = self._procs[w].exitcode
                 envs = ", ".join(map(str, self.worker_envs[w]))
                 reply = ("error", self.worker_envs[w][0], f"worker process of envs {envs} died (exit code {code})", "")

@@ -115,6 +115,12 @@ def test_a_refused_file_says_why_and_the_shipped_policies_still_load(tmp_path):
     with pytest.raises(policy_mod.UnsafeCheckpointError, match="model_000020.pt refused"):
         tr.resume_checkpoint(tmp_path / "run")
     assert not (tmp_path / "MARKER").exists()
+    # a checkpoint holding numpy arrays (format v1) is refused too, with what it is
+    import numpy as np
+
+    torch.save({"format": "hybrid-cola-train-v1", "rng": {"numpy": np.random.get_state()}}, tmp_path / "v1.pt")
+    with pytest.raises(policy_mod.UnsafeCheckpointError, match="numpy.*format 'hybrid-cola-train-v1' hold numpy arrays"):
+        tr.load_training_checkpoint(tmp_path / "v1.pt")
     for name in policy_mod.SHIPPED.values():  # plain-data policy files
         net = policy_mod.load_policy_file(policy_mod.CHECKPOINT_DIR / name)
         assert net.meta.action_dim == 33

@@ -441,7 +441,13 @@ def load_training_checkpoint(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"training checkpoint {path} not found")
-    ckpt = load_plain_file(path, "training checkpoint")
+    try:
+        ckpt = load_plain_file(path, "training checkpoint")
+    except UnsafeCheckpointError as exc:
+        if "numpy" not in str(exc):
+            raise
+        raise UnsafeCheckpointError(f"{exc}; training checkpoints of format 'hybrid-cola-train-v1' hold numpy "
+                                    f"arrays and are not loaded (start a new run)") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != TRAIN_FORMAT:
         found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise CheckpointError(f"training checkpoint {path}: not a {TRAIN_FORMAT!r} file (format {found!r})")

@@ -205,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="run a benchmark suite and write metrics, table.md and plots")
     bench.add_argument("--suite", default="carry",
-                       help="walk, carry, collab, force-ramp, vertical-force, push or heldout (held-out "
+                       help="walk, walk-wide, carry, collab, force-ramp, vertical-force, push or heldout (held-out "
                             "training-distribution episodes of the learning env; default carry)")
     bench.add_argument("--controllers", type=_name_list, default=None,
                        help="comma-separated controllers (default: wbc for walk and carry, all for the others)")
@@ -292,10 +292,10 @@ def _parse_object(text: str | None, scenario: str) -> str | None:
 
     Other names are checked by EpisodeConfig.
     """
-    from hybrid_cola.bench.runner import WALK_SCENARIO
+    from hybrid_cola.bench.runner import WALK_SCENARIO, WALK_WIDE_SCENARIO
 
     if text is None:
-        return None if scenario == WALK_SCENARIO else DEFAULT_OBJECT
+        return None if scenario in (WALK_SCENARIO, WALK_WIDE_SCENARIO) else DEFAULT_OBJECT
     return None if text.lower() == NO_OBJECT else text
 
 

@@ -148,7 +148,11 @@ def test_static_lean_balances_hand_moment(wbc):
 def test_command_is_clamped(wbc):
     c = wbc.clamp_command(RobotCommand(5.0, -5.0, 9.0, 0.1))
     cfg = wbc.cfg
-    assert c.tolist() == [cfg.max_vx_mps, -cfg.max_vy_mps, cfg.max_wz_radps, cfg.root_height_range_m[0]]
+    # walking: the height's lower limit is the walking one
+    assert c.tolist() == [cfg.max_vx_mps, -cfg.max_vy_mps, cfg.max_wz_radps, cfg.min_walking_root_height_m]
+    # standing (zero velocity): the full range
+    assert wbc.clamp_command(RobotCommand(0.0, 0.0, 0.0, 0.1))[3] == cfg.root_height_range_m[0]
+    assert wbc.clamp_command(RobotCommand(0.0, 0.0, 0.0, 2.0))[3] == cfg.root_height_range_m[1]
 
 
 def test_stance_feet_do_not_move_while_standing():

@@ -194,8 +194,9 @@ def test_standing_mode_takes_no_step():
     r = run_episode(EpisodeConfig(controller="wbc", scenario="stand", object=None, duration_s=5.0, suite="push"))
     assert not r.fell, r.failure_reason
     assert r.metrics["steps"] == 0.0
-    drift_m = np.linalg.norm(r.log["base_pos_world_m"][-1, :2] - r.log["base_pos_world_m"][0, :2])
-    assert drift_m < 0.01
+    # after the first second (the trunk takes the walk's forward lean), the pelvis holds its place
+    pos = r.log["base_pos_world_m"][r.log["t_s"] >= 1.0]
+    assert np.linalg.norm(pos[-1] - pos[0]) < 0.01
 
 
 def test_without_standing_mode_it_steps_in_place():
@@ -217,3 +218,16 @@ def test_torso_push_of_20_N_is_survived_and_estimated():
     assert 12.0 < sim.wbc.disturbance.force_N[0] < 30.0
     # and the robot leans into it: the CoM reference moved backwards
     assert sim.wbc._lean_xy_m[0] < -0.02
+
+
+def test_plans_use_the_commanded_pendulum_height():
+    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
+
+    wr = QPWholeBodyController().walk
+    first = wr.walk
+    wr.advance(0.01, 0.0, 0.0, 0.0, pendulum_height_m=wr.cfg.walk.com_height_m + 0.005)  # within 1 cm: kept
+    assert wr.walk is first
+    targets = wr.advance(0.01, 0.0, 0.0, 0.0, com_z_offset_m=-0.1, pendulum_height_m=wr.cfg.walk.com_height_m - 0.1)
+    assert wr.walk is not first and wr.params.walk_com_height == pytest.approx(wr.cfg.walk.com_height_m - 0.1)
+    # the CoM reference height is the walk's height plus the offset, whatever the plan's pendulum
+    assert targets.com_pos_m[2] == pytest.approx(wr.cfg.walk.com_height_m - 0.1)

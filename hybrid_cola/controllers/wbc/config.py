@@ -12,9 +12,9 @@ from hybrid_cola.sim.types import NOMINAL_ROOT_HEIGHT_M
 class WalkConfig:
     """PlaCo walk pattern generator parameters (values that walk the G1; see feasibility.md)."""
 
-    single_support_duration_s: float = 0.4
+    single_support_duration_s: float = 0.35
     single_support_timesteps: int = 10
-    double_support_ratio: float = 0.2
+    double_support_ratio: float = 0.15
     startend_double_support_ratio: float = 2.0
     planned_timesteps: int = 48
     com_height_m: float = 0.66
@@ -23,11 +23,12 @@ class WalkConfig:
     foot_width_m: float = 0.07
     feet_spacing_m: float = 0.20  # 0.24 exceeds the ankle-roll limit in lateral steps at low root height
     zmp_margin_m: float = 0.02
-    trunk_pitch_rad: float = 0.0
-    max_dx_forward_m: float = 0.22
-    max_dx_backward_m: float = 0.15
-    max_dy_m: float = 0.08
-    max_dtheta_rad: float = 0.3
+    foot_zmp_target_x_m: float = 0.0  # the planned ZMP's forward offset in the support foot
+    trunk_pitch_rad: float = 0.04  # forward trunk lean (rad): fast walks fall forward without it
+    max_dx_forward_m: float = 0.4
+    max_dx_backward_m: float = 0.25
+    max_dy_m: float = 0.12
+    max_dtheta_rad: float = 0.35
     planned_steps: int = 4  # footsteps per plan: 6 walked the same with a 2x slower replan
     # step location adaptation: at each replan the step displacement gets this x the capture-point
     # error (measured - planned, heading frame), clipped by the step limits; 0 = the plan alone
@@ -151,12 +152,13 @@ class WBCConfig:
     gains: QPGains = field(default_factory=QPGains)
     disturbance: DisturbanceObserverConfig = field(default_factory=DisturbanceObserverConfig)
     stand: StandConfig = field(default_factory=StandConfig)
-    max_vx_mps: float = 0.45
-    min_vx_mps: float = -0.35
-    max_vy_mps: float = 0.2
-    max_wz_radps: float = 0.6
+    max_vx_mps: float = 0.7
+    min_vx_mps: float = -0.6
+    max_vy_mps: float = 0.3
+    max_wz_radps: float = 0.8
     root_height_range_m: tuple[float, float] = (0.55, 0.76)  # above ~0.76 m the knees straighten while walking
     root_height_rate_mps: float = 0.15
+    min_walking_root_height_m: float = 0.65  # root height limit while the command is not zero
     root_height_ki_per_s: float = 2.0  # integral feedback of the measured pelvis height on the CoM height
     root_height_i_max_m: float = 0.08
     hand_load_filter_s: float = 0.15  # low-pass on the measured hand wrench (instant feedback oscillates)

@@ -95,15 +95,16 @@ class QPWholeBodyController:
         return self.q_init_pin[7:].copy()
 
     def clamp_command(self, command: RobotCommand) -> np.ndarray:
-        """Clamp a command to the WBC's limits: [vx, vy, wz, root height], shape (4,)."""
+        """Clamp a command to the WBC's limits: [vx, vy, wz, root height], shape (4,); a non-zero
+        velocity (`WalkReference.is_zero_command`) raises the height's lower limit to
+        `cfg.min_walking_root_height_m`."""
         c = self.cfg
         lo, hi = c.root_height_range_m
-        return np.array([
-            clamp(command.vx_mps, c.min_vx_mps, c.max_vx_mps),
-            clamp(command.vy_mps, -c.max_vy_mps, c.max_vy_mps),
-            clamp(command.wz_radps, -c.max_wz_radps, c.max_wz_radps),
-            clamp(command.root_height_m, lo, hi),
-        ])
+        v = np.array([clamp(command.vx_mps, c.min_vx_mps, c.max_vx_mps), clamp(command.vy_mps, -c.max_vy_mps, c.max_vy_mps),
+                      clamp(command.wz_radps, -c.max_wz_radps, c.max_wz_radps)])
+        if not self.walk.is_zero_command(*v):  # crouched below this, the ankles cannot carry a walk
+            lo = max(lo, c.min_walking_root_height_m)
+        return np.array([v[0], v[1], v[2], clamp(command.root_height_m, lo, hi)])
 
     def hand_targets_trunk(self, hand_offset_trunk_m: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Hand pose targets (4, 4) in the trunk frame: the initial grasp pose, optionally shifted."""
@@ -184,7 +185,8 @@ class QPWholeBodyController:
         self.dcm_world_xy = capture_point_xy(com_m, com_vel_mps, lipm_omega_per_s(max(com_m[2] - ground_z, 0.2)))
         targets = self.walk.advance(dt, self._cmd[0], self._cmd[1], self._cmd[2], com_z_offset_m=com_dz,
                                     com_xy_offset_m=self._lean_xy_m, T_world_feet_measured=feet_measured if c.re_anchor_plan else None,
-                                    dcm_world_xy=self.dcm_world_xy)
+                                    dcm_world_xy=self.dcm_world_xy,
+                                    pendulum_height_m=c.walk.com_height_m + self._cmd[3] - self.root_height0_m)
         self.last_targets = targets
         self.qp.update_contacts(targets, state.foot_force_N)
         tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=load,

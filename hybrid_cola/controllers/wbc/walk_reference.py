@@ -100,7 +100,7 @@ class WalkReference:
         p.foot_width = wc.foot_width_m
         p.feet_spacing = wc.feet_spacing_m
         p.zmp_margin = wc.zmp_margin_m
-        p.foot_zmp_target_x = 0.0
+        p.foot_zmp_target_x = wc.foot_zmp_target_x_m
         p.foot_zmp_target_y = 0.0
         p.walk_max_dtheta = wc.max_dtheta_rad
         p.walk_max_dy = wc.max_dy_m
@@ -259,7 +259,7 @@ class WalkReference:
 
     def advance(self, dt_s: float, vx_mps: float, vy_mps: float, wz_radps: float, com_z_offset_m: float = 0.0,
                 com_xy_offset_m: np.ndarray | None = None, T_world_feet_measured: dict | None = None,
-                dcm_world_xy: np.ndarray | None = None) -> WalkTargets:
+                dcm_world_xy: np.ndarray | None = None, pendulum_height_m: float | None = None) -> WalkTargets:
         """Advance the plan by `dt_s` with the given command and return the references.
 
         T_world_feet_measured: optional {"left": (4,4), "right": (4,4)} measured foot poses (or a
@@ -269,7 +269,14 @@ class WalkReference:
         in a double support with the feet side by side and the capture point inside the polygon
         starts the standing mode (no steps), which ends at a non-zero command or when the capture
         point leaves the polygon. None: the standing mode is not entered.
+        pendulum_height_m: the CoM height above the ground that the next plans' CoM trajectory is
+            computed for (the commanded one: a crouched walk has a faster pendulum); None: the
+            walk's `com_height_m`. The CoM reference height itself is com_height_m + com_z_offset_m.
         """
+        if pendulum_height_m is not None and abs(pendulum_height_m - self.params.walk_com_height) > 0.01:
+            # PlaCo's generator keeps a copy of the parameters: a new one plans with the new height
+            self.params.walk_com_height = float(pendulum_height_m)
+            self.walk = placo.WalkPatternGenerator(self.robot, self.params)
         self.t_s += dt_s
         t = self.t_s
         step_cmd = self.step_command(vx_mps, vy_mps, wz_radps)
@@ -311,7 +318,7 @@ class WalkReference:
             swing = RIGHT if support_side == LEFT else LEFT
             v_feet[swing] = np.array(traj.get_v_world_foot(swing, t), dtype=float)
         com = np.array(traj.get_p_world_CoM(t), dtype=float)
-        com[2] += com_z_offset_m
+        com[2] = self.cfg.walk.com_height_m + com_z_offset_m  # the plan's own height is its pendulum's
         if com_xy_offset_m is not None:
             com[:2] += com_xy_offset_m
         self.tasks.com_task.target_world = com

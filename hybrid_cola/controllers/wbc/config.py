@@ -152,7 +152,7 @@ class WBCConfig:
     gains: QPGains = field(default_factory=QPGains)
     disturbance: DisturbanceObserverConfig = field(default_factory=DisturbanceObserverConfig)
     stand: StandConfig = field(default_factory=StandConfig)
-    max_vx_mps: float = 0.7
+    max_vx_mps: float = 0.55  # 0.7 is tracked alone but falls combined with turns and side steps
     min_vx_mps: float = -0.6
     max_vy_mps: float = 0.3
     max_wz_radps: float = 0.8

@@ -124,3 +124,34 @@ def test_a_refused_file_says_why_and_the_shipped_policies_still_load(tmp_path):
     for name in policy_mod.SHIPPED.values():  # plain-data policy files
         net = policy_mod.load_policy_file(policy_mod.CHECKPOINT_DIR / name)
         assert net.meta.action_dim == 33
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("obs_dim", -1, r"header field obs_dim must be an integer in \[1, "),
+    ("obs_dim", 10**12, r"header field obs_dim must be an integer in \[1, "),
+    ("obs_dim", "abc", "header field obs_dim must be an integer"),
+    ("obs_dim", 2568, "header fields obs_dim 2568 and history 25 disagree: 25 student frames of 107 give 2675"),
+    ("hidden_dims", [-5], "header field hidden_dims must be an integer"),
+    ("hidden_dims", [], "header field hidden_dims must be a non-empty list"),
+    ("hidden_dims", [256, 128, 32], r"hidden_dims \[256, 128, 32\] does not match the layer weights"),
+    ("history", -1, "header field history must be an integer"),
+    ("history", 10**9, "header field history must be an integer"),
+    ("policy_dt_s", float("nan"), "header field policy_dt_s must be a number in"),
+    ("policy_dt_s", -1.0, "header field policy_dt_s must be a number in"),
+    ("activation", "nope", "header field activation must be one of elu"),
+])
+@pytest.mark.parametrize("path", ["run", "export-onnx"])
+def test_a_bad_policy_header_field_is_refused_naming_file_and_field(field, value, message, path, tmp_path, capsys):
+    from hybrid_cola.learning import policy as policy_mod
+
+    payload = torch.load(policy_mod.CHECKPOINT_DIR / "student.pt", weights_only=True)
+    payload[field] = value
+    file = tmp_path / "bad_header.pt"
+    torch.save(payload, file)
+    with pytest.raises(policy_mod.CheckpointError, match=message) as info:
+        policy_mod.load_policy_file(file)
+    assert str(info.value).startswith(f"checkpoint {file}: ")
+    rc = cli.main(_argv(path, file, tmp_path))  # run and export-onnx refuse the same files
+    err = capsys.readouterr().err
+    assert rc == cli.EXIT_USAGE, err
+    assert err.count("\n") == 1 and str(file) in err and field in err, err

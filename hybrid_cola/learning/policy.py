@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -119,21 +120,86 @@ def save_policy_file(path: str | Path, meta: PolicyMeta, actor_state_dict: dict)
     return atomic_torch_save(payload, path)
 
 
+MAX_LAYER_WIDTH = 1_000_000  # the largest obs_dim / hidden width a header may give (a sanity bound)
+MAX_HISTORY = 10_000  # frames
+MAX_POLICY_DT_S = 1.0
+ACTIVATIONS = ("elu", "selu", "relu", "crelu", "lrelu", "tanh", "sigmoid", "softplus", "gelu", "swish", "mish",
+               "identity")  # rsl_rl.utils.resolve_nn_activation's names
+
+
+def _int_field(value, path: Path, field: str, lo: int, hi: int) -> int:
+    """`value` as an int in [lo, hi]; CheckpointError naming the file and the field."""
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise CheckpointError(f"checkpoint {path}: header field {field} must be an integer in [{lo}, {hi}], "
+                              f"got {value!r}")
+    return int(value)
+
+
+def _mlp_weight_shapes(state: dict) -> list[tuple[int, ...]]:
+    """The shapes of the state dict's `mlp.<i>.weight` tensors, in layer order (i ascending)."""
+    found = []
+    for key, value in state.items():
+        match = re.fullmatch(r"mlp\.(\d+)\.weight", key)
+        if match:
+            found.append((int(match.group(1)), tuple(value.shape)))
+    return [shape for _, shape in sorted(found)]
+
+
 def _meta_from(payload: dict, path: Path) -> PolicyMeta:
+    """The header of a policy file, each field checked (type, range) and, where `payload["state_dict"]`
+    is a dict of tensors, against its layer shapes; CheckpointError naming the file and the field."""
+    from hybrid_cola.learning.observations import PRIVILEGED_FRAME_DIM, PROPRIO_FRAME_DIM
+
+    missing = [k for k in ("obs_group", "obs_dim", "action_dim", "hidden_dims", "activation", "obs_normalization",
+                           "role", "history", "policy_dt_s", "action_scale") if k not in payload]
+    if missing:
+        raise CheckpointError(f"checkpoint {path}: missing header field {missing[0]}")
+    obs_dim = _int_field(payload["obs_dim"], path, "obs_dim", 1, MAX_LAYER_WIDTH)
+    action_dim = _int_field(payload["action_dim"], path, "action_dim", 1, MAX_LAYER_WIDTH)
+    hidden = payload["hidden_dims"]
+    if not isinstance(hidden, (list, tuple)) or not hidden:
+        raise CheckpointError(f"checkpoint {path}: header field hidden_dims must be a non-empty list of layer "
+                              f"widths, got {hidden!r}")
+    hidden_dims = tuple(_int_field(h, path, "hidden_dims", 1, MAX_LAYER_WIDTH) for h in hidden)
+    history = _int_field(payload["history"], path, "history", 1, MAX_HISTORY)
+    dt = payload["policy_dt_s"]
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0.0 < float(dt) <= MAX_POLICY_DT_S:
+        raise CheckpointError(f"checkpoint {path}: header field policy_dt_s must be a number in "
+                              f"(0, {MAX_POLICY_DT_S}] s, got {dt!r}")
+    activation = payload["activation"]
+    if activation not in ACTIVATIONS:
+        raise CheckpointError(f"checkpoint {path}: header field activation must be one of {', '.join(ACTIVATIONS)}, "
+                              f"got {activation!r}")
+    if not isinstance(payload["obs_normalization"], bool):
+        raise CheckpointError(f"checkpoint {path}: header field obs_normalization must be true or false, "
+                              f"got {payload['obs_normalization']!r}")
     try:
-        meta = PolicyMeta(obs_group=str(payload["obs_group"]), obs_dim=int(payload["obs_dim"]),
-                          action_dim=int(payload["action_dim"]), hidden_dims=tuple(int(h) for h in payload["hidden_dims"]),
-                          activation=str(payload["activation"]), obs_normalization=bool(payload["obs_normalization"]),
-                          role=str(payload["role"]), history=int(payload["history"]),
-                          policy_dt_s=float(payload["policy_dt_s"]),
-                          action=ResidualActionConfig(float(payload["action_scale"]["joint_scale_rad"]),
-                                                      tuple(float(c) for c in payload["action_scale"]["cmd_scale"]),
-                                                      float(payload["action_scale"]["clip"])))
+        scale = payload["action_scale"]
+        action = ResidualActionConfig(float(scale["joint_scale_rad"]), tuple(float(c) for c in scale["cmd_scale"]),
+                                      float(scale["clip"]))
     except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"checkpoint {path}: missing or bad field {exc}") from None
+        raise CheckpointError(f"checkpoint {path}: missing or bad header field action_scale ({exc})") from None
+    meta = PolicyMeta(obs_group=str(payload["obs_group"]), obs_dim=obs_dim, action_dim=action_dim,
+                      hidden_dims=hidden_dims, activation=activation, obs_normalization=payload["obs_normalization"],
+                      role=str(payload["role"]), history=history, policy_dt_s=float(dt), action=action)
     if meta.obs_group not in POLICY_GROUPS or meta.role not in ROLES or meta.action_dim != ACTION_DIM:
         raise CheckpointError(f"checkpoint {path}: unsupported obs_group {meta.obs_group!r}, role {meta.role!r} "
                               f"or action_dim {meta.action_dim}")
+    frame_dim = PROPRIO_FRAME_DIM + (PRIVILEGED_FRAME_DIM if meta.obs_group == "teacher" else 0)
+    if obs_dim != history * frame_dim:
+        raise CheckpointError(f"checkpoint {path}: header fields obs_dim {obs_dim} and history {history} disagree: "
+                              f"{history} {meta.obs_group} frames of {frame_dim} give {history * frame_dim}")
+    state = payload.get("state_dict")
+    if isinstance(state, dict) and all(isinstance(v, torch.Tensor) for v in state.values()):
+        shapes = _mlp_weight_shapes(state)
+        dims = (obs_dim, *hidden_dims, action_dim)
+        want = [(dims[i + 1], dims[i]) for i in range(len(dims) - 1)]
+        if shapes and shapes[0] != want[0]:
+            raise CheckpointError(f"checkpoint {path}: header field obs_dim {obs_dim} does not match the first "
+                                  f"layer's weight {list(shapes[0])} (mlp.0.weight)")
+        if shapes != want:
+            raise CheckpointError(f"checkpoint {path}: header field hidden_dims {list(hidden_dims)} does not match "
+                                  f"the layer weights {[list(s) for s in shapes]}")
     return meta
 
 

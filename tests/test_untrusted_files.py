@@ -155,3 +155,33 @@ def test_a_bad_policy_header_field_is_refused_naming_file_and_field(field, value
     err = capsys.readouterr().err
     assert rc == cli.EXIT_USAGE, err
     assert err.count("\n") == 1 and str(file) in err and field in err, err
+
+
+class _SystemPayload:
+    """Unpickling this calls os.system (posix.system): torch names it "unsupported GLOBAL ... is blocked"."""
+
+    def __init__(self, marker: Path):
+        self.command = f"touch {marker}"
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (self.command,))
+
+
+def test_a_blocked_module_global_is_refused_not_corrupt_and_resume_stops(tmp_path):
+    from hybrid_cola.learning import policy as policy_mod
+    from hybrid_cola.learning import train as tr
+    from hybrid_cola.learning.torch_files import UnsafeFileError, safe_torch_load
+
+    marker = tmp_path / "MARKER"
+    ckpts = tmp_path / "run" / "checkpoints"
+    ckpts.mkdir(parents=True)
+    file = ckpts / "model_000020.pt"
+    torch.save({"format": "hybrid-cola-train-v2", "evil": _SystemPayload(marker)}, file)
+    with pytest.raises(UnsafeFileError, match="refused: it asks to load the Python object posix.system"):
+        safe_torch_load(file)
+    torch.save({"format": "hybrid-cola-train-v2"}, ckpts / "model_000010.pt")  # an older loadable file
+    with pytest.raises(policy_mod.UnsafeCheckpointError, match=r"model_000020.pt refused: .*posix.system"):
+        tr.resume_checkpoint(tmp_path / "run")  # no fallback to model_000010.pt
+    assert not marker.exists()

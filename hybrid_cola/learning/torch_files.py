@@ -43,7 +43,9 @@ def atomic_torch_save(obj, path: str | Path) -> Path:
     return write_bytes_atomic(path, buffer.getvalue())
 
 
-_GLOBAL_RE = re.compile(r"Unsupported global: GLOBAL (\S+)")
+# torch's weights-only unpickler names a refused object as "Unsupported global: GLOBAL builtins.exec was not an
+# allowed global ..." or "Trying to load unsupported GLOBAL posix.system whose module posix is blocked"
+_GLOBAL_RE = re.compile(r"unsupported (?:global: )?GLOBAL (\S+)", re.IGNORECASE)
 
 
 def safe_torch_load(path: str | Path):

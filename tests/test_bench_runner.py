@@ -402,6 +402,16 @@ def test_resume_with_other_episodes_is_refused(tmp_path):
     assert len(runner.load_records(tmp_path)) == 2  # untouched
 
 
+@pytest.mark.parametrize("name, resume", [("episodes.jsonl", False), ("episodes.jsonl", True), ("config.json", True)])
+def test_a_non_utf8_result_file_is_a_bench_output_error_naming_it(tmp_path, name, resume):
+    configs = [FakeConfig(seed=s) for s in range(2)]
+    runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False, write_report=False)
+    (tmp_path / name).write_bytes(b"\xff\xfd\x00 random bytes \x80")
+    with pytest.raises(runner.BenchOutputError, match=rf"{tmp_path / name} is not a bench {name} \(") as info:
+        runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False, resume=resume)
+    assert "\n" not in str(info.value)
+
+
 def test_resume_of_an_empty_folder_runs_everything(tmp_path):
     metrics = runner.run_suite([FakeConfig(seed=0)], tmp_path / "new", workers=1, episode_fn=fake_episode,
                                progress=False, write_report=False, resume=True)

@@ -710,7 +710,7 @@ def _finished_records(out_dir: Path, episodes: Sequence[Any], resume: bool,
     try:
         saved = json.loads(config_path.read_text(encoding="utf-8"))
         saved_episodes = saved["episodes"]
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError) as exc:  # ValueError: JSONDecodeError, UnicodeDecodeError
         raise BenchOutputError(f"--resume: {config_path} is not a bench config.json ({exc})") from None
     check_resume_episodes(config_path, saved_episodes, episodes)
     done: dict[int, dict[str, Any]] = {}
@@ -848,9 +848,16 @@ def run_suite(
 
 
 def load_records(out_dir: str | Path) -> list[dict[str, Any]]:
-    """The records of `out_dir/episodes.jsonl` (a truncated last line, from a kill, is skipped)."""
+    """The records of `out_dir/episodes.jsonl` (a truncated last line, from a kill, is skipped);
+    BenchOutputError naming the file if it is not UTF-8 text."""
+    path = Path(out_dir) / "episodes.jsonl"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise BenchOutputError(f"{path} is not a bench episodes.jsonl (not UTF-8 text: {exc.reason} at byte "
+                               f"{exc.start})") from None
     records = []
-    for line in (Path(out_dir) / "episodes.jsonl").read_text(encoding="utf-8").splitlines():
+    for line in text.splitlines():
         try:
             record = json.loads(line)
         except json.JSONDecodeError:

@@ -7,6 +7,8 @@ qpos/qvel convention converters.
 
 from __future__ import annotations
 
+import re
+
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -205,6 +207,13 @@ def write_urdf(tmp_path, old: str, new: str):
         (PELVIS_INERTIA, '<inertia ixx="0.01O549"', "link 'pelvis': <inertia ixx='0.01O549'>: not a number"),
         ('<origin xyz="0 0 -0.07605" rpy="0 0 0"/>', '<origin xyz="0 0 -0.07605" rpy="0 inf 0"/>',
          "link 'pelvis': <origin rpy='0 inf 0'>: not finite"),
+        (PELVIS_INERTIA, '<inertia ixx="-0.010549"',
+         "link 'pelvis': <inertia ixx='-0.010549' ixy='0' ixz='2.1E-06' iyy='0.0093089' iyz='0' izz='0.0079184'>: "
+         "not positive definite (principal moments -0.0105, 0.00792, 0.00931 kg m^2)"),
+        (PELVIS_INERTIA, '<inertia ixx="0.05"',
+         "link 'pelvis': <inertia ixx='0.05' ixy='0' ixz='2.1E-06' iyy='0.0093089' iyz='0' izz='0.0079184'>: "
+         "principal moments 0.00792, 0.00931, 0.05 kg m^2 break the triangle inequality A + B >= C"),
+        ('<axis xyz="0 1 0"/>', '<axis xyz="0 0 0"/>', f"joint '{HIP}': <axis xyz='0 0 0'>: zero axis (norm must be > 1e-9)"),
         (f'<joint name="{HIP}" type="revolute">\n    {HIP_ORIGIN}\n    <parent link="pelvis"/>',
          f'<joint name="{HIP}" type="revolute">\n    {HIP_ORIGIN}\n    <parent link="pelvis_"/>',
          f"joint '{HIP}': <parent link='pelvis_'>: no such link"),
@@ -215,6 +224,15 @@ def test_broken_urdf_names_file_joint_and_field(tmp_path, old, new, message):
     with pytest.raises(g1.RobotDescriptionError) as err:
         g1.load_g1(str(path))
     assert str(err.value) == f"robot description {path}: {message}"
+
+
+def test_a_urdf_without_mass_is_refused(tmp_path):
+    path = write_urdf(tmp_path, PELVIS_MASS, PELVIS_MASS)
+    path.write_text(re.sub(r'<mass value="[^"]*"/>', '<mass value="0"/>', path.read_text()))
+    with pytest.raises(g1.RobotDescriptionError) as err:
+        g1.load_g1(str(path))
+    assert str(err.value) == (f"robot description {path}: total mass 0.0 kg: the <mass value> of the links must "
+                              "sum to > 0")
 
 
 def test_urdf_from_the_environment_variable_is_checked_and_named(tmp_path, monkeypatch):

@@ -263,6 +263,49 @@ def check_urdf_tree(path: Path, root: ET.Element) -> None:
                 raise urdf_error(path, joint, element, ("link",), "no such link" if element.get("link") else "link missing")
 
 
+def check_urdf_physics(path: Path, root: ET.Element) -> float:
+    """Check that the URDF describes a physical body; returns the total mass (kg).
+
+    Every link with mass > 0 and an <inertia> has a positive definite inertia matrix whose principal
+    moments satisfy the triangle inequality (A + B >= C), every moving joint's <axis xyz> has norm
+    > 1e-9, and the masses sum to > 0. The numbers are parsed (`check_urdf_numbers`) before.
+
+    Raises:
+        RobotDescriptionError: naming the file, the link / joint, the element and the attribute.
+    """
+    total_kg = 0.0
+    for link in root.findall("link"):
+        element = link.find("inertial/mass")
+        if element is None:
+            continue
+        (mass_kg,) = urdf_numbers(path, link, element, "value", required=True)
+        if mass_kg < 0.0:
+            raise urdf_error(path, link, element, ("value",), "must be >= 0")
+        total_kg += mass_kg
+        inertia = link.find("inertial/inertia")
+        if mass_kg == 0.0 or inertia is None:
+            continue
+        ixx, ixy, ixz, iyy, iyz, izz = (urdf_numbers(path, link, inertia, k, required=True)[0] for k in _INERTIA)
+        moments_kgm2 = np.linalg.eigvalsh(np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]))
+        if moments_kgm2[0] <= 0.0:
+            raise urdf_error(path, link, inertia, _INERTIA, f"not positive definite (principal moments "
+                             f"{', '.join(f'{m:.3g}' for m in moments_kgm2)} kg m^2)")
+        if moments_kgm2[0] + moments_kgm2[1] < moments_kgm2[2] * (1.0 - 1e-9):
+            raise urdf_error(path, link, inertia, _INERTIA, f"principal moments {', '.join(f'{m:.3g}' for m in moments_kgm2)} "
+                             "kg m^2 break the triangle inequality A + B >= C")
+    for joint in root.findall("joint"):
+        axis = joint.find("axis")
+        if joint.get("type") == "fixed" or axis is None:
+            continue
+        xyz = urdf_numbers(path, joint, axis, "xyz", 3)
+        if xyz is not None and math.sqrt(sum(v * v for v in xyz)) <= 1e-9:
+            raise urdf_error(path, joint, axis, ("xyz",), "zero axis (norm must be > 1e-9)")
+    if total_kg <= 0.0:
+        raise RobotDescriptionError(f"robot description {path}: total mass {total_kg} kg: the <mass value> of the "
+                                    "links must sum to > 0")
+    return total_kg
+
+
 def _joint_spec(path: Path, joint: ET.Element) -> JointSpec:
     """JointSpec of an actuated joint: its <limit> needs lower <= upper, effort > 0, velocity > 0."""
     lim = joint.find("limit")
@@ -283,7 +326,8 @@ def load_g1(urdf_path: str | None = None) -> G1Description:
     """Parse the G1 URDF (`urdf_path`, else `find_g1_urdf()`) into a `G1Description`.
 
     Cached per file path and modification time. Every numeric attribute is checked
-    (`check_urdf_numbers`); a problem raises RobotDescriptionError naming this file, the link or
+    (`check_urdf_numbers`), and the masses, inertias and joint axes are physical
+    (`check_urdf_physics`); a problem raises RobotDescriptionError naming this file, the link or
     joint, the element and the attribute.
     """
     path = Path(urdf_path) if urdf_path else find_g1_urdf()
@@ -306,14 +350,7 @@ def _load_g1_cached(path_str: str, mtime_ns: int, size: int) -> G1Description:
     joints = [_joint_spec(path, j) for j in root.findall("joint") if j.get("type") in ("revolute", "continuous")]
     if len(joints) != 29:
         raise RobotDescriptionError(f"robot description {path}: expected 29 actuated joints, found {len(joints)}")
-    mass = 0.0
-    for link in root.findall("link"):
-        element = link.find("inertial/mass")
-        if element is not None:
-            (value,) = urdf_numbers(path, link, element, "value", required=True)
-            if value < 0.0:
-                raise urdf_error(path, link, element, ("value",), "must be >= 0")
-            mass += value
+    mass = check_urdf_physics(path, root)
     mesh_dir = path.parent.parent / "meshes"
     if not mesh_dir.is_dir():
         raise RobotDescriptionError(f"robot description incomplete: mesh folder {mesh_dir} missing")

@@ -463,8 +463,14 @@ def train_config_from_args(args: argparse.Namespace):
     if getattr(args, "restart_every", None) is not None:
         top["restart_every_iterations"] = args.restart_every
     if args.resume:  # the newest intact checkpoint (train() warns about skipped ones); CheckpointError otherwise
-        _, ckpt = train.resume_checkpoint(args.run_dir, warn=False)
-        base = train.config_from_dict(cls, ckpt["config"])
+        path, ckpt = train.resume_checkpoint(args.run_dir, warn=False)
+        if ckpt.get("kind") != args.kind:
+            raise UsageError(f"--resume: {args.run_dir} holds a {ckpt.get('kind')} run, not a {args.kind} run "
+                             f"(newest checkpoint {path})")
+        try:
+            base = train.config_from_dict(cls, ckpt["config"])
+        except (ValueError, TypeError, KeyError) as exc:
+            raise UsageError(f"--resume: training checkpoint {path}: bad config: {exc}") from None
         if regularisation is not None:
             top["bc"] = replace(base.bc, ppo_regularisation=regularisation)
         if reward_overrides:
@@ -515,10 +521,13 @@ def parse_reward_weights(items: list[str]) -> dict[str, float]:
 def _cmd_train(args: argparse.Namespace) -> int:
     from hybrid_cola.learning import train
 
+    from hybrid_cola.robots.g1 import load_g1
+
     try:  # the typed configs check every number and name; a bad teacher file is a CheckpointError
         cfg = train_config_from_args(args)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    load_g1()  # a bad robot description: RobotDescriptionError (exit 2) here, not a failed env worker
     ensure_writable_dir(args.run_dir, "--run-dir")
     try:
         summary = train.train(cfg, args.run_dir, resume=args.resume, progress=not args.no_progress)

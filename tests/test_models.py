@@ -276,3 +276,20 @@ def test_run_with_a_broken_urdf_exits_2_with_one_line(tmp_path, monkeypatch, cap
     assert cli.main(["run", "--scenario", "stand", "--object", "none", "--duration", "0.1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"hybrid-cola: error: robot description {path}: joint '{HIP}': <limit effort='abc'>: not a number"]
+
+
+@pytest.mark.parametrize("kind", ["teacher", "student"])
+def test_train_with_a_broken_urdf_exits_2_before_starting_workers(kind, tmp_path, monkeypatch, capsys):
+    from hybrid_cola import cli
+    from hybrid_cola.learning import policy, train
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("training started with a broken robot description")
+
+    monkeypatch.setattr(train, "train", refuse)
+    path = write_urdf(tmp_path, HIP_LIMIT, HIP_LIMIT.replace('effort="88"', 'effort="abc"'))
+    monkeypatch.setenv(g1.ENV_URDF, str(path))
+    teacher = ["--teacher", str(policy.CHECKPOINT_DIR / "teacher.pt")] if kind == "student" else []
+    assert cli.main(["train", kind, *teacher, "--run-dir", str(tmp_path / "run"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"hybrid-cola: error: robot description {path}: joint '{HIP}': <limit effort='abc'>: not a number"]

@@ -367,6 +367,47 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     assert cli.main(["train", "student", "--run-dir", str(tmp_path)]) == cli.EXIT_USAGE
 
 
+def _fake_run(run_dir, kind: str, config: dict):
+    """A run folder whose one checkpoint (model_000010.pt, plain data, no trained networks) has `kind` and `config`."""
+    import torch
+
+    (run_dir / "checkpoints").mkdir(parents=True)
+    path = run_dir / "checkpoints" / "model_000010.pt"
+    torch.save({"format": tr.TRAIN_FORMAT, "kind": kind, "iteration": 10, "runner": {}, "rng": {}, "config": config,
+                "logger": {}, "env_counters": torch.zeros(2, 3)}, path)
+    return path
+
+
+def test_resume_checks_the_run_kind_and_names_the_checkpoint_of_a_bad_config(tmp_path):
+    parser = cli.build_parser()
+    teacher_config = tr.config_to_dict(TEACHER)
+    _fake_run(tmp_path / "teacher", "teacher", teacher_config)
+    args = parser.parse_args(["train", "student", "--run-dir", str(tmp_path / "teacher"), "--resume"])
+    with pytest.raises(cli.UsageError, match=rf"^--resume: {tmp_path / 'teacher'} holds a teacher run, not a student run"):
+        cli.train_config_from_args(args)
+    path = _fake_run(tmp_path / "bad", "teacher", dict(teacher_config, seed=-1))
+    args = parser.parse_args(["train", "teacher", "--run-dir", str(tmp_path / "bad"), "--resume"])
+    with pytest.raises(cli.UsageError, match=rf"^--resume: training checkpoint {path}: bad config: "
+                                             r"TeacherTrainConfig.seed must be an integer >= 0, got -1"):
+        cli.train_config_from_args(args)
+
+
+@pytest.mark.parametrize("field, value", [("env", "not-a-dict"), ("ppo", [1, 2]), ("actor", None)])
+def test_config_from_dict_refuses_a_nested_config_that_is_not_a_dict(field, value, tmp_path):
+    data = dict(tr.config_to_dict(TEACHER), **{field: value})
+    with pytest.raises(ValueError, match=rf"^TeacherTrainConfig.{field} must be a dict of \w+Config fields, got "):
+        tr.config_from_dict(tr.TeacherTrainConfig, data)
+    env = dict(tr.config_to_dict(TEACHER)["env"], rewards=3)
+    with pytest.raises(ValueError, match=r"^TeacherTrainConfig.env.rewards must be a dict of RewardWeights fields"):
+        tr.config_from_dict(tr.TeacherTrainConfig, dict(tr.config_to_dict(TEACHER), env=env))
+    with pytest.raises(ValueError, match="TeacherTrainConfig must be a dict"):
+        tr.config_from_dict(tr.TeacherTrainConfig, "config")
+    path = _fake_run(tmp_path / "run", "teacher", data)  # --init-from refuses it, naming the file
+    cfg = replace(TEACHER, init_from=str(path))
+    with pytest.raises(policy_mod.CheckpointError, match=rf"init_from {path}: bad config: TeacherTrainConfig.{field} must"):
+        tr.train(cfg, tmp_path / "new", env=None, progress=False, store_code_state=False)
+
+
 # -- failed writes -----------------------------------------------------------------------------------
 def _full_disk(monkeypatch):
     """Every fsync fails as on a full disk (the atomic writers fsync each file before renaming it)."""

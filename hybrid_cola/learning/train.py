@@ -336,8 +336,14 @@ def config_to_dict(cfg) -> dict:
     return json.loads(json.dumps(asdict(cfg)))
 
 
-def config_from_dict(cls, data: dict):
-    """Inverse of `config_to_dict` for the dataclass `cls` (nested dataclasses and tuples restored)."""
+def config_from_dict(cls, data: dict, name: str | None = None):
+    """Inverse of `config_to_dict` for the dataclass `cls` (nested dataclasses and tuples restored).
+
+    `name` is the field path given in errors (default `cls.__name__`); ValueError naming it if `data`
+    (or a nested config's value) is not a dict."""
+    name = cls.__name__ if name is None else name
+    if not isinstance(data, dict):
+        raise ValueError(f"{name} must be a dict of {cls.__name__} fields, got {type(data).__name__} {data!r:.60}")
     hints = typing.get_type_hints(cls)
     kwargs = {}
     for f in dataclasses.fields(cls):
@@ -345,7 +351,7 @@ def config_from_dict(cls, data: dict):
             continue
         value, hint = data[f.name], hints[f.name]
         if dataclasses.is_dataclass(hint):
-            value = config_from_dict(hint, value)
+            value = config_from_dict(hint, value, f"{name}.{f.name}")
         elif typing.get_origin(hint) is tuple and value is not None:
             value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
         kwargs[f.name] = value

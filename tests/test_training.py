@@ -445,6 +445,60 @@ def test_a_failed_write_leaves_the_old_file_and_no_tmp_and_names_the_file(vec_en
     assert f"cannot write {tmp_path / 'run' / 'checkpoints' / 'model_000010.pt'}: No space left on device" in err
 
 
+def test_a_full_disk_under_rsl_rl_or_the_train_log_names_the_file(vec_env, tmp_path, monkeypatch):
+    from rsl_rl.utils.logger import Logger
+
+    def full_disk(self):
+        raise OSError(errno.ENOSPC, "No space left on device")  # as a failed write inside rsl_rl: no file name
+
+    with monkeypatch.context() as patch:
+        patch.setattr(Logger, "init_logging_writer", full_disk)
+        with pytest.raises(OSError) as info:
+            tr.train(TEACHER, tmp_path / "run", env=vec_env, progress=False, store_code_state=False)
+    assert info.value.errno == errno.ENOSPC and info.value.filename == f"rsl_rl's log files in {tmp_path / 'run'}"
+    assert cli._train_os_error(info.value) == (f"cannot write rsl_rl's log files in {tmp_path / 'run'}: "
+                                               "No space left on device")
+
+    class FullFile:  # the train log's buffered writes fail at flush / close
+        def write(self, text):
+            return len(text)
+
+        def flush(self):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        close = flush
+
+    log_path = tmp_path / "train_log.txt"
+    with pytest.raises(OSError) as info:
+        with tr._log_file(log_path) as log:
+            log._file.close()
+            log._file = FullFile()
+            print("iteration 1", file=log)
+    assert info.value.errno == errno.ENOSPC and info.value.filename == str(log_path)
+    with pytest.raises(ZeroDivisionError):  # a failed close does not hide the error on its way
+        with tr._log_file(log_path) as log:
+            log._file.close()
+            log._file = FullFile()
+            1 / 0
+
+
+def test_rsl_rl_warnings_of_the_runner_go_to_the_train_log(vec_env, tmp_path, monkeypatch, capfd):
+    from rsl_rl.runners import OnPolicyRunner
+
+    init = OnPolicyRunner.__init__
+
+    def warn_then_init(self, *args, **kwargs):
+        import warnings
+
+        warnings.warn("The product of 'num_learning_epochs' is not divisible by 'gradient_length'", UserWarning)
+        init(self, *args, **kwargs)
+
+    monkeypatch.setattr(OnPolicyRunner, "__init__", warn_then_init)
+    tr.train(replace(TEACHER, iterations=1), tmp_path, env=vec_env, progress=False, store_code_state=False)
+    assert "gradient_length" not in capfd.readouterr().err
+    assert "warning: UserWarning: The product of 'num_learning_epochs'" in (tmp_path / "train_log.txt").read_text()
+
+
 # -- workers -----------------------------------------------------------------------------------------
 class _FakeConn:
     """A worker's pipe end: poll() answers `ready`, recv() gives `commands` then raises `end`, send() raises `send_error`."""

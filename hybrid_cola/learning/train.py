@@ -47,12 +47,14 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import json
 import random
 import re
 import sys
 import time
 import typing
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -484,6 +486,71 @@ def policy_meta_of(ckpt: dict) -> tuple[PolicyMeta, dict]:
 
 
 # -- the run -----------------------------------------------------------------------------------------
+_WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG, errno.EIO})
+
+
+class _LogFile:
+    """The text file train_log.txt (append): a failed write, flush or close is an OSError with
+    `filename` = the file (Python's own file object gives none for a full disk)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        try:
+            self._file = open(path, "a", encoding="utf-8")
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
+
+    def _named(self, exc: OSError) -> OSError:
+        return OSError(exc.errno, exc.strerror, str(self.path))
+
+    def write(self, text: str) -> int:
+        try:
+            return self._file.write(text)
+        except OSError as exc:
+            raise self._named(exc) from None
+
+    def flush(self) -> None:
+        try:
+            self._file.flush()
+        except OSError as exc:
+            raise self._named(exc) from None
+
+    def __getattr__(self, name: str):  # isatty, fileno, encoding, ... of the file
+        return getattr(self._file, name)
+
+    def close(self, quiet: bool = False) -> None:
+        """Close; quiet: drop a failed flush (another error is on its way)."""
+        try:
+            self._file.close()
+        except OSError as exc:
+            if not quiet:
+                raise self._named(exc) from None
+
+
+@contextlib.contextmanager
+def _log_file(path: Path):
+    """`_LogFile(path)`, closed at the end; a close error is raised only when nothing else failed."""
+    log = _LogFile(path)
+    try:
+        yield log
+    except BaseException:
+        log.close(quiet=True)
+        raise
+    log.close()
+
+
+@contextlib.contextmanager
+def _naming_run_files(run_dir: Path):
+    """An OSError of a failed write without a file name (rsl_rl's logger: git/, events.out.tfevents.*)
+    is re-raised with `filename` naming the run folder."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is not None or exc.errno not in _WRITE_ERRNOS:
+            raise
+        raise OSError(exc.errno, exc.strerror, f"rsl_rl's log files in {run_dir}") from None
+
+
 @dataclass
 class TrainSummary:
     """What a `train` call did. losses: iteration -> rsl_rl loss dict of that iteration."""
@@ -577,8 +644,11 @@ class _Run:
             self.teacher_meta = check_teacher(cfg)
             self.train_cfg = distillation_runner_cfg(cfg, self.teacher_meta)
             runner_cls = DistillationRunner
-        with contextlib.redirect_stdout(log_file):
+        with contextlib.redirect_stdout(log_file), warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
             self.runner = runner_cls(env, self.train_cfg, log_dir=str(run_dir), device="cpu")
+            for warning in caught:  # e.g. rsl_rl's note on gradient_length: in the log, not on stderr
+                print(f"warning: {warning.category.__name__}: {warning.message}")
         self.alg = self.runner.alg
         self.dataset = None
         if self.kind == "student" or cfg.bc_iterations > 0 or cfg.init_from:
@@ -868,7 +938,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
     if own_env:
         env = CollabVecEnv(cfg.env, cfg.num_envs)
     checkpoints, losses, run = [], {}, None
-    with open(run_dir / "train_log.txt", "a") as log_file:
+    with _log_file(run_dir / "train_log.txt") as log_file, _naming_run_files(run_dir):
         try:
             run = _Run(cfg, run_dir, env, log_file)
             if ckpt is None:

@@ -231,3 +231,26 @@ def test_plans_use_the_commanded_pendulum_height():
     assert wr.walk is not first and wr.params.walk_com_height == pytest.approx(wr.cfg.walk.com_height_m - 0.1)
     # the CoM reference height is the walk's height plus the offset, whatever the plan's pendulum
     assert targets.com_pos_m[2] == pytest.approx(wr.cfg.walk.com_height_m - 0.1)
+
+
+def test_standing_waits_for_a_lasting_zero_command():
+    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
+
+    wr = QPWholeBodyController().walk
+    dt = 0.01
+
+    def tick(vx: float) -> None:
+        T_l, T_r = np.array(wr.trajectory.get_T_world_left(wr.t_s)), np.array(wr.trajectory.get_T_world_right(wr.t_s))
+        wr.advance(dt, vx, 0.0, 0.0, dcm_world_xy=0.5 * (T_l[:2, 3] + T_r[:2, 3]))
+
+    tick(0.0)
+    assert wr.standing  # an episode starts standing
+    for _ in range(100):
+        tick(0.2)
+    assert not wr.standing
+    for _ in range(int(0.8 * wr.cfg.stand.enter_after_s / dt)):
+        tick(0.0)
+        assert not wr.standing  # a short pause: it keeps stepping
+    for _ in range(300):
+        tick(0.0)
+    assert wr.standing

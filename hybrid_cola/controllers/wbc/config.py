@@ -89,7 +89,9 @@ class QPGains:
 class StandConfig:
     """Standing mode: with a zero command the feet stay planted and the QP balances in double support.
 
-    enabled: stand when idle (False: step in place). max_speed_mps, max_yaw_rate_radps: a command
+    enabled: stand when idle (False: step in place). enter_after_s: once walking, the command must
+    have been zero this long before the robot stands again (a follower whose command hovers around
+    zero keeps stepping; an episode starts standing). max_speed_mps, max_yaw_rate_radps: a command
     at or below both counts as zero. com_blend_s: time over which the CoM reference moves from the
     walk plan's to the centre of the feet (s). enter_margin_m: the measured capture point must lie
     this far inside the double-support polygon to start standing; exit_margin_m: standing ends (a
@@ -101,6 +103,7 @@ class StandConfig:
     """
 
     enabled: bool = True
+    enter_after_s: float = 1.0
     max_speed_mps: float = 0.02
     max_yaw_rate_radps: float = 0.05
     com_blend_s: float = 0.6
@@ -110,7 +113,7 @@ class StandConfig:
     capture_step_gain: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("max_speed_mps", "max_yaw_rate_radps", "com_blend_s", "enter_margin_m", "start_ds_ratio",
+        for name in ("enter_after_s", "max_speed_mps", "max_yaw_rate_radps", "com_blend_s", "enter_margin_m", "start_ds_ratio",
                      "capture_step_gain"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):

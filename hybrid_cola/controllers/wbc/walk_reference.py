@@ -129,6 +129,7 @@ class WalkReference:
         self._step_cmd = np.zeros(3)
         self.standing = False
         self._stand: dict | None = None  # frozen feet and the CoM blend while standing
+        self._nonzero_command_s = -np.inf  # time of the last non-zero command (an episode starts standing)
         self._plan_from_robot(np.zeros(3))
 
     # -- planning ---------------------------------------------------------------------------------
@@ -266,9 +267,10 @@ class WalkReference:
         function returning them, called only at a replan); at each replan the plan is shifted onto
         the measured support foot, so that drift does not build up.
         dcm_world_xy: the measured capture point (2,) m; with `cfg.stand.enabled`, a zero command
-        in a double support with the feet side by side and the capture point inside the polygon
-        starts the standing mode (no steps), which ends at a non-zero command or when the capture
-        point leaves the polygon. None: the standing mode is not entered.
+        (for `stand.enter_after_s` since the last non-zero one) in a double support with the feet
+        side by side and the capture point inside the polygon starts the standing mode (no steps),
+        which ends at a non-zero command or when the capture point leaves the polygon. None: the
+        standing mode is not entered.
         pendulum_height_m: the CoM height above the ground that the next plans' CoM trajectory is
             computed for (the commanded one: a crouched walk has a faster pendulum); None: the
             walk's `com_height_m`. The CoM reference height itself is com_height_m + com_z_offset_m.
@@ -281,12 +283,15 @@ class WalkReference:
         t = self.t_s
         step_cmd = self.step_command(vx_mps, vy_mps, wz_radps)
         zero = self.is_zero_command(vx_mps, vy_mps, wz_radps)
+        if not zero:
+            self._nonzero_command_s = t
         if self.standing:
             dcm_out = dcm_world_xy is not None and depth_inside_m(dcm_world_xy, self._stand["hull"]) < self.cfg.stand.exit_margin_m
             if zero and not dcm_out:
                 return self._standing_targets(t, com_z_offset_m, com_xy_offset_m)
             self._leave_standing(step_cmd, dcm_world_xy)
-        elif (self.cfg.stand.enabled and zero and dcm_world_xy is not None and self.trajectory.support_is_both(t)):
+        elif (self.cfg.stand.enabled and zero and dcm_world_xy is not None and self.trajectory.support_is_both(t)
+              and t - self._nonzero_command_s >= self.cfg.stand.enter_after_s):
             T_left, T_right = np.array(self.trajectory.get_T_world_left(t)), np.array(self.trajectory.get_T_world_right(t))
             if (self._feet_side_by_side(T_left, T_right)
                     and depth_inside_m(dcm_world_xy, self.support_hull_xy(T_left, T_right)) >= self.cfg.stand.enter_margin_m):

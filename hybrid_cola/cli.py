@@ -520,7 +520,6 @@ def parse_reward_weights(items: list[str]) -> dict[str, float]:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from hybrid_cola.learning import train
-
     from hybrid_cola.robots.g1 import load_g1
 
     try:  # the typed configs check every number and name; a bad teacher file is a CheckpointError

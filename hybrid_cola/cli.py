@@ -27,6 +27,9 @@ EPISODE_METRICS = (  # (key, unit) printed by `run`, in this order; other metric
     ("yaw_rate_err_radps", "rad/s"),
     ("height_err_m", "m"),
     ("partner_force_N", "N"),
+    ("lin_vel_err_inst_mps", "m/s"),
+    ("yaw_rate_err_inst_radps", "rad/s"),
+    ("steps", "lift-offs"),
 )
 # Bounds of the numeric arguments (checked at parse time, one-line error naming the argument).
 MAX_SEED = 2**31 - 1  # numpy / torch seeds; a suite adds cell offsets below MAX_SUITE_EPISODES

@@ -22,7 +22,7 @@ DEBUG_ENV = "HYBRID_COLA_DEBUG"
 EXIT_OK, EXIT_FELL, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 NO_OBJECT = "none"
 DEFAULT_OBJECT = "box"
-EPISODE_METRICS = (  # (key, unit) printed by `run`, in this order; other metrics follow
+EPISODE_METRICS = (  # (key, unit) printed by `run`, in this order (the first 4 always, the rest when present); other metrics follow
     ("lin_vel_err_mps", "m/s"),
     ("yaw_rate_err_radps", "rad/s"),
     ("height_err_m", "m"),
@@ -320,7 +320,8 @@ def format_episode(result: Any) -> str:
     cell = f"{cfg.controller} / {cfg.scenario} / {cfg.object or NO_OBJECT}"
     lines = [f"episode   {cell}, seed {cfg.seed}, {cfg.duration_s:g} s"]
     units = dict(EPISODE_METRICS)
-    names = [k for k, _ in EPISODE_METRICS] + sorted(k for k in result.metrics if k not in units)
+    names = [k for k, _ in EPISODE_METRICS[:4]] + [k for k, _ in EPISODE_METRICS[4:] if k in result.metrics]
+    names += sorted(k for k in result.metrics if k not in units)
     width = max(len(n) for n in names)
     for name in names:
         value = result.metrics.get(name)

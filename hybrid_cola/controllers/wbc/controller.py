@@ -167,9 +167,10 @@ class QPWholeBodyController:
         hands_T = self.hand_targets_trunk(hand_offset_trunk_m)
         hands_world = {s: np.array(self.robot.get_T_world_frame(f"{s}_hand")) for s in SIDES}
         ground_z = 0.5 * (float(self.qp.T_world_stance['left'][2, 3]) + float(self.qp.T_world_stance['right'][2, 3]))
+        com_m = np.array(self.robot.com_world())
         if c.hand_load_lean:
             h_body_m = float(self.robot.get_T_world_frame(c.disturbance.frame)[2, 3]) - ground_z
-            lean = self.static_lean_m(np.array(self.robot.com_world()), ground_z, hands_world, load,
+            lean = self.static_lean_m(com_m, ground_z, hands_world, load,
                                       force_body_N if c.disturbance.enabled else None, h_body_m)
             alpha = dt / (c.lean_filter_s + dt)
             self._lean_xy_m += alpha * (lean - self._lean_xy_m)
@@ -181,7 +182,6 @@ class QPWholeBodyController:
                                          -c.root_height_i_max_m, c.root_height_i_max_m))
         ground_offset = ground_z if c.gains.terrain_adaptation else 0.0  # the plan lives on z = 0
         com_dz = self._cmd[3] - self.root_height0_m + self._height_i_m + ground_offset
-        com_m = np.array(self.robot.com_world())
         self.dcm_world_xy = capture_point_xy(com_m, com_vel_mps, lipm_omega_per_s(max(com_m[2] - ground_z, 0.2)))
         targets = self.walk.advance(dt, self._cmd[0], self._cmd[1], self._cmd[2], com_z_offset_m=com_dz,
                                     com_xy_offset_m=self._lean_xy_m, T_world_feet_measured=feet_measured if c.re_anchor_plan else None,

@@ -14,10 +14,9 @@ import numpy as np
 import placo
 
 from hybrid_cola.controllers.wbc.config import WBCConfig
-from hybrid_cola.controllers.wbc.support_polygon import depth_inside_m, double_support_hull_xy
+from hybrid_cola.controllers.wbc.support_polygon import depth_inside_m, double_support_hull_xy, lipm_omega_per_s
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
-from hybrid_cola.sim.types import GRAVITY_MPS2
 
 LEFT, RIGHT = placo.HumanoidRobot_Side.left, placo.HumanoidRobot_Side.right
 
@@ -180,20 +179,22 @@ class WalkReference:
 
     def _feet_side_by_side(self, T_left: np.ndarray, T_right: np.ndarray) -> bool:
         """Both feet at the walk's spacing, level with each other and parallel (a standing stance)."""
-        yaw = _yaw_of(T_left)
-        c, s_ = np.cos(yaw), np.sin(yaw)
+        yaw_left, yaw_right = _yaw_of(T_left), _yaw_of(T_right)
+        c, s_ = np.cos(yaw_left), np.sin(yaw_left)
         d = np.array([[c, s_], [-s_, c]]) @ (T_left[:2, 3] - T_right[:2, 3])  # right -> left, left foot frame
-        dyaw = np.arctan2(np.sin(_yaw_of(T_left) - _yaw_of(T_right)), np.cos(_yaw_of(T_left) - _yaw_of(T_right)))
+        dyaw = np.arctan2(np.sin(yaw_left - yaw_right), np.cos(yaw_left - yaw_right))
         return abs(d[0]) < 0.03 and abs(d[1] - self.cfg.walk.feet_spacing_m) < 0.03 and abs(dyaw) < 0.05
 
     def _enter_standing(self, t: float) -> None:
         traj = self.trajectory
         T_left, T_right = np.array(traj.get_T_world_left(t)), np.array(traj.get_T_world_right(t))
-        yaw = np.arctan2(np.sin(_yaw_of(T_left)) + np.sin(_yaw_of(T_right)), np.cos(_yaw_of(T_left)) + np.cos(_yaw_of(T_right)))
-        com1 = np.array(traj.get_p_world_CoM(t), dtype=float)
+        yaw_left, yaw_right = _yaw_of(T_left), _yaw_of(T_right)
+        yaw = np.arctan2(np.sin(yaw_left) + np.sin(yaw_right), np.cos(yaw_left) + np.cos(yaw_right))
+        com0 = np.array(traj.get_p_world_CoM(t), dtype=float)
+        com1 = com0.copy()
         com1[:2] = 0.5 * (T_left[:2, 3] + T_right[:2, 3])
         self._stand = {"T_left": T_left, "T_right": T_right, "t0": t, "R_trunk": np.array(traj.get_R_world_trunk(t)),
-                       "com0": np.array(traj.get_p_world_CoM(t), dtype=float),
+                       "com0": com0,
                        "vcom0": np.array(traj.get_v_world_CoM(t), dtype=float), "com1": com1, "yaw": yaw,
                        "hull": self.support_hull_xy(T_left, T_right)}
         self.standing = True
@@ -203,8 +204,7 @@ class WalkReference:
         short start double support (`stand.start_ds_ratio`). Started by a capture point outside
         the polygon, the first step is by the foot on its side, towards the capture point."""
         flying = LEFT
-        ratio = self.params.startend_double_support_ratio
-        self.params.startend_double_support_ratio = self.cfg.stand.start_ds_ratio
+        ratio, start_ratio = self.params.startend_double_support_ratio, self.cfg.stand.start_ds_ratio
         st = self._stand
         if dcm_world_xy is not None and depth_inside_m(dcm_world_xy, st["hull"]) < self.cfg.stand.exit_margin_m:
             mid = 0.5 * (st["T_left"][:2, 3] + st["T_right"][:2, 3])
@@ -214,11 +214,10 @@ class WalkReference:
                                                             self.cfg.stand.capture_step_gain)
         centre = np.array(self.robot.com_world(), dtype=float)
         centre[:2] = 0.5 * (st["T_left"][:2, 3] + st["T_right"][:2, 3])
-        attempts = ((None, self.params.startend_double_support_ratio), (centre, self.params.startend_double_support_ratio),
-                    (centre, ratio))
+        attempts = ((None, start_ratio), (centre, start_ratio), (centre, ratio))
         try:
-            for k, (com, start_ratio) in enumerate(attempts):
-                self.params.startend_double_support_ratio = start_ratio
+            for k, (com, attempt_ratio) in enumerate(attempts):
+                self.params.startend_double_support_ratio = attempt_ratio
                 try:
                     self._plan_from_robot(step_cmd, flying, com)
                     break
@@ -307,7 +306,7 @@ class WalkReference:
                 support = traj0.support_side(t)
                 self.re_anchor(support, feet["left" if support == LEFT else "right"])
             if dcm_world_xy is not None and self.cfg.walk.step_dcm_gain > 0.0:
-                omega = float(np.sqrt(GRAVITY_MPS2 / self.cfg.walk.com_height_m))
+                omega = lipm_omega_per_s(self.cfg.walk.com_height_m)
                 error = np.asarray(dcm_world_xy, dtype=float) - np.asarray(self.trajectory.get_p_world_DCM(t, omega), dtype=float)
                 step_cmd = step_cmd + self._heading_step_offset(error, _yaw_of(np.array(self.trajectory.get_T_world_left(t))))
             self.planner.configure(float(step_cmd[0]), float(step_cmd[1]), float(step_cmd[2]), self.cfg.walk.planned_steps)

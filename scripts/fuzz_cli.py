@@ -459,6 +459,17 @@ def command_text(argv: Sequence[Arg]) -> str:
 
 
 # -- the cases -----------------------------------------------------------------------------------
+
+def bad_output_dirs(flag: str, blank: bool = False) -> list[tuple[str, str, tuple[str, ...]]]:
+    """(case name, value, words the error must name) of bad output folders for `flag`."""
+    cases = [("empty", "", (flag,))] + ([("blank", " ", (flag,))] if blank else [])
+    return cases + [
+        ("under /proc", "/proc/x", ("/proc",)),
+        ("an existing regular file", "a_file", ("a_file",)),
+        ("under a regular file", "a_file/sub", ("a_file",)),
+        ("name too long", "a" * 300, ("aaaa",)),
+    ]
+
 def build_cases(fx: Fixtures) -> list[Case]:
     """Every case (see the module docstring)."""
     cases: list[Case] = []
@@ -558,14 +569,7 @@ def build_cases(fx: Fixtures) -> list[Case]:
     values(g, BENCH, "--duration", ["nan", "inf", "1.9", "0", "-1", "1e300", "1e-9", "3601", "", "abc"])
     values(g, BENCH, "--workers", ["0", "-1", "257", "nan", "1.5", "", HUGE_INT])
     add(Case("bench --resume --force together", g, [*BENCH, "--resume", "--force"], ("--resume", "--force")))
-    for name, value, names in [
-        ("empty", "", ("--out",)),
-        ("blank", " ", ("--out",)),
-        ("under /proc", "/proc/x", ("/proc",)),
-        ("an existing regular file", "a_file", ("a_file",)),
-        ("under a regular file", "a_file/sub", ("a_file",)),
-        ("name too long", "a" * 300, ("aaaa",)),
-    ]:
+    for name, value, names in bad_output_dirs("--out", blank=True):
         add(Case(f"bench --out {name}", g, [*BENCH, f"--out={value}"], names, setup=files_setup))
     if fx.ro_dir:
         add(Case("bench --out in a read-only folder", g, [*BENCH, f"--out={fx.ro_dir}/out"], (str(fx.ro_dir),),
@@ -592,13 +596,7 @@ def build_cases(fx: Fixtures) -> list[Case]:
         values(g, base, "--role", ["boss", "", "FOLLOWER"])
         for value in ["nope=1", "partner_force=abc", "partner_force=nan", "partner_force=inf", "partner_force", "=1", ""]:
             add(Case(f"{g} --reward-weight {value!r}", g, [*base, f"--reward-weight={value}"], ("--reward-weight",)))
-        for name, value, names in [
-            ("empty", "", ("--run-dir",)),
-            ("under /proc", "/proc/x", ("/proc",)),
-            ("an existing regular file", "a_file", ("a_file",)),
-            ("under a regular file", "a_file/sub", ("a_file",)),
-            ("name too long", "a" * 300, ("aaaa",)),
-        ]:
+        for name, value, names in bad_output_dirs("--run-dir"):
             add(Case(f"{g} --run-dir {name}", g, [*base, f"--run-dir={value}"], names, setup=files_setup))
         if fx.ro_dir:
             add(Case(f"{g} --run-dir in a read-only folder", g, [*base, f"--run-dir={fx.ro_dir}/run"], (str(fx.ro_dir),),

@@ -25,3 +25,8 @@ def yaw_rotation_2d(yaw_rad: float) -> np.ndarray:
     """2x2 rotation matrix R_world_heading about z by `yaw_rad`."""
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)
     return np.array([[c, -s], [s, c]])
+
+
+def skew3(r: np.ndarray) -> np.ndarray:
+    """(3, 3) cross-product matrix of r (3,): skew3(r) @ x = r x x."""
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])

@@ -10,6 +10,7 @@ import pytest
 from hybrid_cola.controllers.base import Proprioception
 from hybrid_cola.controllers.force_estimation import (
     ForceEstimatorConfig, HandWrenchEstimator, hand_wrenches_from_joint_torque, pin_state_from_proprio,
+    solve_hand_and_torso_wrenches, solve_hand_wrenches, wrench_penalty_matrix,
 )
 from hybrid_cola.robots import g1
 from hybrid_cola.robots.models import quat_wxyz_to_matrix
@@ -53,6 +54,26 @@ def test_least_squares_recovers_a_wrench_and_keeps_arms_independent():
     np.testing.assert_allclose(w_s["left"][:3], w_s["right"][:3], atol=1e-4)
 
 
+def test_least_squares_separates_a_torso_force_from_the_hand_wrenches():
+    rng = np.random.default_rng(1)
+    J = {s: np.zeros((6, 17)) for s in SIDES}
+    J["left"][:, :10] = rng.normal(size=(6, 10))
+    J["right"][:, [0, 1, 2] + list(range(10, 17))] = rng.normal(size=(6, 10))
+    J_torso_xy = np.zeros((2, 17))
+    J_torso_xy[:, :3] = rng.normal(size=(2, 3))  # a torso force loads the waist only
+    penalty = wrench_penalty_matrix(1e-9, 1e-9, 0.0, 6)
+    w_hand = {"left": np.array([3.0, -2.0, -10.0, 0.1, 0.0, 0.2]), "right": np.array([1.0, 4.0, -8.0, 0.0, -0.1, 0.0])}
+    f_torso = np.array([30.0, -12.0])
+    tau = J["left"].T @ w_hand["left"] + J["right"].T @ w_hand["right"] + J_torso_xy.T @ f_torso
+    w, torso = solve_hand_and_torso_wrenches(J, tau, penalty, J_torso_xy, 1e-9)
+    np.testing.assert_allclose(torso, [30.0, -12.0, 0.0], atol=1e-4)
+    for s in SIDES:
+        np.testing.assert_allclose(w[s], w_hand[s], atol=1e-4)
+    # without the torso unknown the same torques are read as hand wrenches
+    w0 = solve_hand_wrenches(J, tau, penalty)
+    assert max(np.abs(w0[s] - w_hand[s]).max() for s in SIDES) > 1.0
+
+
 def test_config_validation_names_the_field():
     with pytest.raises(ValueError, match="observer_gain_per_s"):
         ForceEstimatorConfig(observer_gain_per_s=0.0)
@@ -62,11 +83,13 @@ def test_config_validation_names_the_field():
         ForceEstimatorConfig(torque_regularisation=-1.0)
 
 
-def _held_robot_estimate(force_by_side_N: dict[str, np.ndarray], duration_s: float = 0.8, force_on_s: float = 0.4):
+def _held_robot_estimate(force_by_side_N: dict[str, np.ndarray], duration_s: float = 0.8, force_on_s: float = 0.4,
+                         torso_force_N=(0.0, 0.0, 0.0), est: HandWrenchEstimator | None = None):
     """The G1 held in the air by a pelvis PD (xfrc on the pelvis: base rows only), joints held by a
     joint PD (200 Hz, torques clamped to the effort limits), a known force on each `*_rubber_hand`
-    CoM from force_on_s. Returns (estimate side -> (6,), expected force side -> (3,), expected torque
-    about the hand frame side -> (3,))."""
+    CoM and `torso_force_N` (3,) on the torso CoM from force_on_s. Returns (estimate side -> (6,),
+    expected force side -> (3,), expected torque about the hand frame side -> (3,)); `est` (default:
+    a new default estimator) holds the torso estimate afterwards."""
     scene = build_scene(SceneConfig(object_name=None))
     m, d = scene.model, scene.data
     limits = g1.load_g1().effort_limits_Nm
@@ -78,7 +101,8 @@ def _held_robot_estimate(force_by_side_N: dict[str, np.ndarray], duration_s: flo
     pos0, quat0 = d.qpos[0:3].copy(), d.qpos[3:7].copy()
     weight_N = float(m.body_subtreemass[pelvis]) * 9.81
     gyro_adr = int(m.sensor_adr[m.sensor("imu_gyro").id])
-    est = HandWrenchEstimator()
+    est = HandWrenchEstimator() if est is None else est
+    torso = m.body("torso_link").id
     rot_err = np.zeros(3)
     decimation = 2
     w = None
@@ -102,6 +126,7 @@ def _held_robot_estimate(force_by_side_N: dict[str, np.ndarray], duration_s: flo
         if t >= force_on_s:
             for s, b in zip(SIDES, scene.hand_body_ids):
                 d.xfrc_applied[b, :3] = force_by_side_N[s]
+            d.xfrc_applied[torso, :3] = torso_force_N
         mujoco.mj_step(m, d)
     torque = {s: np.cross(d.xipos[b] - d.site_xpos[h], force_by_side_N[s])
               for s, b, h in zip(SIDES, scene.hand_body_ids, scene.hand_site_ids)}
@@ -122,3 +147,19 @@ def test_estimator_reads_about_zero_without_a_load():
     w, _, _ = _held_robot_estimate(zero, duration_s=0.4, force_on_s=1.0)
     for s in SIDES:
         assert np.linalg.norm(w[s][:3]) < 0.75  # measured 0.55 N at 200 Hz physics
+
+
+@pytest.mark.parametrize("direction", [(1.0, 0.0), (0.0, 1.0)])
+def test_a_push_on_the_torso_is_not_read_as_a_hand_force(direction):
+    zero = {s: np.zeros(3) for s in SIDES}
+    push_N = 30.0 * np.array([*direction, 0.0])
+    w, _, _ = _held_robot_estimate(zero, torso_force_N=push_N,
+                                   est=(est := HandWrenchEstimator()))
+    hand_N = max(np.linalg.norm(w[s][:3]) for s in SIDES)
+    assert hand_N < 2.5, w  # measured 0.3 N (forward), 1.8 N (sideways)
+    # the torso estimate carries most of the push
+    assert est.last_torso_force_world_N @ push_N / 30.0 > 18.0, est.last_torso_force_world_N  # measured 24, 20 N
+    # without the torso unknown, the same push is read as hand forces of about 10 N or more
+    w0, _, _ = _held_robot_estimate(zero, torso_force_N=push_N,
+                                    est=HandWrenchEstimator(ForceEstimatorConfig(torso_force_regularisation=0.0)))
+    assert max(np.linalg.norm(w0[s][:3]) for s in SIDES) > 8.0, w0

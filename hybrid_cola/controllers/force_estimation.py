@@ -8,10 +8,13 @@ so the generalised momentum p = M v obeys dp/dt = S^T tau + C^T v - g + tau_ext.
 
     r_k = K_o [p_k - p_0 - sum_j (S^T tau_j + C_j^T v_j - g_j + r_{j-1}) dt_j]
 
-is a first-order low-pass (time constant 1 / K_o) of tau_ext. The feet are not downstream of the arm
-joints, so the arm rows of tau_ext hold only the hand wrenches: r_arm = J_hand,arm^T w_hand. Each
-arm's 7 rows are solved for that hand's wrench by regularised least squares, with a weak bimanual
-prior (see `hand_wrenches_from_joint_torque`).
+is a first-order low-pass (time constant 1 / K_o) of tau_ext. The feet are not downstream of the
+waist and arm joints, so those 17 rows of tau_ext hold only the hand wrenches and a force on the
+torso: r_load = J_hand,load^T w_hand + J_torso,load^T f_torso. The arm rows see only their hand;
+the 3 waist rows see both hands and the torso. They are solved for the two hand wrenches and the
+horizontal torso force (at the torso's centre of mass) by regularised least squares (see
+`hand_wrenches_from_joint_torque`). Without the torso unknown, a push on the chest loads only the
+waist rows and is read as a hand force; with it, what the arms do not sense goes to the torso.
 
 Inputs are proprioception only: joint positions/velocities, the motor torques applied (minus the
 joints' viscous friction, which the Pinocchio model lacks), the pelvis pose, linear velocity (state
@@ -25,16 +28,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_cola.mathutil import skew3
 from hybrid_cola.robots.models import JOINT_DAMPING_NMS_PER_RAD, pinocchio_model, quat_wxyz_to_matrix
 
 SIDES = ("left", "right")
 NUM_BASE_DOF = 6
 WAIST_JOINTS = ("waist_yaw", "waist_roll", "waist_pitch")
+TORSO_FRAME = "torso_link"  # the body a push on the chest acts on
 ARM_JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_roll", "wrist_pitch", "wrist_yaw")
 
 __all__ = ["ForceEstimatorConfig", "MomentumObserver", "HandWrenchEstimator", "pin_state_from_proprio",
            "hand_wrenches_from_joint_torque",
-           "solve_hand_wrenches", "wrench_penalty_matrix"]
+           "solve_hand_wrenches", "solve_hand_and_torso_wrenches", "wrench_penalty_matrix"]
+
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,9 @@ class ForceEstimatorConfig:
         prior for the direction each arm senses poorly; see `hand_wrenches_from_joint_torque`).
     estimate_torque: also estimate the hand torque (7 arm joints, 6 unknowns); False: force only
         (the torque rows are then zero).
+    torso_force_regularisation: Tikhonov weight (N m)^2/N^2 on the horizontal force on the torso
+        (x, y, world axes, at its centre of mass), a third unknown beside the hand wrenches; 0: the
+        torso force is not estimated.
     lowpass_s: extra first-order low-pass on the hand wrench (0: none).
     dt_s: tick used for the first update (afterwards, the difference of `t_s`).
     """
@@ -62,6 +71,7 @@ class ForceEstimatorConfig:
     torque_regularisation: float = 1e-2
     symmetry_regularisation: float = 0.0
     estimate_torque: bool = True
+    torso_force_regularisation: float = 1e-4
     lowpass_s: float = 0.0
     dt_s: float = 0.01
 
@@ -73,7 +83,7 @@ class ForceEstimatorConfig:
         if self.observer_gain_per_s * self.dt_s >= 1.0:
             raise ValueError("ForceEstimatorConfig.observer_gain_per_s * dt_s must be < 1 (discrete observer stability)")
         for name in ("joint_damping_Nms_per_rad", "force_regularisation", "torque_regularisation",
-                     "symmetry_regularisation", "lowpass_s"):
+                     "symmetry_regularisation", "torso_force_regularisation", "lowpass_s"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"ForceEstimatorConfig.{name} must be >= 0, got {getattr(self, name)}")
 
@@ -122,15 +132,37 @@ def solve_hand_wrenches(J_hand: dict[str, np.ndarray], tau_Nm: np.ndarray, penal
 
     Returns side -> (6,) (the rows past k are zero). See `hand_wrenches_from_joint_torque`.
     """
+    return solve_hand_and_torso_wrenches(J_hand, tau_Nm, penalty)[0]
+
+
+def solve_hand_and_torso_wrenches(J_hand: dict[str, np.ndarray], tau_Nm: np.ndarray, penalty: np.ndarray,
+                                  J_torso_xy: np.ndarray | None = None,
+                                  torso_regularisation: float = 0.0) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The hand wrenches of `solve_hand_wrenches`, with a horizontal torso force as a further unknown.
+
+    J_torso_xy: (2, n) x and y rows (world axes) of the linear Jacobian of the torso's centre of mass
+    for the n load joints, or None (no torso unknown); torso_regularisation: its weight (N m)^2/N^2
+    (> 0 when J_torso_xy is given). Solves
+        min ||sum_s J_s[:k]^T w_s + J_torso_xy^T f - tau||^2 + x^T penalty x + torso_reg ||f||^2.
+    Returns (side -> (6,) hand wrench, (3,) torso force [f_x, f_y, 0] N).
+    """
     k = penalty.shape[0] // 2
-    G = np.concatenate([J_hand[SIDES[0]][:k], J_hand[SIDES[1]][:k]])  # (2k, n)
-    x = np.linalg.solve(G @ G.T + penalty, G @ tau_Nm)
+    blocks = [J_hand[SIDES[0]][:k], J_hand[SIDES[1]][:k]]
+    P = penalty
+    if J_torso_xy is not None:
+        blocks.append(J_torso_xy)
+        P = np.block([[penalty, np.zeros((2 * k, 2))], [np.zeros((2, 2 * k)), torso_regularisation * np.eye(2)]])
+    G = np.concatenate(blocks)  # (2k [+ 2], n)
+    x = np.linalg.solve(G @ G.T + P, G @ tau_Nm)
     out = {}
     for i, s in enumerate(SIDES):
         w = np.zeros(6)
         w[:k] = x[i * k:(i + 1) * k]
         out[s] = w
-    return out
+    torso_N = np.zeros(3)
+    if J_torso_xy is not None:
+        torso_N[:2] = x[2 * k:]
+    return out, torso_N
 
 
 class MomentumObserver:
@@ -182,7 +214,8 @@ class HandWrenchEstimator:
     `update(proprio)` returns side -> (6,) [force N, torque N m about the hand frame `*_hand`],
     world axes (the convention of the episode's wrist F/T: an object's weight gives negative z).
     `last_estimate_world` holds the last result; `last_hand_pos_world_m` side -> (3,) the hand
-    frames' positions.
+    frames' positions; `last_torso_force_world_N` (3,) the estimated horizontal force on the torso
+    (zeros unless `cfg.torso_force_regularisation` > 0).
     """
 
     def __init__(self, cfg: ForceEstimatorConfig = ForceEstimatorConfig(), model=None):
@@ -198,6 +231,11 @@ class HandWrenchEstimator:
         self._penalty = wrench_penalty_matrix(cfg.force_regularisation, cfg.torque_regularisation,
                                               cfg.symmetry_regularisation, 6 if cfg.estimate_torque else 3)
         self.load_v_idx = np.array([self.model.idx_vs[self.model.getJointId(f"{n}_joint")] for n in names])
+        self.torso_frame_id = self.model.getFrameId(TORSO_FRAME)
+        torso_joint = self.model.frames[self.torso_frame_id].parentJoint
+        # the torso's centre of mass in its frame (the frame sits at its joint: placement identity)
+        self.torso_com_local_m = (self.model.frames[self.torso_frame_id].placement.inverse()
+                                  .act(self.model.inertias[torso_joint].lever))
         self.reset()
 
     def reset(self) -> None:
@@ -205,6 +243,7 @@ class HandWrenchEstimator:
         self._t_prev_s: float | None = None
         self.last_estimate_world = {s: np.zeros(6) for s in SIDES}
         self.last_hand_pos_world_m = {s: np.zeros(3) for s in SIDES}
+        self.last_torso_force_world_N = np.zeros(3)
 
     def update(self, proprio) -> dict[str, np.ndarray]:
         """Advance the observer by one tick of `proprio` (a `Proprioception`); returns the estimate."""
@@ -226,7 +265,15 @@ class HandWrenchEstimator:
             fid = self.hand_frame_ids[s]
             J_load[s] = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, idx]
             self.last_hand_pos_world_m[s] = np.array(pin.updateFramePlacement(m, d, fid).translation)
-        w = solve_hand_wrenches(J_load, r[idx], self._penalty)
+        J_torso_xy = None
+        if self.cfg.torso_force_regularisation > 0.0:
+            fid = self.torso_frame_id
+            J6 = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, idx]
+            lever_world = pin.updateFramePlacement(m, d, fid).rotation @ self.torso_com_local_m
+            J_torso_xy = (J6[:3] - skew3(lever_world) @ J6[3:])[:2]
+        w, torso_N = solve_hand_and_torso_wrenches(J_load, r[idx], self._penalty, J_torso_xy,
+                                                   self.cfg.torso_force_regularisation)
+        self.last_torso_force_world_N = self.last_torso_force_world_N + alpha * (torso_N - self.last_torso_force_world_N)
         out = {s: self.last_estimate_world[s] + alpha * (w[s] - self.last_estimate_world[s]) for s in SIDES}
         self.last_estimate_world = out
         return {s: w.copy() for s, w in out.items()}

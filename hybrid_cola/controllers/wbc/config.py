@@ -108,7 +108,7 @@ class StandConfig:
     max_yaw_rate_radps: float = 0.05
     com_blend_s: float = 0.6
     enter_margin_m: float = 0.04
-    exit_margin_m: float = 0.0
+    exit_margin_m: float = 0.02  # a capture step starts before the capture point reaches the edge
     start_ds_ratio: float = 0.5
     capture_step_gain: float = 3.0
 

@@ -254,3 +254,25 @@ def test_standing_waits_for_a_lasting_zero_command():
     for _ in range(300):
         tick(0.0)
     assert wr.standing
+
+
+def test_a_capture_point_near_the_edge_starts_a_step_towards_it():
+    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
+
+    wr = QPWholeBodyController().walk
+    T_l, T_r = np.array(wr.trajectory.get_T_world_left(0.0)), np.array(wr.trajectory.get_T_world_right(0.0))
+    mid = 0.5 * (T_l[:2, 3] + T_r[:2, 3])
+    toe_x = mid[0] + 0.5 * wr.cfg.walk.foot_length_m  # the front edge of the double-support polygon
+    margin = wr.cfg.stand.exit_margin_m
+    wr.advance(0.01, 0.0, 0.0, 0.0, dcm_world_xy=mid)
+    assert wr.standing
+    for _ in range(10):  # farther inside than the exit margin: it keeps standing
+        wr.advance(0.01, 0.0, 0.0, 0.0, dcm_world_xy=np.array([toe_x - margin - 0.01, mid[1] + 0.02]))
+    assert wr.standing
+    # closer to the front edge than the margin (still inside), a little to the left: a step, left foot first, forwards
+    wr.advance(0.01, 0.0, 0.0, 0.0, dcm_world_xy=np.array([toe_x - 0.5 * margin, mid[1] + 0.02]))
+    assert not wr.standing
+    t_land = wr.t_s + wr.cfg.stand.start_ds_ratio * wr.cfg.walk.single_support_duration_s + wr.cfg.walk.single_support_duration_s
+    left_x = float(wr.trajectory.get_T_world_left(t_land + 0.02)[0, 3])
+    right_x = float(wr.trajectory.get_T_world_right(t_land + 0.02)[0, 3])
+    assert left_x > T_l[0, 3] + 0.05 and abs(right_x - T_r[0, 3]) < 1e-6

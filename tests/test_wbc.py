@@ -148,8 +148,9 @@ def test_static_lean_balances_hand_moment(wbc):
 def test_command_is_clamped(wbc):
     c = wbc.clamp_command(RobotCommand(5.0, -5.0, 9.0, 0.1))
     cfg = wbc.cfg
-    # walking: the height's lower limit is the walking one
+    # walking: the height's limits are the walking ones
     assert c.tolist() == [cfg.max_vx_mps, -cfg.max_vy_mps, cfg.max_wz_radps, cfg.min_walking_root_height_m]
+    assert wbc.clamp_command(RobotCommand(0.3, 0.0, 0.0, 2.0))[3] == cfg.max_walking_root_height_m
     # standing (zero velocity): the full range
     assert wbc.clamp_command(RobotCommand(0.0, 0.0, 0.0, 0.1))[3] == cfg.root_height_range_m[0]
     assert wbc.clamp_command(RobotCommand(0.0, 0.0, 0.0, 2.0))[3] == cfg.root_height_range_m[1]

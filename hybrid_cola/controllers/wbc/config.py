@@ -161,7 +161,8 @@ class WBCConfig:
     max_wz_radps: float = 0.8
     root_height_range_m: tuple[float, float] = (0.55, 0.76)  # above ~0.76 m the knees straighten while walking
     root_height_rate_mps: float = 0.15
-    min_walking_root_height_m: float = 0.65  # root height limit while the command is not zero
+    min_walking_root_height_m: float = 0.65  # root height limits while the command is not zero
+    max_walking_root_height_m: float = 0.73  # higher, the knees near full extension while walking
     root_height_ki_per_s: float = 2.0  # integral feedback of the measured pelvis height on the CoM height
     root_height_i_max_m: float = 0.08
     hand_load_filter_s: float = 0.15  # low-pass on the measured hand wrench (instant feedback oscillates)
@@ -182,6 +183,9 @@ class WBCConfig:
         lo, hi = self.root_height_range_m
         if not 0.3 < lo < hi < 1.0:
             raise ValueError(f"wbc.root_height_range_m must satisfy 0.3 < lo < hi < 1.0, got {self.root_height_range_m}")
+        if not lo <= self.min_walking_root_height_m < self.max_walking_root_height_m <= hi:
+            raise ValueError("wbc.min_walking_root_height_m < max_walking_root_height_m must lie in root_height_range_m, got "
+                             f"{self.min_walking_root_height_m}, {self.max_walking_root_height_m}")
         if not (0.0 <= self.inter_tick_kd_per_effort_s < 1.0):
             raise ValueError(f"wbc.inter_tick_kd_per_effort_s must be in [0, 1) s/rad, got {self.inter_tick_kd_per_effort_s}")
         spw = self.gains.slope_posture_weight

@@ -96,14 +96,14 @@ class QPWholeBodyController:
 
     def clamp_command(self, command: RobotCommand) -> np.ndarray:
         """Clamp a command to the WBC's limits: [vx, vy, wz, root height], shape (4,); a non-zero
-        velocity (`WalkReference.is_zero_command`) raises the height's lower limit to
-        `cfg.min_walking_root_height_m`."""
+        velocity (`WalkReference.is_zero_command`) narrows the height's limits to
+        `cfg.min_walking_root_height_m`..`cfg.max_walking_root_height_m`."""
         c = self.cfg
         lo, hi = c.root_height_range_m
         v = np.array([clamp(command.vx_mps, c.min_vx_mps, c.max_vx_mps), clamp(command.vy_mps, -c.max_vy_mps, c.max_vy_mps),
                       clamp(command.wz_radps, -c.max_wz_radps, c.max_wz_radps)])
-        if not self.walk.is_zero_command(*v):  # crouched below this, the ankles cannot carry a walk
-            lo = max(lo, c.min_walking_root_height_m)
+        if not self.walk.is_zero_command(*v):  # crouched, the ankles cannot carry a walk; tall, the knees lock
+            lo, hi = max(lo, c.min_walking_root_height_m), min(hi, c.max_walking_root_height_m)
         return np.array([v[0], v[1], v[2], clamp(command.root_height_m, lo, hi)])
 
     def hand_targets_trunk(self, hand_offset_trunk_m: np.ndarray | None = None) -> dict[str, np.ndarray]:

@@ -11,7 +11,7 @@ from hybrid_cola.controllers.admittance import (
     interaction_wrench, root_height_offset_m,
 )
 from hybrid_cola.controllers.base import CONTROLLERS, Observation, Proprioception, make_controller
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.types import RobotCommand
 
 DT = 0.005
 SIDES = ("left", "right")

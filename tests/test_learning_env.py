@@ -27,7 +27,7 @@ from hybrid_cola.learning.residual import (
     residual_joint_targets_rad,
 )
 from hybrid_cola.robots.g1 import load_g1
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.types import RobotCommand
 
 SHORT = CollabEnvConfig(duration_s=0.2)  # 10 policy steps: episodes end within a test
 

@@ -43,7 +43,7 @@ def test_policy_file_round_trip_and_registered_role_checks(student, tmp_path):
         policy_mod.make_policy_controller("student-leader", path)
     from hybrid_cola.controllers.base import Observation, Proprioception
     from hybrid_cola.controllers.wbc.controller import QPFailure
-    from hybrid_cola.sim.types import RobotCommand
+    from hybrid_cola.types import RobotCommand
 
     z = np.zeros(29)
     nan_state = Proprioception(0.0, np.full(29, np.nan), z, np.array([1.0, 0, 0, 0]), np.zeros(3),

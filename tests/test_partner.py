@@ -15,7 +15,7 @@ from hybrid_cola.sim.partner import (
     PartnerWrench,
     wrap_angle_rad,
 )
-from hybrid_cola.sim.types import PartnerReference
+from hybrid_cola.types import PartnerReference
 
 DT_S = 0.01
 MASS_KG = 2.0

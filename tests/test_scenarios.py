@@ -13,7 +13,7 @@ from hybrid_cola.sim.scenarios import (
     make_scenario,
     oracle_command,
 )
-from hybrid_cola.sim.types import PartnerReference
+from hybrid_cola.types import PartnerReference
 
 GRID_S = np.arange(0.0, 20.0, 0.01)
 

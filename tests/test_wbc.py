@@ -15,7 +15,7 @@ from hybrid_cola.controllers.wbc.dynamics_qp import DynamicsQP, HandTargets
 from hybrid_cola.robots.g1 import load_g1
 from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
 from hybrid_cola.sim import scene as scene_mod
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.types import RobotCommand
 
 
 @pytest.fixture(scope="module")

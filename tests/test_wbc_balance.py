@@ -148,7 +148,7 @@ def test_observer_limit_and_disabled():
 def test_qp_degrades_through_its_levels(monkeypatch):
     from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
     from hybrid_cola.controllers.wbc.dynamics_qp import SOLVE_LEVELS
-    from hybrid_cola.sim.types import RobotCommand
+    from hybrid_cola.types import RobotCommand
 
     wbc = QPWholeBodyController()
     qp = wbc.qp

@@ -28,7 +28,7 @@ from hybrid_cola.controllers.force_estimation import (
 )
 from hybrid_cola.mathutil import clamp, cross3
 from hybrid_cola.robots.models import pinocchio_model
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.types import RobotCommand
 
 __all__ = [
     "AdmittanceConfig", "AdmittanceController", "LocomotionController", "HandLoads", "WristFTSource",

@@ -17,7 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.types import RobotCommand
 
 
 @dataclass(frozen=True)

@@ -25,9 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_cola.robots.g1 import SIDES
 from hybrid_cola.robots.models import JOINT_DAMPING_NMS_PER_RAD, pinocchio_model, quat_wxyz_to_matrix
 
-SIDES = ("left", "right")
 NUM_BASE_DOF = 6
 WAIST_JOINTS = ("waist_yaw", "waist_roll", "waist_pitch")
 ARM_JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_roll", "wrist_pitch", "wrist_yaw")

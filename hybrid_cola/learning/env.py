@@ -34,10 +34,12 @@ from hybrid_cola.learning.residual import (
     policy_goal,
 )
 from hybrid_cola.mathutil import yaw_rotation_2d
+from hybrid_cola.robots.g1 import JOINT_QPOS
 from hybrid_cola.robots.models import quat_wxyz_to_matrix
 from hybrid_cola.sim.episode import reference_velocity_world_mps, seed_c_rand  # noqa: F401  (re-exported)
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import SCENARIOS
+from hybrid_cola.types import POLICY_DT_S
 
 REWARD_TERMS = ("lin_vel_tracking", "yaw_rate_tracking", "object_vertical_velocity", "end_height_difference",
                 "partner_force", "action_rate", "joint_limits", "torques", "termination")
@@ -72,7 +74,7 @@ class CollabEnvConfig:
     role: str = "follower"
     seed: int = 0
     duration_s: float = 20.0
-    policy_dt_s: float = 0.02
+    policy_dt_s: float = POLICY_DT_S
     random_fraction: float = 0.5
     carry_scenarios: tuple[str, ...] = ("straight", "turn", "backward", "lateral", "squat", "slope")
     objects: tuple[str, ...] = ("box", "rod", "stretcher", "desk")
@@ -148,7 +150,7 @@ def reward_inputs(sim, ref, action: np.ndarray, previous_action: np.ndarray, joi
         vel_object_z_mps=float(obj.vel_com_world_mps[2]), height_partner_end_m=float(obj.pos_partner_end_world_m[2]),
         height_robot_end_m=float(obj.pos_robot_end_world_m[2]), force_partner_xy_N=np.array(sim.last_partner_force[:2]),
         action=np.asarray(action, float), previous_action=np.asarray(previous_action, float),
-        joint_pos_rad=d.qpos[7:36].copy(), joint_lower_rad=joint_lower_rad, joint_upper_rad=joint_upper_rad,
+        joint_pos_rad=d.qpos[JOINT_QPOS].copy(), joint_lower_rad=joint_lower_rad, joint_upper_rad=joint_upper_rad,
         joint_torque_Nm=np.asarray(sim.wbc.last_tau_Nm, float).copy(), terminated=bool(terminated),
     )
 

@@ -27,9 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_cola.learning.residual import ACTION_DIM, NUM_JOINTS, ResidualActionConfig
+from hybrid_cola.learning.residual import ACTION_DIM, ResidualActionConfig
+from hybrid_cola.robots.g1 import NUM_JOINTS
 from hybrid_cola.mathutil import clip_array, yaw_rotation_2d
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.types import RobotCommand
 
 __all__ = ["ExpertConfig", "PrivilegedExpert", "expert_command_action"]
 

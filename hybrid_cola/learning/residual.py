@@ -24,9 +24,9 @@ import numpy as np
 from hybrid_cola.controllers.admittance import EstimatedWrenchSource
 from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.mathutil import clip_array
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.robots.g1 import NUM_JOINTS
+from hybrid_cola.types import RobotCommand
 
-NUM_JOINTS = 29
 COMMAND_DIM = 4
 ACTION_DIM = NUM_JOINTS + COMMAND_DIM
 ROLES = ("follower", "leader")

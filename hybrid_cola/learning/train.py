@@ -71,9 +71,10 @@ from hybrid_cola.learning.policy import (
     load_policy_file,
     save_policy_file,
 )
-from hybrid_cola.learning.residual import ACTION_DIM, NUM_JOINTS
+from hybrid_cola.learning.residual import ACTION_DIM
 from hybrid_cola.learning.torch_files import atomic_torch_save
 from hybrid_cola.procenv import temporary_env
+from hybrid_cola.robots.g1 import NUM_JOINTS
 
 TRAIN_FORMAT = "hybrid-cola-train-v2"  # v2: tensors and plain data only (weights_only loading)
 KINDS = ("teacher", "student")

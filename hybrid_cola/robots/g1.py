@@ -25,6 +25,14 @@ URDF_RELATIVE = "robots/g1_description/urdf/g1_29dof_rev_1_0.urdf"
 MESH_PACKAGE_PREFIX = "package://example-robot-data/robots/g1_description/meshes/"
 ENV_URDF = "HYBRID_COLA_G1_URDF"
 
+SIDES = ("left", "right")  # the two arms and legs: frames "{side}_hand", "{side}_foot", ...
+NUM_JOINTS = 29  # actuated joints, in `G1Description.joint_names` order
+BASE_NQ, BASE_NV = 7, 6  # floating base: position + quaternion; linear + angular velocity
+NQ = BASE_NQ + NUM_JOINTS  # 36: the robot's generalised coordinates (MuJoCo qpos, Pinocchio q)
+NV = BASE_NV + NUM_JOINTS  # 35: the robot's generalised velocities (MuJoCo qvel, Pinocchio v)
+JOINT_QPOS = slice(BASE_NQ, NQ)  # the joint angles within the robot's qpos
+JOINT_QVEL = slice(BASE_NV, NV)  # the joint velocities within the robot's qvel
+
 
 class RobotDescriptionError(RuntimeError):
     """The robot description (URDF, meshes) cannot be found or is malformed."""

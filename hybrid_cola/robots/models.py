@@ -20,6 +20,7 @@ import numpy as np
 
 from hybrid_cola.robots import g1
 from hybrid_cola.robots.g1 import G1Description
+from hybrid_cola.types import PHYSICS_DT_S
 
 # Wrist F/T sensors sit in the hand bodies that the object is welded to.
 HAND_BODIES = {"left": "left_rubber_hand", "right": "right_rubber_hand"}
@@ -31,7 +32,7 @@ JOINT_DAMPING_NMS_PER_RAD = 0.1  # small viscous friction in every joint (MuJoCo
 class MujocoRobotConfig:
     """Physics options of the robot model."""
 
-    timestep_s: float = 0.005
+    timestep_s: float = PHYSICS_DT_S
     joint_damping: float = JOINT_DAMPING_NMS_PER_RAD
     foot_friction: float = 1.0
     keep_visual_meshes: bool = True

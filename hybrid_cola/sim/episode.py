@@ -33,9 +33,9 @@ from hybrid_cola.sim.disturbance import ForceDisturbance, apply_force, disturban
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerController, PartnerGains
 from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES, make_command_schedule, make_scenario, oracle_command
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.robots.g1 import JOINT_QPOS, JOINT_QVEL, NQ, NUM_JOINTS, NV, SIDES
+from hybrid_cola.types import LOG_DT_S, RobotCommand
 
-SIDES = ("left", "right")
 __all__ = ["EpisodeConfig", "EpisodeResult", "run_episode", "CONTROLLERS", "SCENARIOS", "OBJECTS", "SUITES"]
 
 
@@ -70,7 +70,7 @@ class EpisodeConfig:
     duration_s: float = 20.0
     suite: str = "carry"
     speed_mps: float = 0.3
-    log_dt_s: float = 0.02
+    log_dt_s: float = LOG_DT_S
     settle_s: float = 1.0
     velocity_window_s: float = 0.96
     randomize: bool = False
@@ -324,7 +324,7 @@ class _Episode:
                 continue
             R = d.site_xmat[ft_site].reshape(3, 3)
             force = -(R @ d.sensordata[fadr:fadr + 3])
-            force[2] += self.hand_mass_kg[s] * 9.81  # remove the hand's own weight
+            force[2] -= self.hand_mass_kg[s] * self.scene.model.opt.gravity[2]  # remove the hand's own weight
             torque = -(R @ d.sensordata[tadr:tadr + 3]) + cross3(d.site_xpos[ft_site] - d.site_xpos[hand_site], force)
             out[s] = np.concatenate([force, torque])
         return out
@@ -338,10 +338,10 @@ class _Episode:
         d = self.scene.data
         R = quat_wxyz_to_matrix(d.qpos[3:7])
         return Proprioception(
-            t_s=t_s, joint_pos_rad=d.qpos[7:36].copy(), joint_vel_radps=d.qvel[6:35].copy(),
+            t_s=t_s, joint_pos_rad=d.qpos[JOINT_QPOS].copy(), joint_vel_radps=d.qvel[JOINT_QVEL].copy(),
             quat_world_root_wxyz=d.qpos[3:7].copy(), gyro_root_radps=d.sensordata[self.imu_gyro_adr:self.imu_gyro_adr + 3].copy(),
             gravity_root=R.T @ np.array([0.0, 0.0, -1.0]), joint_target_rad=self.wbc.joint_targets_rad(),
-            joint_torque_Nm=self.wbc.last_tau_Nm.copy(), joint_torque_applied_Nm=d.actuator_force[:29].copy(),
+            joint_torque_Nm=self.wbc.last_tau_Nm.copy(), joint_torque_applied_Nm=d.actuator_force[:NUM_JOINTS].copy(),
             base_pos_world_m=d.qpos[0:3].copy(), base_lin_vel_world_mps=d.qvel[0:3].copy(),
         )
 
@@ -504,7 +504,7 @@ class EpisodeSim(_Episode):
         )
         action = self.controller.act(obs)
         self.last_action = action
-        state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:36]), v_pin=mj_qvel_to_pin(d.qpos[:36], d.qvel[:35]),
+        state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:NQ]), v_pin=mj_qvel_to_pin(d.qpos[:NQ], d.qvel[:NV]),
                               foot_force_N=self.foot_forces_N(), hand_wrench_world=common_mode(action.hand_wrench_world))
         self._set_motor_torques(self.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad),
                                 "QP returned non-finite torques")
@@ -514,7 +514,7 @@ class EpisodeSim(_Episode):
         """Write joint torques (29,) N m to the motors; QPFailure(non_finite_message) on NaN / inf."""
         if not np.isfinite(tau).all():
             raise QPFailure(non_finite_message)
-        self.scene.data.ctrl[:29] = tau
+        self.scene.data.ctrl[:NUM_JOINTS] = tau
 
     def physics_step(self) -> bool:
         """Advance one physics step (partner, control tick when due, disturbance, MuJoCo, log).
@@ -534,7 +534,7 @@ class EpisodeSim(_Episode):
             if step % self.decimation == 0:
                 self.control_tick(t)
             elif self.cfg.wbc.inter_tick_kd_per_effort_s > 0.0:  # held torques need no rewrite
-                self._set_motor_torques(self.wbc.torque_between_ticks(d.qvel[6:35], t - self._t_tick_s),
+                self._set_motor_torques(self.wbc.torque_between_ticks(d.qvel[JOINT_QVEL], t - self._t_tick_s),
                                         "non-finite torques between QP ticks")
             if self.disturbance is not None:
                 apply_force(d, self.disturbance_bodies, self.disturbance.force_N(t), self.disturbance_sites)

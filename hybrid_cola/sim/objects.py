@@ -1,6 +1,6 @@
 """The carried objects: rigid boxes of uniform density, long axis = the object's x axis.
 
-The object's frame (see `sim/types.py`) has x along the long axis, pointing from the robot's end
+The object's frame (see `hybrid_cola/types.py`) has x along the long axis, pointing from the robot's end
 to the partner's end; the scene (`sim/scene.py`) puts the partner at the +x end face and the
 robot's hands near the -x end face.
 """

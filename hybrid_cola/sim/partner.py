@@ -24,9 +24,7 @@ import numpy as np
 
 from hybrid_cola.mathutil import clamp, yaw_rotation_2d  # noqa: F401  (yaw_rotation_2d: part of this module's API)
 
-from hybrid_cola.sim.types import PartnerReference
-
-GRAVITY_MPS2 = 9.81
+from hybrid_cola.types import GRAVITY_MPS2, PartnerReference
 
 
 def wrap_angle_rad(angle_rad: float) -> float:

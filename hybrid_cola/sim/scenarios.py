@@ -6,7 +6,7 @@ a bounded rate, so the partner never jerks. All schedules start with `SETTLE_S` 
 the nominal height so the robot settles.
 
 Frames: partner velocities are in the object's heading frame (x from the robot's end towards the
-partner's end, see `hybrid_cola.sim.types`); robot commands in the robot's heading frame.
+partner's end, see `hybrid_cola.types`); robot commands in the robot's heading frame.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_cola.mathutil import clip_array
-from hybrid_cola.sim.types import NOMINAL_ROOT_HEIGHT_M, PartnerReference, RobotCommand
+from hybrid_cola.types import NOMINAL_ROOT_HEIGHT_M, PartnerReference, RobotCommand
 
 SCENARIOS = ("stand", "straight", "backward", "lateral", "turn", "squat", "slope", "random")
 TERRAINS = ("flat", "slope")

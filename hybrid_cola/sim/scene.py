@@ -43,11 +43,12 @@ from hybrid_cola.robots import g1
 from hybrid_cola.robots.models import HAND_BODIES, MujocoRobotConfig, g1_mjspec
 from hybrid_cola.sim.objects import ObjectSpec, get_object
 from hybrid_cola.sim.partner import PartnerState
+from hybrid_cola.types import GRAVITY_MPS2, PHYSICS_DT_S
 
-GRAVITY_MPS2 = 9.81
+__all__ = ["GRAVITY_MPS2"]  # re-exported: tests and callers read the scene's gravity here
 TERRAINS = ("flat", "slope")
-NUM_ROBOT_QPOS, NUM_ROBOT_QVEL, NUM_ROBOT_CTRL = 36, 35, 29
-SIDES = ("left", "right")
+NUM_ROBOT_QPOS, NUM_ROBOT_QVEL, NUM_ROBOT_CTRL = g1.NQ, g1.NV, g1.NUM_JOINTS
+SIDES = g1.SIDES
 PARTNER_SLIDES = ("partner_x", "partner_y", "partner_z")
 PARTNER_YAW = "partner_yaw"
 OBJECT_HINGES = ("object_pitch", "object_roll")
@@ -78,7 +79,7 @@ class SceneConfig:
     terrain: str = "flat"
     slope_deg: float = 10.0
     slope_start_x_m: float = 1.0
-    timestep_s: float = 0.005  # 200 Hz (COLA's release: 400 Hz; README "Rates"), the partner wrench at 200 Hz too
+    timestep_s: float = PHYSICS_DT_S  # 200 Hz (COLA's release: 400 Hz; README "Rates"), the partner wrench at 200 Hz too
     friction: float = 1.0
     object_mass_scale: float = 1.0
     base_mass_offset_kg: float = 0.0
@@ -381,7 +382,7 @@ def reset(scene: Scene, q_init_joints_rad: np.ndarray | None = None) -> None:
     q_init = scene.q_init_joints_rad if q_init_joints_rad is None else np.asarray(q_init_joints_rad, float)
     mujoco.mj_resetData(m, d)
     d.qpos[0:7] = [0, 0, 0, 1, 0, 0, 0]
-    d.qpos[7:NUM_ROBOT_QPOS] = q_init
+    d.qpos[g1.JOINT_QPOS] = q_init
     mujoco.mj_kinematics(m, d)
     d.qpos[2] = -min(d.site_xpos[i][2] for i in scene.foot_site_ids)
     if scene.object is not None:

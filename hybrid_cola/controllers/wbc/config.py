@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from hybrid_cola.sim.types import NOMINAL_ROOT_HEIGHT_M
+from hybrid_cola.types import CONTROL_DT_S, NOMINAL_ROOT_HEIGHT_M
 
 
 @dataclass(frozen=True)
@@ -150,7 +150,7 @@ class WBCConfig:
     `tau += residual_kp_Nm_per_rad * dq_residual_rad`: a zero residual leaves the WBC unchanged.
     """
 
-    control_dt_s: float = 0.01  # 100 Hz QP, physics at 200 Hz, with inter_tick_kd_per_effort_s (README "Rates")
+    control_dt_s: float = CONTROL_DT_S  # 100 Hz QP, physics at 200 Hz, with inter_tick_kd_per_effort_s (README "Rates")
     walk: WalkConfig = field(default_factory=WalkConfig)
     gains: QPGains = field(default_factory=QPGains)
     disturbance: DisturbanceObserverConfig = field(default_factory=DisturbanceObserverConfig)

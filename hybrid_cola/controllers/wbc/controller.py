@@ -23,7 +23,7 @@ from hybrid_cola.controllers.wbc.walk_reference import LEFT, WalkReference, Walk
 from hybrid_cola.mathutil import clamp
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
-from hybrid_cola.sim.types import GRAVITY_MPS2, RobotCommand
+from hybrid_cola.types import GRAVITY_MPS2, RobotCommand
 
 __all__ = ["MeasuredState", "QPWholeBodyController", "QPFailure", "residual_stiffness"]
 

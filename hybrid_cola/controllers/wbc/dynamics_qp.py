@@ -17,8 +17,8 @@ import placo
 from hybrid_cola.controllers.wbc.config import QPGains
 from hybrid_cola.mathutil import clamp
 from hybrid_cola.controllers.wbc.walk_reference import WalkTargets
+from hybrid_cola.robots.g1 import SIDES
 
-SIDES = ("left", "right")
 
 
 # Sole corners in the foot frame (the URDF's contact spheres' lowest points, see robots/g1.py).

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from hybrid_cola.sim.types import GRAVITY_MPS2
+from hybrid_cola.types import GRAVITY_MPS2
 
 
 def lipm_omega_per_s(com_height_m: float) -> float:

@@ -1,4 +1,4 @@
-"""Small value types shared by the scene, the scenarios, the controllers and the benchmark.
+"""Small value types and constants shared by every layer: commands, the partner reference, gravity.
 
 Frames: `world` is z-up; the object's frame has x along its long axis, pointing from the robot's
 end to the partner's end (the robot faces the partner, so "forward" for both is +x of the object);
@@ -12,7 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 
 
-GRAVITY_MPS2 = 9.81  # magnitude of gravity (m/s^2); the MuJoCo scene uses the same value
+GRAVITY_MPS2 = 9.81  # magnitude of gravity (m/s^2): MuJoCo's default, which the scene keeps (model.opt.gravity)
+# Rates: physics 200 Hz, QP WBC 100 Hz, learned policy and episode log 50 Hz.
+PHYSICS_DT_S = 0.005
+CONTROL_DT_S = 2 * PHYSICS_DT_S
+POLICY_DT_S = 2 * CONTROL_DT_S
+LOG_DT_S = POLICY_DT_S
 NOMINAL_ROOT_HEIGHT_M = 0.72  # pelvis height the WBC stands and walks at by default
 
 

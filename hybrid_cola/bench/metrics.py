@@ -1,91 +1,21 @@
-"""Benchmark metrics: pure functions of logged trajectories (cola-method.md §6, paper Table III).
+"""Suite metrics of an episode log besides Table III (disturbance responses, force estimation RMS,
+root height drift) and the statistics of the summary rows.
 
-Every metric takes per-sample arrays with time along axis 0 (T samples), and two optional ways to
-leave samples out (e.g. the settling period): `start_index` drops samples [0, start_index), `mask`
-(bool (T,)) keeps only samples where it is True; both may be combined. Invalid input (shape
-mismatch, nothing left to average, NaN or inf) raises ValueError.
-
-Episode logs (`summarise_episode`) are dicts of arrays sampled every dt_s from t = 0:
-    vel_robot_xy_world_mps  (T, 2)  robot horizontal velocity, world frame (m/s)
-    vel_ref_xy_world_mps    (T, 2)  reference (partner) horizontal velocity, world frame (m/s)
-    yaw_rate_robot_radps    (T,)    robot yaw rate (rad/s)
-    yaw_rate_ref_radps      (T,)    reference (partner) yaw rate (rad/s)
-  optional, only for episodes with an object (present together or not at all for the heights):
-    end_height_partner_m    (T,)    height of the partner's end of the object (m)
-    end_height_robot_m      (T,)    height of the robot's end of the object (m)
-    force_partner_xy_N      (T, 2)  horizontal force applied by the partner on the object (N)
+Logs are dicts of arrays sampled every `log_dt_s` from t = 0 (`sim.episode.EpisodeSim.record`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
-LOG_REQUIRED_KEYS = ("vel_robot_xy_world_mps", "vel_ref_xy_world_mps", "yaw_rate_robot_radps", "yaw_rate_ref_radps")
-LOG_HEIGHT_KEYS = ("end_height_partner_m", "end_height_robot_m")
-LOG_FORCE_KEY = "force_partner_xy_N"
-METRIC_NAMES = ("lin_vel_err_mps", "yaw_rate_err_radps", "height_err_m", "partner_force_N")
+from hybrid_cola.sim.scoring import DRIFT_SETTLE_S, _as_samples, root_height_drift_m
 
-
-def _as_samples(name: str, values: np.ndarray, trailing_shape: tuple[int, ...]) -> np.ndarray:
-    array = np.asarray(values, dtype=float)
-    if array.ndim != 1 + len(trailing_shape) or array.shape[1:] != trailing_shape:
-        expected = "(T, " + ", ".join(map(str, trailing_shape)) + ")" if trailing_shape else "(T,)"
-        raise ValueError(f"{name} must have shape {expected}, got {array.shape}")
-    if array.shape[0] == 0:
-        raise ValueError(f"{name} is empty")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} contains NaN or inf")
-    return array
-
-
-def _select(arrays: list[np.ndarray], start_index: int, mask: np.ndarray | None) -> list[np.ndarray]:
-    """Check equal lengths, apply start_index and mask, refuse an empty selection."""
-    n_samples = arrays[0].shape[0]
-    if any(a.shape[0] != n_samples for a in arrays):
-        raise ValueError(f"inputs have different lengths: {[a.shape[0] for a in arrays]}")
-    if not (isinstance(start_index, (int, np.integer)) and 0 <= start_index):
-        raise ValueError(f"start_index must be an int >= 0, got {start_index!r}")
-    keep = np.arange(n_samples) >= start_index
-    if mask is not None:
-        mask = np.asarray(mask)
-        if mask.dtype != bool or mask.shape != (n_samples,):
-            raise ValueError(f"mask must be a bool array of shape ({n_samples},), got {mask.dtype} {mask.shape}")
-        keep &= mask
-    if not np.any(keep):
-        raise ValueError(f"no samples left after start_index={start_index} and mask (T={n_samples})")
-    return [a[keep] for a in arrays]
-
-
-def lin_vel_err_mps(vel_robot_xy: np.ndarray, vel_ref_xy: np.ndarray, *,
-                    start_index: int = 0, mask: np.ndarray | None = None) -> float:
-    """Mean Euclidean norm of the horizontal velocity error (m/s); inputs (T, 2), same frame."""
-    robot, ref = _select([_as_samples("vel_robot_xy", vel_robot_xy, (2,)),
-                          _as_samples("vel_ref_xy", vel_ref_xy, (2,))], start_index, mask)
-    return float(np.mean(np.linalg.norm(robot - ref, axis=1)))
-
-
-def yaw_rate_err_radps(w_robot: np.ndarray, w_ref: np.ndarray, *,
-                       start_index: int = 0, mask: np.ndarray | None = None) -> float:
-    """Mean absolute yaw-rate error (rad/s); inputs (T,)."""
-    robot, ref = _select([_as_samples("w_robot", w_robot, ()), _as_samples("w_ref", w_ref, ())],
-                         start_index, mask)
-    return float(np.mean(np.abs(robot - ref)))
-
-
-def height_err_m(h_partner_end: np.ndarray, h_robot_end: np.ndarray, *,
-                 start_index: int = 0, mask: np.ndarray | None = None) -> float:
-    """Mean absolute height difference of the object's two ends (m); inputs (T,)."""
-    partner, robot = _select([_as_samples("h_partner_end", h_partner_end, ()),
-                              _as_samples("h_robot_end", h_robot_end, ())], start_index, mask)
-    return float(np.mean(np.abs(partner - robot)))
-
-
-def partner_force_N(force_xy: np.ndarray, *, start_index: int = 0, mask: np.ndarray | None = None) -> float:
-    """Mean norm of the partner's horizontal force on the object (N); input (T, 2)."""
-    (force,) = _select([_as_samples("force_xy", force_xy, (2,))], start_index, mask)
-    return float(np.mean(np.linalg.norm(force, axis=1)))
+MOVE_SPEED_MPS = 0.05  # move_threshold_N: gait-averaged base speed that counts as moving
+ROOT_HEIGHT_WINDOW_S = 2.0  # root_height_drop_m: mean over the last 2 s minus the mean before the force
 
 
 def mean_ci95(values: np.ndarray) -> tuple[float, float]:
@@ -104,47 +34,132 @@ def mean_ci95(values: np.ndarray) -> tuple[float, float]:
     return mean, float(student_t.ppf(0.975, n - 1)) * std_error
 
 
-def instantaneous_velocity_errors(log: dict[str, np.ndarray], skip_s: float, dt_s: float) -> dict[str, float]:
-    """`lin_vel_err_inst_mps` and `yaw_rate_err_inst_radps`: the velocity errors of the raw samples
-    (no gait-cycle averaging), samples with t < skip_s left out; log keys as `summarise_episode`."""
-    start = math.ceil(skip_s / dt_s - 1e-9)
-    return {
-        "lin_vel_err_inst_mps": lin_vel_err_mps(log["vel_robot_xy_world_mps"], log["vel_ref_xy_world_mps"],
-                                                start_index=start),
-        "yaw_rate_err_inst_radps": yaw_rate_err_radps(log["yaw_rate_robot_radps"], log["yaw_rate_ref_radps"],
-                                                      start_index=start),
-    }
+def log_drift_m(log: Mapping[str, Any], log_dt_s: float) -> float | None:
+    """`root_height_drift_m` of a log's root_height_m (None without one)."""
+    if "root_height_m" in log:
+        return root_height_drift_m(log["root_height_m"], log_dt_s)
+    return None
 
 
-def summarise_episode(log: dict[str, np.ndarray], skip_s: float, dt_s: float) -> dict[str, float | None]:
-    """The four Table III metrics of one logged episode (keys: METRIC_NAMES).
+def _force_magnitude_N(force_world_N: Any) -> np.ndarray:
+    force = np.asarray(force_world_N, dtype=float)
+    return np.linalg.norm(force.reshape(len(force), -1), axis=1)
 
-    log: arrays as listed in the module docstring, sample k taken at t = k * dt_s.
-    skip_s: samples with t < skip_s (the settling period) are left out.
-    height_err_m / partner_force_N are None when the log has no end-height / force keys.
+
+def move_threshold_N(force_world_N: np.ndarray, base_speed_mps: np.ndarray,
+                     speed_threshold_mps: float = MOVE_SPEED_MPS) -> float | None:
+    """The disturbance force (N) at which the base first moves.
+
+    Args:
+        force_world_N: applied disturbance force, shape (T, 3), N.
+        base_speed_mps: gait-averaged horizontal pelvis speed, shape (T,), m/s.
+        speed_threshold_mps: speed that counts as moving.
+
+    Returns:
+        |force| at the first sample with a non-zero force and a speed above the threshold, or None
+        if there is no such sample (the robot never moved while pushed).
     """
-    if not (np.isfinite(dt_s) and dt_s > 0.0):
-        raise ValueError(f"dt_s must be finite and > 0, got {dt_s}")
-    if not (np.isfinite(skip_s) and skip_s >= 0.0):
-        raise ValueError(f"skip_s must be finite and >= 0, got {skip_s}")
-    missing = [key for key in LOG_REQUIRED_KEYS if key not in log]
-    if missing:
-        raise ValueError(f"log is missing keys {missing}; required: {LOG_REQUIRED_KEYS}")
-    heights_present = [key in log for key in LOG_HEIGHT_KEYS]
-    if any(heights_present) and not all(heights_present):
-        raise ValueError(f"log must hold both or none of {LOG_HEIGHT_KEYS}")
-    start = math.ceil(skip_s / dt_s - 1e-9)
-    summary: dict[str, float | None] = {
-        "lin_vel_err_mps": lin_vel_err_mps(log["vel_robot_xy_world_mps"], log["vel_ref_xy_world_mps"],
-                                           start_index=start),
-        "yaw_rate_err_radps": yaw_rate_err_radps(log["yaw_rate_robot_radps"], log["yaw_rate_ref_radps"],
-                                                 start_index=start),
-        "height_err_m": None,
-        "partner_force_N": None,
-    }
-    if all(heights_present):
-        summary["height_err_m"] = height_err_m(log["end_height_partner_m"], log["end_height_robot_m"],
-                                               start_index=start)
-    if LOG_FORCE_KEY in log:
-        summary["partner_force_N"] = partner_force_N(log[LOG_FORCE_KEY], start_index=start)
-    return summary
+    magnitude_N = _force_magnitude_N(force_world_N)
+    speed_mps = np.asarray(base_speed_mps, dtype=float).reshape(-1)
+    if magnitude_N.shape != speed_mps.shape:
+        raise ValueError(f"force_world_N and base_speed_mps have different lengths: {magnitude_N.shape} vs {speed_mps.shape}")
+    moving = (magnitude_N > 0.0) & (speed_mps > speed_threshold_mps)
+    return float(magnitude_N[np.argmax(moving)]) if moving.any() else None
+
+
+def root_height_drop_m(t_s: np.ndarray, root_height_m: np.ndarray, force_world_N: np.ndarray,
+                       window_s: float = ROOT_HEIGHT_WINDOW_S, settle_s: float = DRIFT_SETTLE_S) -> float | None:
+    """Mean root height over the last `window_s` minus its mean before the force (m; < 0: it went down).
+
+    Args:
+        t_s: sample times, shape (T,), s, increasing.
+        root_height_m: pelvis height, shape (T,), m.
+        force_world_N: applied disturbance force, shape (T, 3), N; "before" = samples in
+            [settle_s, first non-zero force) (all samples before the force if that is empty).
+        window_s: length of the final window, s.
+
+    Returns:
+        The change, or None without a force, without a sample before it, or when the log ends less
+        than `window_s` after the force came on (the last window would include unforced samples).
+    """
+    t_s = np.asarray(t_s, dtype=float).reshape(-1)
+    h_m = np.asarray(root_height_m, dtype=float).reshape(-1)
+    on = _force_magnitude_N(force_world_N) > 0.0
+    if not on.any() or not (t_s.shape == h_m.shape == on.shape):
+        return None
+    t_on_s = t_s[np.argmax(on)]
+    before = t_s < t_on_s
+    if not before.any() or t_s[-1] - window_s < t_on_s:
+        return None
+    settled = before & (t_s >= t_s[0] + settle_s)
+    before = settled if settled.any() else before
+    last = t_s >= t_s[-1] - window_s
+    return float(h_m[last].mean() - h_m[before].mean())
+
+
+def displacement_along_force_m(base_pos_world_m: np.ndarray, force_world_N: np.ndarray) -> float | None:
+    """Horizontal pelvis displacement along the horizontal force direction (m), force onset -> end.
+
+    Args:
+        base_pos_world_m: pelvis position, shape (T, 3), m.
+        force_world_N: applied disturbance force, shape (T, 3), N; its direction is that of the sum
+            of its horizontal parts over the samples where it is on.
+
+    Returns:
+        (p_xy[-1] - p_xy[first sample with force]) . u_xy, or None without a horizontal force.
+    """
+    force = np.asarray(force_world_N, dtype=float).reshape(-1, 3)
+    pos = np.asarray(base_pos_world_m, dtype=float).reshape(-1, 3)
+    on = np.linalg.norm(force, axis=1) > 0.0
+    if not on.any() or len(pos) != len(force):
+        return None
+    direction = force[on, :2].sum(axis=0)
+    norm = float(np.linalg.norm(direction))
+    if norm < 1e-9:
+        return None
+    return float((pos[-1, :2] - pos[np.argmax(on), :2]) @ (direction / norm))
+
+
+def mean_speed_under_force_mps(base_speed_mps: np.ndarray, force_world_N: np.ndarray) -> float | None:
+    """Mean gait-averaged horizontal pelvis speed (m/s) over the samples where the force is on."""
+    on = _force_magnitude_N(force_world_N) > 0.0
+    speed_mps = np.asarray(base_speed_mps, dtype=float).reshape(-1)
+    if not on.any() or speed_mps.shape != on.shape:
+        return None
+    return float(speed_mps[on].mean())
+
+
+def rms_N(t_s: np.ndarray, error_N: np.ndarray, settle_s: float = DRIFT_SETTLE_S) -> float | None:
+    """sqrt(mean ||error||^2) over the samples at t >= t_s[0] + settle_s; error (T,) or (T, k), N."""
+    t_s = np.asarray(t_s, dtype=float).reshape(-1)
+    error = np.asarray(error_N, dtype=float)
+    error = error.reshape(len(error), -1)
+    if len(error) != len(t_s):
+        return None
+    keep = (t_s >= t_s[0] + settle_s) & np.all(np.isfinite(error), axis=1) if len(t_s) else np.zeros(0, bool)
+    if not keep.any():
+        return None
+    return float(np.sqrt(np.mean(np.sum(error[keep] ** 2, axis=1))))
+
+
+def suite_episode_metrics(log: Mapping[str, Any]) -> dict[str, float | None]:
+    """The log-derived metrics of one episode besides Table III (keys only where they apply).
+
+    - with a non-zero `force_disturbance_world_N` (T, 3): move_threshold_N (needs base_speed_mps),
+      root_height_drop_m (needs t_s, root_height_m), displacement_m (needs base_pos_world_m),
+      mean_speed_mps (needs base_speed_mps);
+    - with `force_estimate_error_N` (and t_s): force_estimation_rms_N.
+    """
+    out: dict[str, float | None] = {}
+    force = log.get("force_disturbance_world_N")
+    if force is not None and len(force) and bool(np.any(_force_magnitude_N(force) > 0.0)):
+        if "base_speed_mps" in log:
+            out["move_threshold_N"] = move_threshold_N(force, log["base_speed_mps"])
+            out["mean_speed_mps"] = mean_speed_under_force_mps(log["base_speed_mps"], force)
+        if "t_s" in log and "root_height_m" in log:
+            out["root_height_drop_m"] = root_height_drop_m(log["t_s"], log["root_height_m"], force)
+        if "base_pos_world_m" in log:
+            out["displacement_m"] = displacement_along_force_m(log["base_pos_world_m"], force)
+    if "force_estimate_error_N" in log and "t_s" in log:
+        out["force_estimation_rms_N"] = rms_N(log["t_s"], log["force_estimate_error_N"])
+    return out

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from hybrid_cola.atomic_io import atomic_open, write_text_atomic
-from hybrid_cola.bench.metrics import mean_ci95
+from hybrid_cola.bench.metrics import MOVE_SPEED_MPS, mean_ci95
 
 # Episode metrics aggregated per row, in table order: (key, table header, decimals).
 METRIC_COLUMNS: tuple[tuple[str, str, int], ...] = (
@@ -64,7 +64,6 @@ VELOCITY_PLOT_PAIRS: tuple[tuple[str, str], ...] = (
 )
 
 RowKey = tuple[str, str, "str | None", "str | None"]  # controller, scenario, object, condition
-MOVE_SPEED_MPS = 0.05  # force-ramp: the gait-averaged base speed that counts as moving (runner.move_threshold_N)
 SUITE_NOTES: dict[str, str] = {
     "collab": "The partner leads; partner speed cycles 0.3 / 0.4 / 0.5 m/s over a cell's seeds; seeded domain randomisation.",
     "heldout": "Held-out episodes of the learning env's training distribution (Table II `random` partner in about half, "

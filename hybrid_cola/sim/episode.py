@@ -3,50 +3,45 @@
 ```
 scenario -> partner reference -> partner controller -> force on the object end   (every physics step)
 measured state -> controller -> WBC command [+ residual] -> QP -> joint torques  (every control tick)
-log (50 Hz) -> metrics (bench.metrics)
+log (50 Hz, sim.episode_log) -> metrics (sim.scoring)
 ```
-A fall, a failed QP or a diverging simulation ends the episode as a failure with a reason; it
-never raises. Metrics are computed on what was logged before the end.
+A fall, a failed QP or a diverging simulation (`sim.termination`) ends the episode as a failure
+with a reason; it never raises. Metrics are computed on what was logged before the end.
+The episode runs the controller it is given (`run_episode(cfg, controller)`); the registry
+(`hybrid_cola.registry`) builds controllers by name.
 """
 
 from __future__ import annotations
 
 import ctypes
-import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
+from typing import Any
 
 import mujoco
 import numpy as np
 
-from hybrid_cola.bench import metrics as metrics_mod
-from hybrid_cola.bench.runner import SUITES
-from hybrid_cola.mathutil import clamp, cross3, yaw_rotation_2d
-from hybrid_cola.controllers.base import (
-    CONTROLLERS, Observation, Privileged, Proprioception, WristFT, is_learned, make_controller,
-)
+from hybrid_cola.controllers.base import Controller, GoalFollowingController, Observation, Privileged
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.controller import MeasuredState, QPFailure, QPWholeBodyController
-from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin, quat_wxyz_to_matrix
+from hybrid_cola.robots.g1 import JOINT_QVEL, NQ, NUM_JOINTS, NV
+from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
 from hybrid_cola.sim import scene as scene_mod
 from hybrid_cola.sim.disturbance import ForceDisturbance, apply_force, disturbance_body_ids
+from hybrid_cola.sim.episode_log import EpisodeLog, log_row, reference_velocity_world_mps
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerController, PartnerGains
 from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES, make_command_schedule, make_scenario, oracle_command
-from hybrid_cola.robots.g1 import JOINT_QPOS, JOINT_QVEL, NQ, NUM_JOINTS, NV, SIDES
+from hybrid_cola.sim.scoring import METRIC_NAMES, moving_average, root_height_drift_m, score
+from hybrid_cola.sim.sensors import RobotSensors
+from hybrid_cola.sim.termination import CheckedStepper, FallCriteria, fall_reason
 from hybrid_cola.types import LOG_DT_S, RobotCommand
 
-__all__ = ["EpisodeConfig", "EpisodeResult", "run_episode", "CONTROLLERS", "SCENARIOS", "OBJECTS", "SUITES"]
-
-
-@dataclass(frozen=True)
-class FallCriteria:
-    """An episode ends as a fall when any of these is crossed."""
-
-    min_pelvis_height_m: float = 0.3  # above the ground below the pelvis
-    max_tilt_deg: float = 45.0
-    max_grasp_error_m: float = 0.15  # hand to grasp point: the object is dropped
-    min_object_end_height_m: float = 0.15
+__all__ = ["EpisodeConfig", "EpisodeResult", "EpisodeSim", "run_episode", "reference_velocity_world_mps", "SCENARIOS",
+           "OBJECTS"]
+# A step callback: (mjData, simulated time s, force arrows {name: (origin (3,), force (3,) N)} or None).
+StepCallback = Callable[[mujoco.MjData, float, Any], Any]
 
 
 @dataclass(frozen=True)
@@ -61,6 +56,8 @@ class EpisodeConfig:
     randomize: domain randomisation (partner gains x0.8-1.2, object mass x0.8-1.2, friction 0.6-1.4).
     disturbance: an external force on the palms or the torso (`sim.disturbance`), or None.
     policy_file: a learned controller's policy file instead of its shipped checkpoint ("": shipped).
+    controller, suite and policy_file are recorded with the result; the episode runs the controller
+    object it is given (`registry.make_controller` builds it from these names).
     """
 
     controller: str = "wbc"
@@ -84,17 +81,11 @@ class EpisodeConfig:
     def __post_init__(self) -> None:
         if self.disturbance is not None and not isinstance(self.disturbance, ForceDisturbance):
             raise ValueError(f"disturbance must be a ForceDisturbance or None, got {self.disturbance!r}")
-        if self.controller not in CONTROLLERS:
-            raise ValueError(f"unknown controller {self.controller!r}; choose from {', '.join(CONTROLLERS)}")
-        if self.policy_file and not is_learned(self.controller):
-            raise ValueError(f"policy_file is for a learned controller, not {self.controller!r}")
         if self.scenario not in WALK_COMMAND_RANGES and self.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {self.scenario!r}; choose from "
                              f"{', '.join((*WALK_COMMAND_RANGES, *SCENARIOS))}")
         if self.object is not None and self.object not in OBJECTS:
             raise ValueError(f"unknown object {self.object!r}; choose from {', '.join(OBJECTS)} or none")
-        if self.suite not in SUITES:
-            raise ValueError(f"unknown suite {self.suite!r}; choose from {', '.join(SUITES)}")
         if not (np.isfinite(self.duration_s) and self.duration_s > 0):
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
         if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool):
@@ -110,7 +101,8 @@ class EpisodeConfig:
 
 @dataclass
 class EpisodeResult:
-    """Outcome of one episode. metrics: the METRIC_NAMES of bench.metrics (None where undefined)."""
+    """Outcome of one episode. metrics: the METRIC_NAMES of `sim.scoring` (None where undefined), the
+    instantaneous velocity errors and "steps" (lift-offs); extras: root_height_drift_m where defined."""
 
     config: EpisodeConfig
     fell: bool
@@ -126,21 +118,6 @@ class EpisodeResult:
         return self.sim_time_s / max(self.wall_time_s, 1e-9)
 
 
-def _yaw(R: np.ndarray) -> float:
-    return float(np.arctan2(R[1, 0], R[0, 0]))
-
-
-def reference_velocity_world_mps(vel_xy_object_mps: np.ndarray, yaw_rate_radps: float, object_yaw_rad: float,
-                                 root_xy_world_m: np.ndarray, partner_end_xy_world_m: np.ndarray) -> np.ndarray:
-    """The partner's commanded motion carried rigidly to the robot's root, world frame (2,) m/s.
-
-    v_ref = R(object yaw) v_cmd,object + w x (p_root - p_partner_end): the reference of the
-    velocity metric (the object point under the pelvis) and of the learning env's reward.
-    """
-    r = np.asarray(root_xy_world_m, float) - np.asarray(partner_end_xy_world_m, float)
-    return yaw_rotation_2d(object_yaw_rad) @ np.asarray(vel_xy_object_mps, float) + yaw_rate_radps * np.array([-r[1], r[0]])
-
-
 def seed_c_rand(seed: int) -> None:
     """Seed the C library's rand() (`srand`), which PlaCo's solvers draw from.
 
@@ -154,75 +131,31 @@ def seed_c_rand(seed: int) -> None:
         pass
 
 
-# MuJoCo's instability warnings: mj_step found NaN, inf or a value above mjMAXVAL (1e10) in the state
-# or the accelerations, warned on stderr and (auto-reset) reset mjData to the model's initial state.
-_DIVERGENCE_WARNINGS = (
-    (int(mujoco.mjtWarning.mjWARN_BADQACC), "bad QACC", "DOF"),
-    (int(mujoco.mjtWarning.mjWARN_BADQVEL), "bad QVEL", "DOF"),
-    (int(mujoco.mjtWarning.mjWARN_BADQPOS), "bad QPOS", "qpos"),
-)
+def common_mode(hand_wrench_world: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
+    """Split the net hand wrench equally over both hands.
+
+    The closed chain arms-object-arms carries an internal squeeze (equal and opposite hand forces)
+    that no torque can remove without moving the grasp; telling the QP about it only makes it fight
+    the torque limits. The net load is what balance needs.
+    """
+    if hand_wrench_world is None:
+        return {"left": np.zeros(6), "right": np.zeros(6)}
+    mean = 0.5 * (np.asarray(hand_wrench_world["left"], float) + np.asarray(hand_wrench_world["right"], float))
+    return {"left": mean.copy(), "right": mean.copy()}
 
 
-class CheckedStepper:
-    """`mj_step` that reports a diverged simulation, which MuJoCo itself hides by resetting the state.
+class EpisodeSim:
+    """One episode that can be advanced physics step by physics step (`run`'s loop).
 
-    On NaN / inf / huge values in qpos, qvel or qacc, mj_step warns, resets mjData (time, qpos,
-    qvel, ctrl) and goes on: the state stays finite, so a NaN check on it never fires. `step()`
-    compares MuJoCo's warning counters (`data.warning[...].number`) and the clock before and after
-    the step: a counter that went up, or a clock that went back (a reset, which clears the counters
-    before it counts the culprit), is a divergence.
+    controller: the controller to run (None: the WBC alone, for cfg.controller "wbc"). The
+    learning env passes the object that holds the policy's latest action. After `done`,
+    `result()` gives the EpisodeResult. `monitor=False` skips the per-`log_dt_s` fall check and
+    log row in `physics_step` (the learning env checks `failure()` itself once per policy step and
+    keeps no log; `result()` is then empty).
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
-        self.model, self.data = model, data
-        self._counts = data.warning.number  # (mjNWARNING,) int view into mjData, read twice per step
-
-    def step(self) -> str | None:
-        """One `mj_step`. Returns None, or "diverged: MuJoCo bad QACC at DOF 10 (left_ankle_pitch_joint)"-like."""
-        d = self.data
-        before, t0_s = self._counts.tolist(), d.time
-        mujoco.mj_step(self.model, d)
-        after = self._counts.tolist()
-        if after == before and d.time > t0_s:
-            return None
-        reset = d.time <= t0_s  # mjData was reset: its counters are zero but the culprit's (1)
-        for index, name, what in _DIVERGENCE_WARNINGS:
-            if after[index] > before[index] or (reset and after[index] > 0):
-                return f"diverged: MuJoCo {name} at {what} {self._where(index, what)}"
-        if reset:
-            return "diverged: MuJoCo reset the simulation (unstable)"
-        return None  # another warning (e.g. too many contacts): not a divergence
-
-    def _where(self, index: int, what: str) -> str:
-        """Index of the bad entry, with its joint's name where it has one: "10 (left_knee_joint)"."""
-        i = int(self.data.warning[index].lastinfo)
-        m = self.model
-        if what == "DOF" and 0 <= i < m.nv:
-            joint = int(m.dof_jntid[i])
-        elif what == "qpos" and 0 <= i < m.nq:
-            joint = int(np.searchsorted(m.jnt_qposadr, i, side="right")) - 1
-        else:
-            return str(i)
-        name = m.joint(joint).name
-        return f"{i} ({name})" if name else str(i)
-
-
-def moving_average(x: np.ndarray, window: int) -> np.ndarray:
-    """Causal moving average over `window` samples along axis 0 (shorter at the start)."""
-    x = np.asarray(x, dtype=float)
-    if window <= 1 or len(x) == 0:
-        return x.copy()
-    c = np.cumsum(x, axis=0)
-    out = np.empty_like(x)
-    out[:window] = c[:window] / np.arange(1, min(window, len(x)) + 1).reshape(-1, *([1] * (x.ndim - 1)))
-    out[window:] = (c[window:] - c[:-window]) / window
-    return out
-
-
-class _Episode:
-    """The state of one running episode (kept in one object so that `run_episode` stays readable)."""
-
-    def __init__(self, cfg: EpisodeConfig):
+    def __init__(self, cfg: EpisodeConfig, controller: Controller | None = None, monitor: bool = True):
+        seed_c_rand(cfg.seed)  # an episode is a function of its config, whatever ran before in the process
         self.cfg = cfg
         rng = np.random.default_rng(cfg.seed)
         scene_cfg = replace(cfg.scene, object_name=cfg.object,
@@ -239,7 +172,7 @@ class _Episode:
             raise ValueError("wbc.control_dt_s must be a multiple of the physics timestep")
         self.decimation = int(round(cfg.wbc.control_dt_s / m.opt.timestep))
         self.log_every = max(1, int(round(cfg.log_dt_s / m.opt.timestep)))
-        self.controller = make_controller(cfg.controller, cfg.policy_file or None)
+        self.controller = controller if controller is not None else _default_controller(cfg)
         self.has_object = cfg.object is not None
         root_h0 = float(d.qpos[2])
         self.nominal_root_m = cfg.wbc.nominal_root_height_m
@@ -259,21 +192,29 @@ class _Episode:
             self.partner = None
             self.schedule = (make_command_schedule(cfg.seed, cfg.duration_s, ranges=WALK_COMMAND_RANGES[cfg.scenario])
                              if cfg.scenario in WALK_COMMAND_RANGES else None)
-        self.foot_bodies = {s: m.body(f"{s}_ankle_roll_link").id for s in SIDES}
-        self.imu_gyro_adr = int(m.sensor_adr[m.sensor("imu_gyro").id])
-        self.hand_mass_kg = {s: float(m.body_subtreemass[b]) for s, b in zip(SIDES, self.scene.hand_body_ids)}
-        self.ft_site_ids = tuple(m.site(f"{s}_ft").id for s in SIDES)
-        self.log: dict[str, list] = {}
         self.disturbance = cfg.disturbance
+        self.sensors = RobotSensors(self.scene, self.wbc, measure_hands=self.has_object or self.disturbance is not None)
+        self.log = EpisodeLog()
         if self.disturbance is not None:
             self.disturbance_bodies = disturbance_body_ids(m, self.disturbance.target, self.scene.hand_body_ids)
             self.disturbance_sites = self.scene.hand_site_ids if self.disturbance.target == "hands" else None
         self.last_partner_force = np.zeros(3)
-        self._f6 = np.zeros(6)
         self._reference_t_s, self._reference = None, None
         self._object_state_time_s, self._object_state = None, None
+        self.monitor = bool(monitor)
+        self.n_steps = int(round(cfg.duration_s / m.opt.timestep))
+        self.step_index = 0
+        self._t_tick_s = 0.0  # time of the last control tick (torques between ticks, WBCConfig)
+        self.reason: str | None = None
+        self.end_time_s: float | None = None  # simulated time at a failure (MuJoCo may have reset data.time)
+        self.done = False
+        self._stepper = CheckedStepper(m, d)
+        self.goal = self.goal_command(0.0)
+        self.partner_ref = self.partner_reference(0.0) if self.scenario is not None else None
+        self.last_action = None
+        self.callbacks: tuple[StepCallback, ...] = ()
+        self.wall0 = time.perf_counter()
 
-    # -- measurements -------------------------------------------------------------------------
     def partner_reference(self, t_s: float):
         """`scenario.reference(t_s)`, computed once per time: a control tick, the rewards and the
         policy observation of the learning env all ask for the one at a policy tick."""
@@ -292,58 +233,8 @@ class _Episode:
         return self._object_state
 
     def scene_robot_end(self) -> np.ndarray:
+        """The robot's end of the object, world frame (3,) m, at the current state."""
         return scene_mod.object_state(self.scene).pos_robot_end_world_m
-
-    def foot_forces_N(self) -> dict[str, float]:
-        m, d = self.scene.model, self.scene.data
-        out = {s: 0.0 for s in SIDES}
-        if d.ncon == 0:
-            return out
-        pairs = m.geom_bodyid[d.contact.geom[:d.ncon]].tolist()  # the two bodies of each contact
-        for s, bid in self.foot_bodies.items():
-            for i, (b0, b1) in enumerate(pairs):  # a few contacts: a Python loop beats numpy's overhead
-                if b0 == bid or b1 == bid:
-                    mujoco.mj_contactForce(m, d, i, self._f6)
-                    out[s] += abs(self._f6[0])
-        return out
-
-    def hand_wrench_world(self) -> dict[str, np.ndarray]:
-        """External wrench on each hand (world frame, about the hand site) from the wrist F/T sensor.
-
-        MuJoCo's force/torque sensor reports, in the sensor site frame, the wrench the hand body
-        receives from its parent (the wrist). The hand's own weight is removed (static compensation),
-        the sign flipped so that the result is the load the object puts on the hand, and the torque
-        moved to the hand site, where the WBC applies the load.
-        """
-        d = self.scene.data
-        out = {}
-        for s, fadr, tadr, ft_site, hand_site in zip(SIDES, self.scene.wrist_force_adr, self.scene.wrist_torque_adr,
-                                                     self.ft_site_ids, self.scene.hand_site_ids):
-            if not self.has_object and self.disturbance is None:
-                out[s] = np.zeros(6)
-                continue
-            R = d.site_xmat[ft_site].reshape(3, 3)
-            force = -(R @ d.sensordata[fadr:fadr + 3])
-            force[2] -= self.hand_mass_kg[s] * self.scene.model.opt.gravity[2]  # remove the hand's own weight
-            torque = -(R @ d.sensordata[tadr:tadr + 3]) + cross3(d.site_xpos[ft_site] - d.site_xpos[hand_site], force)
-            out[s] = np.concatenate([force, torque])
-        return out
-
-    def wrist_ft(self) -> WristFT:
-        """The simulated wrist F/T readings as a `WristFT` observation."""
-        hands = self.hand_wrench_world()
-        return WristFT(hands["left"], hands["right"])
-
-    def proprioception(self, t_s: float) -> Proprioception:
-        d = self.scene.data
-        R = quat_wxyz_to_matrix(d.qpos[3:7])
-        return Proprioception(
-            t_s=t_s, joint_pos_rad=d.qpos[JOINT_QPOS].copy(), joint_vel_radps=d.qvel[JOINT_QVEL].copy(),
-            quat_world_root_wxyz=d.qpos[3:7].copy(), gyro_root_radps=d.sensordata[self.imu_gyro_adr:self.imu_gyro_adr + 3].copy(),
-            gravity_root=R.T @ np.array([0.0, 0.0, -1.0]), joint_target_rad=self.wbc.joint_targets_rad(),
-            joint_torque_Nm=self.wbc.last_tau_Nm.copy(), joint_torque_applied_Nm=d.actuator_force[:NUM_JOINTS].copy(),
-            base_pos_world_m=d.qpos[0:3].copy(), base_lin_vel_world_mps=d.qvel[0:3].copy(),
-        )
 
     def privileged(self, ref) -> Privileged:
         """Object and partner state for controllers allowed to see it (teacher, oracle)."""
@@ -367,127 +258,12 @@ class _Episode:
         return RobotCommand(root_height_m=self.nominal_root_m)
 
     def failure(self) -> str | None:
-        d, f = self.scene.data, self.cfg.falls
-        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            return "diverged: NaN/inf in the state"
-        ground = scene_mod.terrain_height_m(self.scene.config, float(d.qpos[0]))
-        if d.qpos[2] - ground < f.min_pelvis_height_m:
-            return f"fell: pelvis below {f.min_pelvis_height_m} m"
-        R = quat_wxyz_to_matrix(d.qpos[3:7])
-        tilt = math.degrees(math.acos(clamp(float(R[2, 2]), -1.0, 1.0)))
-        if tilt > f.max_tilt_deg:
-            return f"fell: torso tilt {tilt:.0f} deg above {f.max_tilt_deg:.0f} deg"
-        if self.has_object:
-            mujoco.mj_kinematics(self.scene.model, d)
-            err = scene_mod.grasp_error_m(self.scene)
-            if np.max(err) > f.max_grasp_error_m:
-                return f"object dropped: grasp error {np.max(err):.2f} m"
-            ends = self.object_state()
-            low = min(ends.pos_robot_end_world_m[2], ends.pos_partner_end_world_m[2]) - ground
-            if low < f.min_object_end_height_m:
-                return "object dropped: an end below 0.15 m"
-        return None
+        """`termination.fall_reason` of the current state."""
+        return fall_reason(self.scene, self.cfg.falls, self.has_object, self.object_state)
 
-    # -- logging -----------------------------------------------------------------------------
     def record(self, t_s: float, goal: RobotCommand) -> None:
-        d = self.scene.data
-        R = quat_wxyz_to_matrix(d.qpos[3:7])
-        yaw = _yaw(R)
-        row = {
-            "t_s": t_s,
-            "vel_robot_xy_world_mps": d.qvel[0:2].copy(),
-            "yaw_rate_robot_radps": float((R @ d.qvel[3:6])[2]),
-            "root_height_m": float(d.qpos[2]),
-            "base_pos_world_m": d.qpos[0:3].copy(),
-            "cmd_heading": goal.as_array(),
-            "force_disturbance_world_N": np.zeros(3) if self.disturbance is None else self.disturbance.force_N(t_s),
-        }
-        if self.has_object or self.disturbance is not None:
-            hands = self.hand_wrench_world()
-            row["force_hands_ft_world_N"] = hands["left"][:3] + hands["right"][:3]
-            estimate = getattr(self.controller, "last_estimate_world", None)
-            if estimate is not None:
-                # the controller's hand-force estimate against the simulated wrist F/T (net force of both hands)
-                err = sum(np.asarray(estimate[s][:3], float) - hands[s][:3] for s in SIDES)
-                row["force_estimate_error_N"] = float(np.linalg.norm(err))
-        if self.has_object:
-            ref = self.partner_reference(t_s)
-            obj = self.object_state()
-            row["vel_ref_xy_world_mps"] = reference_velocity_world_mps(
-                ref.vel_xy_object_mps, ref.yaw_rate_radps, obj.yaw_rad, d.qpos[0:2], obj.pos_partner_end_world_m[:2])
-            row["yaw_rate_ref_radps"] = ref.yaw_rate_radps
-            row["end_height_partner_m"] = float(obj.pos_partner_end_world_m[2])
-            row["end_height_robot_m"] = float(obj.pos_robot_end_world_m[2])
-            row["force_partner_xy_N"] = self.last_partner_force[:2].copy()
-            row["force_partner_z_N"] = float(self.last_partner_force[2])
-            row["partner_pos_world_m"] = obj.pos_partner_end_world_m.copy()
-        else:
-            row["vel_ref_xy_world_mps"] = yaw_rotation_2d(yaw) @ goal.as_array()[:2]
-            row["yaw_rate_ref_radps"] = goal.wz_radps
-        for k, v in row.items():
-            self.log.setdefault(k, []).append(v)
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(v) for k, v in self.log.items()}
-
-
-def common_mode(hand_wrench_world: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
-    """Split the net hand wrench equally over both hands.
-
-    The closed chain arms-object-arms carries an internal squeeze (equal and opposite hand forces)
-    that no torque can remove without moving the grasp; telling the QP about it only makes it fight
-    the torque limits. The net load is what balance needs.
-    """
-    if hand_wrench_world is None:
-        return {"left": np.zeros(6), "right": np.zeros(6)}
-    mean = 0.5 * (np.asarray(hand_wrench_world["left"], float) + np.asarray(hand_wrench_world["right"], float))
-    return {"left": mean.copy(), "right": mean.copy()}
-
-
-def score(log: dict[str, np.ndarray], cfg: EpisodeConfig) -> dict[str, float | None]:
-    """Table III metrics of a log (velocities averaged over `cfg.velocity_window_s`)."""
-    empty = {name: None for name in metrics_mod.METRIC_NAMES}
-    n = len(log.get("t_s", ()))
-    start = int(np.ceil(cfg.settle_s / cfg.log_dt_s))
-    if n <= start + 1:
-        return empty
-    window = max(1, int(round(cfg.velocity_window_s / cfg.log_dt_s)))
-    smoothed = dict(log)
-    for key in ("vel_robot_xy_world_mps", "vel_ref_xy_world_mps", "yaw_rate_robot_radps", "yaw_rate_ref_radps"):
-        smoothed[key] = moving_average(log[key], window)
-    metrics = metrics_mod.summarise_episode(smoothed, skip_s=cfg.settle_s, dt_s=cfg.log_dt_s)
-    metrics.update(metrics_mod.instantaneous_velocity_errors(log, skip_s=cfg.settle_s, dt_s=cfg.log_dt_s))
-    return metrics
-
-
-class EpisodeSim(_Episode):
-    """One episode that can be advanced physics step by physics step (run_episode's loop).
-
-    `controller` overrides the one named by `cfg.controller` (the learning env passes the object
-    that holds the policy's latest action). After `done`, `result()` gives the EpisodeResult.
-    `monitor=False` skips the per-`log_dt_s` fall check and log row in `physics_step` (the learning
-    env checks `failure()` itself once per policy step and keeps no log; `result()` is then empty).
-    """
-
-    def __init__(self, cfg: EpisodeConfig, controller=None, viewer=None, recorder=None, realtime: bool = False,
-                 monitor: bool = True):
-        seed_c_rand(cfg.seed)  # an episode is a function of its config, whatever ran before in the process
-        super().__init__(cfg)
-        self.monitor = bool(monitor)
-        if controller is not None:
-            self.controller = controller
-        self.viewer, self.recorder, self.realtime = viewer, recorder, realtime
-        self.n_steps = int(round(cfg.duration_s / self.scene.model.opt.timestep))
-        self.step_index = 0
-        self._t_tick_s = 0.0  # time of the last control tick (torques between ticks, WBCConfig)
-        self.reason: str | None = None
-        self.end_time_s: float | None = None  # simulated time at a failure (MuJoCo may have reset data.time)
-        self.done = False
-        self._stepper = CheckedStepper(self.scene.model, self.scene.data)
-        self.goal = self.goal_command(0.0)
-        self.partner_ref = self.partner_reference(0.0) if self.scenario is not None else None
-        self.last_action = None
-        self.wall0 = time.perf_counter()
+        """Append the log row of t_s (`episode_log.log_row`)."""
+        self.log.append(log_row(self, t_s, goal))
 
     @property
     def t_s(self) -> float:
@@ -498,14 +274,14 @@ class EpisodeSim(_Episode):
         d = self.scene.data
         self.goal = self.goal_command(t, self.partner_ref)
         obs = Observation(
-            proprio=self.proprioception(t), goal=self.goal,
-            wrist_ft=self.wrist_ft() if self.controller.needs_wrist_ft else None,
+            proprio=self.sensors.proprioception(t), goal=self.goal,
+            wrist_ft=self.sensors.wrist_ft() if self.controller.needs_wrist_ft else None,
             privileged=self.privileged(self.partner_ref) if self.controller.needs_privileged and self.has_object else None,
         )
         action = self.controller.act(obs)
         self.last_action = action
         state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:NQ]), v_pin=mj_qvel_to_pin(d.qpos[:NQ], d.qvel[:NV]),
-                              foot_force_N=self.foot_forces_N(), hand_wrench_world=common_mode(action.hand_wrench_world))
+                              foot_force_N=self.sensors.foot_forces_N(), hand_wrench_world=common_mode(action.hand_wrench_world))
         self._set_motor_torques(self.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad),
                                 "QP returned non-finite torques")
         self._t_tick_s = t
@@ -551,7 +327,8 @@ class EpisodeSim(_Episode):
             if reason is not None:
                 return self._end(reason)
             self.record(t, self.goal)
-            self._draw(step, t)
+            if self.callbacks:
+                self._call_back(t)
         if self.step_index >= self.n_steps:
             self.done = True
         return self.done
@@ -563,24 +340,17 @@ class EpisodeSim(_Episode):
         self.done = True
         return True
 
-    def _draw(self, step: int, t: float) -> None:
-        if self.viewer is None and self.recorder is None:
-            return
+    def _call_back(self, t: float) -> None:
+        """Call the step callbacks with the state, its time and the force arrows to draw."""
         d = self.scene.data
-        frame_arrows = None
+        arrows = None
         if self.has_object:
-            frame_arrows = {"partner_force": (scene_mod.object_state(self.scene).pos_partner_end_world_m, self.last_partner_force)}
+            arrows = {"partner_force": (scene_mod.object_state(self.scene).pos_partner_end_world_m, self.last_partner_force)}
         if self.disturbance is not None:
-            frame_arrows = dict(frame_arrows or {})
-            frame_arrows["disturbance"] = (d.xipos[self.disturbance_bodies[0]].copy(), self.disturbance.force_N(t))
-        if self.recorder is not None:
-            self.recorder.add_frame(d, d.time, frame_arrows)
-        if self.viewer is not None and step % (2 * self.log_every) == 0:
-            self.viewer.update(d, frame_arrows)
-            if self.realtime:
-                lag = d.time - (time.perf_counter() - self.wall0)
-                if lag > 0:
-                    time.sleep(lag)
+            arrows = dict(arrows or {})
+            arrows["disturbance"] = (d.xipos[self.disturbance_bodies[0]].copy(), self.disturbance.force_N(t))
+        for callback in self.callbacks:
+            callback(d, d.time, arrows)
 
     def result(self) -> EpisodeResult:
         """The EpisodeResult of what has run so far (metrics on the logged part).
@@ -594,32 +364,45 @@ class EpisodeSim(_Episode):
         if reason is None and self.step_index < self.n_steps:
             reason = f"incomplete: stopped at t={self.t_s:.2f} s of {cfg.duration_s:g} s"
         wall = time.perf_counter() - self.wall0
-        log = self.arrays()
+        log = self.log.arrays()
         if "vel_robot_xy_world_mps" in log:  # horizontal pelvis speed, gait-cycle averaged as in `score`
             window = max(1, int(round(cfg.velocity_window_s / cfg.log_dt_s)))
             log["base_speed_mps"] = np.linalg.norm(moving_average(log["vel_robot_xy_world_mps"], window), axis=1)
         try:
-            metrics = score(log, cfg)
+            metrics = score(log, cfg.settle_s, cfg.log_dt_s, cfg.velocity_window_s)
         except ValueError as exc:  # e.g. NaNs in what was logged
-            metrics = {name: None for name in metrics_mod.METRIC_NAMES}
+            metrics = {name: None for name in METRIC_NAMES}
             reason = reason or f"metrics undefined: {exc}"
         metrics["steps"] = float(self.wbc.qp.liftoffs)
         extras = {}
-        if "root_height_m" in log and len(log["root_height_m"]) > int(2.0 / cfg.log_dt_s):
-            h = log["root_height_m"]
-            k = int(1.0 / cfg.log_dt_s)
-            extras["root_height_drift_m"] = float(abs(np.mean(h[-k:]) - np.mean(h[k:2 * k])))
+        drift_m = root_height_drift_m(log["root_height_m"], cfg.log_dt_s) if "root_height_m" in log else None
+        if drift_m is not None:
+            extras["root_height_drift_m"] = drift_m
         return EpisodeResult(config=cfg, fell=reason is not None, failure_reason=reason, sim_time_s=sim_time_s,
                              wall_time_s=wall, metrics=metrics, log=log, extras=extras)
 
+    def run(self, callbacks: Sequence[StepCallback] = ()) -> EpisodeResult:
+        """Step to the end and return the result; `callbacks` are called at every log row."""
+        self.callbacks = tuple(callbacks)
+        while not self.physics_step():
+            pass
+        return self.result()
 
-def run_episode(cfg: EpisodeConfig, viewer=None, recorder=None, realtime: bool = False) -> EpisodeResult:
+
+def _default_controller(cfg: EpisodeConfig) -> Controller:
+    """The controller of an episode given none: the WBC alone, for cfg.controller "wbc"."""
+    if cfg.controller != "wbc":
+        raise ValueError(f"controller {cfg.controller!r}: pass the built controller "
+                         "(hybrid_cola.registry.make_controller) to the episode")
+    return GoalFollowingController()
+
+
+def run_episode(cfg: EpisodeConfig, controller: Controller | None = None,
+                callbacks: Sequence[StepCallback] = ()) -> EpisodeResult:
     """Run one episode; never raises for simulation failures (they end the episode with a reason).
 
-    viewer: a `viz.MeshcatViewer` (live, throttled to ~25 Hz); recorder: a `viz.Recorder`;
-    realtime: pace the loop to wall-clock time (for a live view).
+    controller: the controller to run (`registry.make_controller(cfg.controller, ...)`); None runs
+    the WBC alone (cfg.controller must be "wbc").
+    callbacks: called at every log row as callback(data, t_s, arrows) (a viewer, a recorder).
     """
-    sim = EpisodeSim(cfg, viewer=viewer, recorder=recorder, realtime=realtime)
-    while not sim.physics_step():
-        pass
-    return sim.result()
+    return EpisodeSim(cfg, controller).run(callbacks)

@@ -1,0 +1,194 @@
+"""`hybrid-cola train teacher|student` and `export-onnx`: their arguments and handlers."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from hybrid_cola.cli_args import (
+    MAX_CHECKPOINT_EVERY_S, MAX_ITERATIONS, MAX_NUM_ENVS, UsageError, int_in, nonnegative_float, nonnegative_int, out_path,
+    positive_float, seconds_in, seed, ensure_writable_dir, error_line,
+)
+
+EXIT_OK, EXIT_INTERRUPTED = 0, 130
+
+
+def add_train_parsers(sub) -> None:
+    """`train teacher` (PPO) and `train student` (distillation); options default to the typed configs."""
+    train = sub.add_parser("train", help="train a residual teacher (PPO) or distil a student (see docs/learning.md)")
+    kinds = train.add_subparsers(dest="kind", required=True, metavar="{teacher,student}")
+    for kind, text in (("teacher", "PPO teacher on privileged observations"),
+                       ("student", "proprioceptive student distilled from a teacher (DAgger)")):
+        p = kinds.add_parser(kind, help=text)
+        if kind == "student":
+            p.add_argument("--teacher", type=Path, default=None, metavar="POLICY.pt",
+                           help="teacher policy file (a teacher run's policy.pt); required unless --resume")
+        if kind == "teacher":
+            p.add_argument("--bc-iterations", type=nonnegative_int, default=None,
+                           help="first iterations that clone the privileged expert before PPO (default 500; 0: PPO only)")
+            p.add_argument("--ppo-regularisation", type=nonnegative_float, default=None, metavar="COEF",
+                           help="after each PPO update, BC steps towards the expert with this weight (default 0)")
+            p.add_argument("--init-from", type=Path, default=None, metavar="CHECKPOINT.pt",
+                           help="start from a teacher run's training checkpoint (actor, critic, DAgger dataset), "
+                                "e.g. PPO fine-tuning of a clone with --bc-iterations 0")
+            p.add_argument("--critic-warmup-iterations", type=nonnegative_int, default=None, metavar="N",
+                           help="first N PPO iterations fit only the critic (default 0)")
+            p.add_argument("--joint-action-std", type=positive_float, default=None, metavar="STD",
+                           help="initial action std of the 29 joint-target dims (small: PPO explores the command channel only)")
+        p.add_argument("--role", choices=("follower", "leader"), default=None,
+                       help="COLA-F (zero goal command) or COLA-L (goal command); default follower "
+                            "(student: the teacher's role)")
+        p.add_argument("--iterations", type=int_in(1, MAX_ITERATIONS), default=None,
+                       help="TOTAL learning iterations (a resumed run finishes the same total; default: teacher 500 = BC only, student 1500)")
+        p.add_argument("--num-envs", type=int_in(1, MAX_NUM_ENVS), default=None,
+                       help="envs (default: CPU count), stepped in min(envs, CPU count) worker processes")
+        p.add_argument("--reward-weight", action="append", default=[], metavar="TERM=VALUE",
+                       help="override one field of RewardWeights, e.g. partner_force=0.004 (repeatable)")
+        p.add_argument("--seed", type=seed, default=None, help="seed of the run and its episodes (default 0)")
+        p.add_argument("--checkpoint-every", type=seconds_in(0.0, MAX_CHECKPOINT_EVERY_S, open_low=True),
+                       default=None, metavar="SECONDS",
+                       help="wall time after which the next segment boundary writes a checkpoint; it does not "
+                            "change what is trained (default 300)")
+        p.add_argument("--restart-every", type=int_in(1, MAX_ITERATIONS), default=None, metavar="ITERATIONS",
+                       help="segment length: every env restarts at the multiples of it (and at the BC -> PPO "
+                            "switch), checkpoints are written only there; fixed for a run (default 100)")
+        p.add_argument("--run-dir", type=out_path, required=True, metavar="DIR",
+                       help="run folder: checkpoints, policy.pt, config.json, TensorBoard logs")
+        p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --run-dir")
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+        p.set_defaults(handler=cmd_train)
+
+
+def train_config_from_args(args: argparse.Namespace):
+    """The Teacher/StudentTrainConfig of `train` arguments (on --resume: the run's, with the given overrides)."""
+    from dataclasses import replace
+
+    from hybrid_cola.learning import train
+
+    cls = train.TeacherTrainConfig if args.kind == "teacher" else train.StudentTrainConfig
+    top = {k: v for k, v in (("iterations", args.iterations), ("num_envs", args.num_envs), ("seed", args.seed),
+                             ("checkpoint_every_s", args.checkpoint_every)) if v is not None}
+    env_fields = {k: v for k, v in (("role", args.role), ("seed", args.seed)) if v is not None}
+    reward_overrides = parse_reward_weights(getattr(args, "reward_weight", []))
+    if getattr(args, "bc_iterations", None) is not None:
+        top["bc_iterations"] = args.bc_iterations
+    if getattr(args, "critic_warmup_iterations", None) is not None:
+        top["critic_warmup_iterations"] = args.critic_warmup_iterations
+    if getattr(args, "joint_action_std", None) is not None:
+        top["joint_action_std"] = args.joint_action_std
+    if getattr(args, "init_from", None) is not None:
+        if args.resume:
+            raise UsageError("train teacher: --init-from starts a new run; it cannot be combined with --resume")
+        if not args.init_from.is_file():
+            raise UsageError(f"--init-from: training checkpoint {str(args.init_from)!r} not found")
+        top["init_from"] = str(args.init_from)
+    regularisation = getattr(args, "ppo_regularisation", None)
+    teacher = getattr(args, "teacher", None)
+    if teacher is not None:
+        top["teacher"] = str(teacher)
+    if getattr(args, "restart_every", None) is not None:
+        top["restart_every_iterations"] = args.restart_every
+    if args.resume:  # the newest intact checkpoint (train() warns about skipped ones); CheckpointError otherwise
+        path, ckpt = train.resume_checkpoint(args.run_dir, warn=False)
+        if ckpt.get("kind") != args.kind:
+            raise UsageError(f"--resume: {args.run_dir} holds a {ckpt.get('kind')} run, not a {args.kind} run "
+                             f"(newest checkpoint {path})")
+        try:
+            base = train.config_from_dict(cls, ckpt["config"])
+        except (ValueError, TypeError, KeyError) as exc:
+            raise UsageError(f"--resume: training checkpoint {path}: bad config: {exc}") from None
+        if regularisation is not None:
+            top["bc"] = replace(base.bc, ppo_regularisation=regularisation)
+        if reward_overrides:
+            env_fields["rewards"] = replace(base.env.rewards, **reward_overrides)
+        return replace(base, **top, env=replace(base.env, **env_fields))
+    if regularisation is not None:
+        top["bc"] = train.BCConfig(ppo_regularisation=regularisation)
+    if args.kind == "student":
+        if teacher is None:
+            raise UsageError("train student: --teacher is required (unless --resume)")
+        from hybrid_cola.learning.policy import load_policy_file
+
+        try:
+            env_fields.setdefault("role", load_policy_file(teacher).meta.role)
+        except ValueError as exc:  # CheckpointError: missing, corrupt or refused, naming the file
+            raise UsageError(f"--teacher: {exc}") from None
+    from hybrid_cola.learning.env import CollabEnvConfig
+    from hybrid_cola.learning.rewards import RewardWeights
+
+    if reward_overrides:
+        env_fields["rewards"] = RewardWeights(**reward_overrides)
+    return cls(**top, env=CollabEnvConfig(**env_fields))
+
+
+def parse_reward_weights(items: list[str]) -> dict[str, float]:
+    """`--reward-weight TERM=VALUE` items -> {field: value} of `RewardWeights`; UsageError naming a bad item."""
+    from dataclasses import fields
+
+    from hybrid_cola.learning.rewards import RewardWeights
+
+    names = [f.name for f in fields(RewardWeights)]
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or name not in names:
+            raise UsageError(f"--reward-weight {item!r}: expected TERM=VALUE with TERM one of {', '.join(names)}")
+        try:
+            value = float(text)
+        except ValueError:
+            raise UsageError(f"--reward-weight {item!r}: {text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise UsageError(f"--reward-weight {item!r}: the value must be finite")
+        out[name] = value
+    return out
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from hybrid_cola.learning import train
+    from hybrid_cola.robots.g1 import load_g1
+
+    try:  # the typed configs check every number and name; a bad teacher file is a CheckpointError
+        cfg = train_config_from_args(args)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    load_g1()  # a bad robot description: RobotDescriptionError (exit 2) here, not a failed env worker
+    ensure_writable_dir(args.run_dir, "--run-dir")
+    try:
+        summary = train.train(cfg, args.run_dir, resume=args.resume, progress=not args.no_progress)
+    except ValueError as exc:  # resume mismatch or --iterations below the run's, bad checkpoint
+        raise UsageError(str(exc)) from None
+    except OSError as exc:  # a full disk, a read-only run folder: name the file
+        raise UsageError(train_os_error(exc)) from None
+    except KeyboardInterrupt:
+        last = train.latest_checkpoint(args.run_dir)
+        error_line(f"interrupted; continue with --resume (newest checkpoint: {last or 'none yet'})")
+        return EXIT_INTERRUPTED
+    if summary.start_iteration == summary.end_iteration:
+        print(f"nothing to do: {args.run_dir} is at iteration {summary.end_iteration} = --iterations "
+              f"(a larger --iterations continues it)")
+        return EXIT_OK
+    print(f"trained {args.kind} iterations {summary.start_iteration} -> {summary.end_iteration} in {args.run_dir}/; "
+          f"policy file {summary.policy_path}")
+    return EXIT_OK
+
+
+def train_os_error(exc: OSError) -> str:
+    """One line of an OSError of `train` / `export-onnx`: 'cannot write FILE: reason' (or its text)."""
+    reason = exc.strerror or str(exc)
+    return f"cannot write {exc.filename}: {reason}" if exc.filename else reason
+
+
+def cmd_export_onnx(args: argparse.Namespace) -> int:
+    from hybrid_cola.learning.policy import export_onnx
+
+    ensure_writable_dir(args.out.parent if str(args.out.parent) else Path("."), "--out folder")
+    try:
+        out = export_onnx(args.checkpoint, args.out)
+    except ValueError as exc:  # CheckpointError names the file
+        raise UsageError(str(exc)) from None
+    except OSError as exc:  # a full disk, a read-only folder: name the file
+        raise UsageError(train_os_error(exc)) from None
+    print(f"ONNX policy {out}")
+    return EXIT_OK

@@ -10,11 +10,12 @@ from hybrid_cola.controllers.admittance import (
     AdmittanceConfig, AdmittanceController, HandLoads, admittance_step, apply_deadband, heading_yaw_rad,
     interaction_wrench, root_height_offset_m,
 )
-from hybrid_cola.controllers.base import CONTROLLERS, Observation, Proprioception, make_controller
+from hybrid_cola.controllers.base import Observation, Proprioception
+from hybrid_cola.registry import CONTROLLERS, make_controller
+from hybrid_cola.robots.g1 import SIDES
 from hybrid_cola.types import RobotCommand
 
 DT = 0.005
-SIDES = ("left", "right")
 
 
 class FixedSource:
@@ -161,7 +162,8 @@ def test_config_validation_names_the_field():
 
 # -- registered controllers on a real observation ------------------------------------------------------
 def test_registered_controllers_act_on_a_real_observation():
-    from hybrid_cola.sim.episode import EpisodeConfig, _Episode
+    from hybrid_cola.sim.episode import EpisodeConfig
+    from hybrid_cola.sim.episode import EpisodeSim as _Episode
 
     assert {"locomotion", "admittance", "admittance-ft"} <= set(CONTROLLERS)
     ep = _Episode(EpisodeConfig(controller="wbc", scenario="stand", object="box", duration_s=1.0))

@@ -11,7 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from hybrid_cola.bench import report, runner
+from hybrid_cola.bench import metrics as bench_metrics
+from hybrid_cola.bench import records as bench_records
+from hybrid_cola.bench import report, runner, suites
+from hybrid_cola.sim.scoring import root_height_drift_m
 from hybrid_cola.robots.g1 import RobotDescriptionError
 from fakes import FakeResult
 
@@ -29,6 +32,7 @@ class FakeConfig:
     suite: str = "carry"
     speed_mps: float = 0.3
     randomize: bool = False
+    log_dt_s: float = 0.5  # fake_episode's log period
 
 
 def fake_episode(cfg: FakeConfig) -> FakeResult:
@@ -50,12 +54,13 @@ def fake_episode(cfg: FakeConfig) -> FakeResult:
 
 @pytest.fixture
 def fake_episode_module(monkeypatch):
-    module = types.ModuleType("hybrid_cola.sim.episode")
-    module.EpisodeConfig = FakeConfig
-    module.run_episode = fake_episode
-    module.CONTROLLERS = ("wbc", "admittance")
-    monkeypatch.setitem(sys.modules, "hybrid_cola.sim.episode", module)
-    return module
+    """Suites build FakeConfigs, and the default controller set is wbc and admittance."""
+    from hybrid_cola import registry
+    from hybrid_cola.sim import episode
+
+    monkeypatch.setattr(episode, "EpisodeConfig", FakeConfig)
+    monkeypatch.setattr(registry, "available_controllers", lambda: ("wbc", "admittance"))
+    return episode
 
 
 def _record(index, lin, fell=False, error=None, controller="wbc", scenario="straight", obj="box", seed=None,
@@ -105,20 +110,20 @@ def test_aggregate_rows_counts_falls_errors_and_ignores_none():
 
 def test_root_height_drift():
     t_s = np.arange(0.0, 10.0 + 1e-9, 0.5)
-    h_m = np.where(t_s >= 9.0, 0.75, 0.70) + np.where(t_s < 1.0, 0.2, 0.0)  # 0.9 while settling
-    # first window [1, 2) s at 0.70, last second at 0.75
-    assert runner.root_height_drift_m(t_s, h_m) == pytest.approx(0.05)
-    assert runner.root_height_drift_m(t_s, h_m, settle_s=0.0) == pytest.approx(0.15)  # window [0, 1) at 0.9
-    assert runner.root_height_drift_m(t_s[:6], h_m[:6]) is None  # 2.5 s < 1 + 2 x 1 s
+    h_m = np.where(t_s >= 9.5, 0.75, 0.70) + np.where(t_s < 1.0, 0.2, 0.0)  # 0.9 while settling
+    # first window [1, 2) s at 0.70, last second (2 samples) at 0.75
+    assert root_height_drift_m(h_m, 0.5) == pytest.approx(0.05)
+    assert root_height_drift_m(h_m, 0.5, settle_s=0.0) == pytest.approx(0.15)  # window [0, 1) at 0.9
+    assert root_height_drift_m(h_m[:4], 0.5) is None  # 4 samples: not more than (1 + 1) s / 0.5 s
 
 
 def test_make_suite_walk_and_carry(fake_episode_module):
-    walk = runner.make_suite("walk", ["wbc", "admittance"], episodes=3, seed=5, duration_s=15.0)
+    walk = suites.make_suite("walk", ["wbc", "admittance"], episodes=3, seed=5, duration_s=15.0)
     assert [(c.controller, c.seed) for c in walk] == [("wbc", 5), ("wbc", 6), ("wbc", 7),
                                                       ("admittance", 5), ("admittance", 6), ("admittance", 7)]
-    assert {(c.scenario, c.object, c.duration_s, c.suite) for c in walk} == {(runner.WALK_SCENARIO, None, 15.0, "walk")}
+    assert {(c.scenario, c.object, c.duration_s, c.suite) for c in walk} == {(suites.WALK_SCENARIO, None, 15.0, "walk")}
 
-    carry = runner.make_suite("carry", ["wbc"], episodes=2, seed=10, duration_s=20.0)
+    carry = suites.make_suite("carry", ["wbc"], episodes=2, seed=10, duration_s=20.0)
     assert len(carry) == 2 * 4 * 2 + 1
     cells = [(c.object, c.scenario, c.seed) for c in carry[:4]]
     assert cells == [("box", "straight", 10), ("box", "straight", 11), ("box", "turn", 12), ("box", "turn", 13)]
@@ -127,7 +132,7 @@ def test_make_suite_walk_and_carry(fake_episode_module):
     assert all(c.randomize for c in carry[:-1])
     desk = carry[-1]
     assert (desk.scenario, desk.object, desk.duration_s, desk.seed) == ("stand", "desk", 60.0, 26)
-    both = runner.make_suite("carry", ["wbc", "admittance"], 1, 0, 20.0)
+    both = suites.make_suite("carry", ["wbc", "admittance"], 1, 0, 20.0)
     assert [c.seed for c in both if c.controller == "wbc"] == [c.seed for c in both if c.controller == "admittance"]
 
 
@@ -138,7 +143,7 @@ def test_make_suite_walk_and_carry(fake_episode_module):
 def test_suite_spec_rejects_bad_fields(kwargs, field_name):
     args = dict(name="walk", controllers=("wbc",), episodes=1, seed=0, duration_s=20.0) | kwargs
     with pytest.raises(ValueError, match=field_name):
-        runner.SuiteSpec(**args)
+        suites.SuiteSpec(**args)
 
 
 def test_run_suite_writes_after_every_episode_and_survives_a_crash(tmp_path):
@@ -155,7 +160,7 @@ def test_run_suite_writes_after_every_episode_and_survives_a_crash(tmp_path):
     configs = [FakeConfig(seed=s) for s in range(5)]
     metrics = runner.run_suite(configs, tmp_path, workers=1, episode_fn=episode_fn, progress=False)
     assert seen == [(0, 0), (1, 1), (2, 2), (3, 3), (4, 4)]
-    records = runner.load_records(tmp_path)
+    records = bench_records.load_records(tmp_path)
     assert [r["seed"] for r in records] == [0, 1, 2, 3, 4]
     assert all(r["condition"] is None for r in records)
     crashed = records[3]
@@ -184,7 +189,7 @@ def test_killed_run_keeps_finished_episodes(tmp_path):
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["progress"] == {"episodes_done": 2, "episodes_total": 4}
     assert metrics["rows"][0]["lin_vel_err_mps"] == pytest.approx(0.15)
-    assert len(runner.load_records(tmp_path)) == 2
+    assert len(bench_records.load_records(tmp_path)) == 2
 
 
 def test_missing_robot_description_aborts_the_suite(tmp_path):
@@ -200,14 +205,14 @@ def test_pool_gives_the_same_rows_as_in_process(tmp_path):
     serial = runner.run_suite(configs, tmp_path / "serial", workers=1, episode_fn=fake_episode, progress=False)
     pooled = runner.run_suite(configs, tmp_path / "pool", workers=2, episode_fn=fake_episode, progress=False)
     assert pooled["rows"] == serial["rows"] and pooled["config"]["workers"] == 2
-    assert sorted(r["index"] for r in runner.load_records(tmp_path / "pool")) == list(range(6))
+    assert sorted(r["index"] for r in bench_records.load_records(tmp_path / "pool")) == list(range(6))
 
 
 def test_desk_stand_row_reports_root_height_drift(tmp_path):
     cfg = FakeConfig(scenario="stand", object="desk", duration_s=60.0)
     metrics = runner.run_suite([cfg], tmp_path, workers=1, episode_fn=fake_episode, progress=False)
     # root height 0.7 + 0.001 t: first window t in {1, 1.5}, last second t in {59, 59.5, 60}
-    assert metrics["rows"][0]["root_height_drift_m"] == pytest.approx(0.001 * (59.5 - 1.25))
+    assert metrics["rows"][0]["root_height_drift_m"] == pytest.approx(0.001 * (59.75 - 1.25))
     assert "Root height drift (m)" in (tmp_path / "table.md").read_text()
     assert (tmp_path / "root_height.png").read_bytes().startswith(PNG_SIGNATURE)
 
@@ -223,7 +228,7 @@ def test_desk_drift_comes_from_the_result_extras_when_there(tmp_path):
     stand, straight = metrics["rows"]
     assert stand["root_height_drift_m"] == 0.0125
     assert straight["root_height_drift_m"] is None  # drift is reported for stand episodes only
-    assert runner.load_records(tmp_path)[0]["extras"] == {"root_height_drift_m": 0.0125, "other_extra": 1.0}
+    assert bench_records.load_records(tmp_path)[0]["extras"] == {"root_height_drift_m": 0.0125, "other_extra": 1.0}
     assert not (tmp_path / "table.md").exists()
 
 
@@ -232,8 +237,8 @@ def test_suites_are_valid_real_episode_configs():
     import dataclasses
 
     episode = pytest.importorskip("hybrid_cola.sim.episode")
-    walk = runner.SuiteSpec("walk", ("wbc",), episodes=2, seed=3).episode_configs()
-    carry = runner.SuiteSpec("carry", ("wbc",), episodes=1, seed=0).episode_configs()
+    walk = suites.SuiteSpec("walk", ("wbc",), episodes=2, seed=3).episode_configs()
+    carry = suites.SuiteSpec("carry", ("wbc",), episodes=1, seed=0).episode_configs()
     assert all(isinstance(c, episode.EpisodeConfig) for c in walk + carry)
     assert [(c.scenario, c.object, c.seed, c.suite) for c in walk] == [("walk", None, 3, "walk"), ("walk", None, 4, "walk")]
     assert {c.object for c in carry} == {"box", "rod", "desk"}
@@ -248,7 +253,7 @@ def test_heldout_suite_is_the_training_distribution_at_an_unused_epoch():
     pytest.importorskip("hybrid_cola.sim.episode")
     from hybrid_cola.learning.env import CollabEnvConfig, episode_config
 
-    spec = runner.SuiteSpec("heldout", ("teacher", "wbc"), episodes=7, seed=2, policy_files=(("teacher", "t.pt"),))
+    spec = suites.SuiteSpec("heldout", ("teacher", "wbc"), episodes=7, seed=2, policy_files=(("teacher", "t.pt"),))
     configs = spec.episode_configs()
     assert len(configs) == spec.num_episodes() == 14 and spec.duration_s == 20.0
     draws = [episode_config(CollabEnvConfig(seed=2), k // 5, 9999, k % 5) for k in range(7)]
@@ -257,9 +262,9 @@ def test_heldout_suite_is_the_training_distribution_at_an_unused_epoch():
         assert {c.suite for c in mine} == {"heldout"}
         assert [dataclasses.replace(c, controller="wbc", suite="carry", policy_file="") for c in mine] == draws
     assert len({(c.scenario, c.object, c.seed) for c in configs}) == 7  # distinct draws, shared by both
-    assert runner.SUITE_DEFAULTS["heldout"][1:] == (40, 20.0)
+    assert suites.SUITE_DEFAULTS["heldout"][1:] == (40, 20.0)
     with pytest.raises(ValueError, match="only the carry and collab suites can be narrowed"):
-        runner.SuiteSpec("heldout", ("wbc",), objects=("box",))
+        suites.SuiteSpec("heldout", ("wbc",), objects=("box",))
 
 
 def _known_metrics():
@@ -361,7 +366,7 @@ def test_resume_runs_only_the_unfinished_episodes_and_equals_an_uninterrupted_ru
     assert calls == [("admittance", 1), ("admittance", 2)]
     assert _without_timing(resumed) == _without_timing(full)
     assert json.loads((out / "metrics.json").read_text()) == resumed
-    assert [r["index"] for r in runner.load_records(out)] == list(range(6))  # the truncated line is gone
+    assert [r["index"] for r in bench_records.load_records(out)] == list(range(6))  # the truncated line is gone
     assert resumed["config"]["resumes"][0]["episodes_done"] == 4
     # the plots get both cells' first logs although both ran before the resume
     full_logs, resumed_logs = plot_logs[0], plot_logs[-1]
@@ -379,27 +384,27 @@ def test_results_are_refused_without_resume_and_replaced_with_force(tmp_path):
     runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False)
     (tmp_path / "push.png").write_bytes(b"a plot of another suite")
     (tmp_path / "notes.txt").write_text("mine")
-    with pytest.raises(runner.BenchOutputError, match=r"already holds 2 finished episodes .*--resume.*--force"):
+    with pytest.raises(bench_records.BenchOutputError, match=r"already holds 2 finished episodes .*--resume.*--force"):
         runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False)
     with pytest.raises(ValueError, match="resume and force exclude each other"):
         runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False, resume=True, force=True)
     metrics = runner.run_suite(configs[:1], tmp_path, workers=1, episode_fn=fake_episode, progress=False, force=True)
     assert metrics["progress"] == {"episodes_done": 1, "episodes_total": 1}
-    assert len(runner.load_records(tmp_path)) == 1
+    assert len(bench_records.load_records(tmp_path)) == 1
     assert not (tmp_path / "push.png").exists() and (tmp_path / "notes.txt").read_text() == "mine"
 
 
 def test_resume_with_other_episodes_is_refused(tmp_path):
     configs = [FakeConfig(seed=s) for s in range(2)]
     runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False, write_report=False)
-    with pytest.raises(runner.BenchOutputError,
+    with pytest.raises(bench_records.BenchOutputError,
                        match=r"episode 1 differs from .*config.json in field 'speed_mps' \(0.3 there, 0.4 now\)"):
         runner.run_suite([configs[0], FakeConfig(seed=1, speed_mps=0.4)], tmp_path, workers=1,
                          episode_fn=fake_episode, progress=False, resume=True)
-    with pytest.raises(runner.BenchOutputError, match="holds 2 episodes, this invocation has 3"):
+    with pytest.raises(bench_records.BenchOutputError, match="holds 2 episodes, this invocation has 3"):
         runner.run_suite(configs + [FakeConfig(seed=9)], tmp_path, workers=1, episode_fn=fake_episode,
                          progress=False, resume=True)
-    assert len(runner.load_records(tmp_path)) == 2  # untouched
+    assert len(bench_records.load_records(tmp_path)) == 2  # untouched
 
 
 @pytest.mark.parametrize("name, resume", [("episodes.jsonl", False), ("episodes.jsonl", True), ("config.json", True)])
@@ -407,7 +412,7 @@ def test_a_non_utf8_result_file_is_a_bench_output_error_naming_it(tmp_path, name
     configs = [FakeConfig(seed=s) for s in range(2)]
     runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False, write_report=False)
     (tmp_path / name).write_bytes(b"\xff\xfd\x00 random bytes \x80")
-    with pytest.raises(runner.BenchOutputError, match=rf"{tmp_path / name} is not a bench {name} \(") as info:
+    with pytest.raises(bench_records.BenchOutputError, match=rf"{tmp_path / name} is not a bench {name} \(") as info:
         runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False, resume=resume)
     assert "\n" not in str(info.value)
 
@@ -497,7 +502,7 @@ def test_full_disk_names_the_file_and_keeps_the_finished_episodes(tmp_path):
                          progress=False)
     assert excinfo.value.errno == errno.ENOSPC and excinfo.value.filename == str(tmp_path / "metrics.json")
     assert not os.path.lexists(tmp)
-    assert [r["seed"] for r in runner.load_records(tmp_path)] == [0, 1]  # appended before metrics.json
+    assert [r["seed"] for r in bench_records.load_records(tmp_path)] == [0, 1]  # appended before metrics.json
     assert json.loads((tmp_path / "metrics.json").read_text())["progress"]["episodes_done"] == 1
 
 
@@ -526,7 +531,7 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path):
     proc = subprocess.run([sys.executable, "-c", KILLED_SUITE, str(out), str(Path(__file__).parent)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == -signal.SIGKILL, proc.stderr
-    assert [r["index"] for r in runner.load_records(out)] == [0, 1, 2, 3]
+    assert [r["index"] for r in bench_records.load_records(out)] == [0, 1, 2, 3]
     assert json.loads((out / "metrics.json").read_text())["progress"]["episodes_done"] == 4
     assert not (out / "table.md").exists() and not list(out.glob(".*.tmp*"))
     calls = []

@@ -12,19 +12,20 @@ import pytest
 
 from hybrid_cola import cli
 from hybrid_cola.robots.g1 import RobotDescriptionError
+from hybrid_cola.viz.playback import LivePlayback
 from fakes import FakeResult
 
 
 class FakeLoop:
-    """Stands in for hybrid_cola.sim.episode.run_episode; `behaviour(cfg)` may raise."""
+    """Stands in for the episode loop (`EpisodeSim.run` of `run`, the episode function of `bench`);
+    `behaviour(cfg)` may raise. calls: (cfg, step callbacks, controller) of each episode."""
 
     def __init__(self):
         self.calls = []
         self.behaviour = None
 
-    def __call__(self, cfg, viewer=None, recorder=None, realtime=False):
-        self.calls.append((cfg, viewer, recorder))
-        self.realtime = realtime
+    def __call__(self, cfg, callbacks=(), controller=None):
+        self.calls.append((cfg, tuple(callbacks), controller))
         if self.behaviour is not None:
             self.behaviour(cfg)
         fell = cfg.seed == 7
@@ -35,6 +36,19 @@ class FakeLoop:
                           log={"t_s": np.arange(0.0, cfg.duration_s, 0.5)})
 
 
+class FakeSim:
+    """Stands in for `EpisodeSim`: a scene with a model, and `run` that calls the fake loop."""
+
+    loop: FakeLoop
+
+    def __init__(self, cfg, controller=None):
+        self.cfg, self.controller = cfg, controller
+        self.scene = types.SimpleNamespace(model="the episode's MjModel")
+
+    def run(self, callbacks=()):
+        return self.loop(self.cfg, callbacks, self.controller)
+
+
 class FakeScene:
     """MeshcatViewer / Recorder stand-in: records what the CLI and the episode loop call."""
 
@@ -42,7 +56,12 @@ class FakeScene:
 
     def __init__(self, model):
         self.model, self.calls = model, []
+        self.url = "http://fake"
         FakeScene.instances.append(self)
+
+    @property
+    def n_frames(self):
+        return sum(1 for c in self.calls if c[0] == "add_frame")
 
     def update(self, data, arrows=None):
         self.calls.append(("update", data.model, arrows))
@@ -69,14 +88,17 @@ class FakeRecorder(FakeScene):
 
 @pytest.fixture
 def loop(monkeypatch):
-    """The real EpisodeConfig (it validates names and numbers) with a fake run_episode and viewer."""
-    episode = importlib.import_module("hybrid_cola.sim.episode")
+    """The real EpisodeConfig and registry (they check names and numbers) with a fake episode loop and viewer."""
+    from hybrid_cola.bench import runner
+    from hybrid_cola.sim import episode
+    from hybrid_cola.viz import meshcat_viewer
+
     fake = FakeLoop()
-    monkeypatch.setattr(episode, "run_episode", fake)
-    monkeypatch.setattr(episode, "CONTROLLERS", ("wbc", "admittance"))  # read by EpisodeConfig.__post_init__
-    viz = types.ModuleType("hybrid_cola.viz.meshcat_viewer")
-    viz.MeshcatViewer, viz.Recorder = FakeViewer, FakeRecorder
-    monkeypatch.setitem(sys.modules, "hybrid_cola.viz.meshcat_viewer", viz)
+    monkeypatch.setattr(FakeSim, "loop", fake, raising=False)
+    monkeypatch.setattr(episode, "EpisodeSim", FakeSim)
+    monkeypatch.setattr(runner, "run_configured_episode", fake)
+    monkeypatch.setattr(meshcat_viewer, "MeshcatViewer", FakeViewer)
+    monkeypatch.setattr(meshcat_viewer, "Recorder", FakeRecorder)
     monkeypatch.delenv(cli.DEBUG_ENV, raising=False)
     return fake
 
@@ -91,9 +113,9 @@ def _one_error_line(capsys) -> str:
 
 def test_run_prints_metrics_and_exits_0(loop, capsys):
     assert cli.main(["run", "--scenario", "turn", "--object", "rod", "--seed", "3", "--duration", "8"]) == 0
-    (cfg, viewer, recorder), = loop.calls
+    (cfg, callbacks, controller), = loop.calls
     assert (cfg.controller, cfg.scenario, cfg.object, cfg.seed, cfg.duration_s, cfg.suite) == ("wbc", "turn", "rod", 3, 8.0, "carry")
-    assert viewer is None and recorder is None
+    assert callbacks == () and controller.name == "wbc"
     out = capsys.readouterr().out.splitlines()
     assert out[0] == "episode   wbc / turn / rod, seed 3, 8 s"
     assert out[1].split() == ["lin_vel_err_mps", "0.1250", "m/s"]
@@ -121,10 +143,10 @@ def test_run_builds_viewer_and_recorder_from_the_episode_model(loop, tmp_path, c
     record = tmp_path / "replays" / "out.html"
     data = types.SimpleNamespace(model="the episode's MjModel")
 
-    def behaviour(cfg):  # what run_episode does with them once its scene exists
-        _, viewer, recorder = loop.calls[-1]
-        viewer.update(data, {"partner": None})
-        recorder.add_frame(data, 0.04)
+    def behaviour(cfg):  # what the episode loop does with its step callbacks
+        _, callbacks, _ = loop.calls[-1]
+        for callback in callbacks:
+            callback(data, 0.04, {"partner": None})
 
     loop.behaviour = behaviour
     FakeScene.instances.clear()
@@ -134,6 +156,7 @@ def test_run_builds_viewer_and_recorder_from_the_episode_model(loop, tmp_path, c
     assert viewer.model == recorder.model == "the episode's MjModel"
     assert viewer.calls == [("update", "the episode's MjModel", {"partner": None}), ("close",)]
     assert recorder.calls == [("add_frame", 0.04), ("save_html", record), ("close",)]
+    assert isinstance(loop.calls[0][1][0], LivePlayback) and loop.calls[0][1][0].viewer is viewer
     assert f"recording {record}" in capsys.readouterr().out
 
 
@@ -157,7 +180,7 @@ def test_run_builds_viewer_and_recorder_from_the_episode_model(loop, tmp_path, c
     (["run", "--suite", "jog"], "unknown suite 'jog'; choose from walk, walk-wide, carry"),
     (["run", "--scenario", "walk", "--object", "box"], "the walk scenario has no object: use object=None"),
     (["bench", "--suite", "jog", "--out", "{tmp}/o"], "unknown suite 'jog'; choose from walk, walk-wide, carry"),
-    (["bench", "--controllers", "wbc,zzz", "--out", "{tmp}/o"], "unknown controller 'zzz'; choose from wbc, admittance"),
+    (["bench", "--controllers", "wbc,zzz", "--out", "{tmp}/o"], "unknown controller 'zzz'; choose from wbc, locomotion, admittance"),
     (["bench", "--controllers", "wbc,wbc", "--out", "{tmp}/o"], "controllers: duplicate names"),
     (["bench", "--episodes", "0", "--out", "{tmp}/o"], "--episodes: must be >= 1, got 0"),
     (["bench", "--episodes", "-2", "--out", "{tmp}/o"], "--episodes: must be >= 1, got -2"),

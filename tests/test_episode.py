@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 
 from hybrid_cola.sim import episode as episode_mod
-from hybrid_cola.sim.episode import EpisodeConfig, moving_average, run_episode, score
+from hybrid_cola import registry
+from hybrid_cola.sim.episode import EpisodeConfig, run_episode
+from hybrid_cola.sim.scoring import moving_average, score
+from hybrid_cola.sim.termination import CheckedStepper
 
 
 @pytest.fixture(scope="module")
@@ -56,13 +59,13 @@ def test_score_uses_window_and_skip():
         "yaw_rate_robot_radps": np.zeros(n),
         "yaw_rate_ref_radps": np.full(n, 0.05),
     }
-    m = score(log, cfg)
+    m = score(log, cfg.settle_s, cfg.log_dt_s, cfg.velocity_window_s)
     assert m["lin_vel_err_mps"] == pytest.approx(0.1)
     assert m["yaw_rate_err_radps"] == pytest.approx(0.05)
     assert m["height_err_m"] is None and m["partner_force_N"] is None
     # a log shorter than the settling period has no metrics
     short = {k: v[:10] for k, v in log.items()}
-    assert score(short, cfg)["lin_vel_err_mps"] is None
+    assert score(short, cfg.settle_s, cfg.log_dt_s, cfg.velocity_window_s)["lin_vel_err_mps"] is None
 
 
 def test_qp_failure_ends_the_episode_with_a_reason(monkeypatch):
@@ -85,7 +88,7 @@ def test_qp_failure_ends_the_episode_with_a_reason(monkeypatch):
 
 
 def test_nan_state_is_a_divergence(monkeypatch):
-    original = episode_mod._Episode.failure
+    original = episode_mod.EpisodeSim.failure
     calls = {"n": 0}
 
     def poisoned(self):
@@ -94,7 +97,7 @@ def test_nan_state_is_a_divergence(monkeypatch):
             self.scene.data.qvel[0] = np.nan
         return original(self)
 
-    monkeypatch.setattr(episode_mod._Episode, "failure", poisoned)
+    monkeypatch.setattr(episode_mod.EpisodeSim, "failure", poisoned)
     r = run_episode(EpisodeConfig(scenario="stand", object=None, duration_s=1.0))
     assert r.fell and "diverged" in r.failure_reason
 
@@ -120,7 +123,7 @@ def test_checked_stepper_reports_each_divergence_and_names_the_joint():
         '<mujoco><worldbody><body><joint name="hinge" type="hinge"/><geom size=".01" mass="1e-6" pos=".02 0 0"/>'
         '</body></worldbody><actuator><motor joint="hinge"/></actuator></mujoco>')
     data = mujoco.MjData(model)
-    stepper = episode_mod.CheckedStepper(model, data)
+    stepper = CheckedStepper(model, data)
     data.ctrl[0] = 1.0
     assert [stepper.step() for _ in range(3)] == [None] * 3
     data.ctrl[0] = 1e9  # qacc ~ 1e9 / 4e-10 kg m^2: above MuJoCo's 1e10 limit
@@ -148,7 +151,6 @@ def test_result_before_the_end_is_not_a_success():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"controller": "mpc"}, "unknown controller 'mpc'"),
         ({"scenario": "dance"}, "unknown scenario 'dance'"),
         ({"object": "piano"}, "unknown object 'piano'"),
         ({"duration_s": -1.0}, "duration must be > 0"),
@@ -159,3 +161,13 @@ def test_result_before_the_end_is_not_a_success():
 def test_bad_config_is_rejected_with_a_clear_message(kwargs, message):
     with pytest.raises(ValueError, match=message):
         EpisodeConfig(**kwargs)
+
+
+def test_registry_names_the_choices_and_the_episode_needs_a_built_learned_controller():
+    with pytest.raises(ValueError, match="unknown controller 'mpc'; choose from wbc, locomotion"):
+        registry.make_controller("mpc")
+    with pytest.raises(ValueError, match="controller 'wbc' runs no policy: a policy file is for teacher"):
+        registry.make_controller("wbc", "p.pt")
+    assert registry.is_learned("student") and not registry.is_learned("admittance")
+    with pytest.raises(ValueError, match="controller 'student': pass the built controller"):
+        episode_mod.EpisodeSim(EpisodeConfig(controller="student", scenario="stand", object=None, duration_s=1.0))

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hybrid_cola.bench.metrics import (
+from hybrid_cola.bench.metrics import mean_ci95
+from hybrid_cola.sim.scoring import (
     METRIC_NAMES,
     height_err_m,
     lin_vel_err_mps,
-    mean_ci95,
     partner_force_N,
     summarise_episode,
     yaw_rate_err_radps,

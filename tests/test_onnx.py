@@ -86,8 +86,8 @@ def test_export_onnx_of_a_corrupt_file_is_a_usage_error(tmp_path, capsys):
 
 def test_bench_and_run_take_a_policy_file_instead_of_the_shipped_one(student, tmp_path, capsys):
     from hybrid_cola import cli
-    from hybrid_cola.bench.runner import SuiteSpec
-    from hybrid_cola.controllers.base import make_controller
+    from hybrid_cola.bench.suites import SuiteSpec
+    from hybrid_cola.registry import make_controller
     from hybrid_cola.sim.episode import EpisodeConfig
 
     path, net = student
@@ -98,7 +98,7 @@ def test_bench_and_run_take_a_policy_file_instead_of_the_shipped_one(student, tm
     x = torch.randn(2, 2675)
     torch.testing.assert_close(ctrl.net(x), net(x), rtol=0, atol=0)
     with pytest.raises(ValueError, match="policy_file is for a learned controller, not 'admittance'"):
-        EpisodeConfig(controller="admittance", policy_file=str(path))
+        SuiteSpec("walk", ("admittance",), policy_files=(("admittance", str(path)),)).episode_configs()
     with pytest.raises(ValueError, match="runs no policy"):
         make_controller("wbc", str(path))
     with pytest.raises(ValueError, match="'teacher' is not among the controllers"):

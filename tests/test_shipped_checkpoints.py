@@ -27,7 +27,7 @@ def test_shipped_file_matches_the_observation_layout(name, group, role):
 def test_shipped_student_walks_with_the_partner(name, walks):
     """4 s of `straight` with the box: the follower gets a zero goal, so it walks only because it felt the pull
     (`locomotion`, the same zero command without a policy, steps in place)."""
-    from hybrid_cola.controllers.base import make_controller
+    from hybrid_cola.registry import make_controller
     from hybrid_cola.sim.episode import EpisodeConfig, EpisodeSim
 
     cfg = EpisodeConfig(controller="wbc", scenario="straight", object="box", seed=0, duration_s=4.0, suite="collab",

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from hybrid_cola.bench import report, runner
+from hybrid_cola.bench import metrics as bench_metrics
+from hybrid_cola.bench import records as bench_records
+from hybrid_cola.bench import report, runner, suites
 from hybrid_cola.sim.disturbance import ForceDisturbance, apply_force
 from fakes import FakeResult
 
@@ -39,11 +41,13 @@ class FakeConfig:
 
 @pytest.fixture
 def fake_episode_module(monkeypatch):
-    module = types.ModuleType("hybrid_cola.sim.episode")
-    module.EpisodeConfig = FakeConfig
-    module.CONTROLLERS = ("wbc", "admittance")
-    monkeypatch.setitem(sys.modules, "hybrid_cola.sim.episode", module)
-    return module
+    """Suites build FakeConfigs, and the default controller set is wbc and admittance."""
+    from hybrid_cola import registry
+    from hybrid_cola.sim import episode
+
+    monkeypatch.setattr(episode, "EpisodeConfig", FakeConfig)
+    monkeypatch.setattr(registry, "available_controllers", lambda: ("wbc", "admittance"))
+    return episode
 
 
 # -- disturbance schedule ----------------------------------------------------------------------
@@ -108,8 +112,8 @@ def test_episode_config_accepts_only_a_force_disturbance():
 # -- suite definitions -------------------------------------------------------------------------
 
 def test_collab_suite_cells_seeds_and_speeds(fake_episode_module):
-    configs = runner.make_suite("collab")
-    spec = runner.SuiteSpec("collab")
+    configs = suites.make_suite("collab")
+    spec = suites.SuiteSpec("collab")
     assert spec.controllers == ("wbc", "admittance") and spec.episodes == 5 and spec.duration_s == 8.0
     assert len(configs) == 2 * 6 * 4 * 5  # controllers x scenarios x objects x seeds
     wbc = [c for c in configs if c.controller == "wbc"]
@@ -121,27 +125,27 @@ def test_collab_suite_cells_seeds_and_speeds(fake_episode_module):
     assert all(c.randomize and c.duration_s == 8.0 and c.suite == "collab" and c.disturbance is None for c in configs)
     assert [c.seed for c in wbc] == [c.seed for c in configs if c.controller == "admittance"]
 
-    narrow = runner.make_suite("collab", ["admittance"], episodes=1, seed=3, duration_s=4.0,
+    narrow = suites.make_suite("collab", ["admittance"], episodes=1, seed=3, duration_s=4.0,
                                scenarios=("straight", "turn"), objects=("box",))
     assert [(c.scenario, c.object, c.seed, c.duration_s) for c in narrow] == [("straight", "box", 3, 4.0), ("turn", "box", 4, 4.0)]
     with pytest.raises(ValueError, match="scenarios"):
-        runner.SuiteSpec("push", scenarios=("straight",))
+        suites.SuiteSpec("push", scenarios=("straight",))
 
 
 def test_disturbance_suites_cells(fake_episode_module):
-    ramp = runner.make_suite("force-ramp", ["wbc"], episodes=2)
+    ramp = suites.make_suite("force-ramp", ["wbc"], episodes=2)
     assert [(c.scenario, c.object, c.seed, c.duration_s, c.randomize) for c in ramp] == [
         ("stand", None, 0, 13.0, True), ("stand", None, 1, 13.0, True)]
     d = ramp[0].disturbance
     assert (d.target, d.direction_world, d.start_N, d.end_N, d.ramp_start_s, d.ramp_duration_s) == (
         "hands", (1.0, 0.0, 0.0), 0.0, 40.0, 2.0, 10.0)
 
-    vertical = runner.make_suite("vertical-force", ["wbc"], episodes=1)
+    vertical = suites.make_suite("vertical-force", ["wbc"], episodes=1)
     assert [(c.disturbance.direction_world, c.disturbance.end_N, c.disturbance.start_N, c.seed) for c in vertical] == [
         ((0.0, 0.0, -1.0), 20.0, 0.0, 0), ((0.0, 0.0, -1.0), 40.0, 0.0, 1)]  # 10 and 20 N on EACH palm
     assert vertical[0].duration_s == 8.0
 
-    push = runner.make_suite("push", episodes=1)  # default: every controller
+    push = suites.make_suite("push", episodes=1)  # default: every controller
     torso_steady = [(d, f) for f in (20.0, 40.0) for d in ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))]
     impulses = [(d, 100.0) for d in ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))]
     for controller in ("wbc", "admittance"):
@@ -155,9 +159,9 @@ def test_disturbance_suites_cells(fake_episode_module):
     # 100 N x 0.1 s from t = 2 s: on at 2.05 s, off from 2.1 s
     assert (impulse.magnitude_N(1.99), impulse.magnitude_N(2.05), impulse.magnitude_N(2.1)) == (0.0, 100.0, 0.0)
     assert impulse.label == "torso 100 N for 0.1 s forward"
-    walk_wide = runner.make_suite("walk-wide", ["wbc"], episodes=2)
+    walk_wide = suites.make_suite("walk-wide", ["wbc"], episodes=2)
     assert [(c.scenario, c.object, c.seed, c.duration_s) for c in walk_wide] == [("walk-wide", None, 0, 20.0), ("walk-wide", None, 1, 20.0)]
-    assert runner.SuiteSpec("walk").controllers == ("wbc",) and runner.SuiteSpec("carry").episodes == 1
+    assert suites.SuiteSpec("walk").controllers == ("wbc",) and suites.SuiteSpec("carry").episodes == 1
 
 
 @pytest.mark.parametrize("name, kwargs", [
@@ -166,7 +170,7 @@ def test_disturbance_suites_cells(fake_episode_module):
     ("vertical-force", dict(episodes=2)), ("push", dict(controllers=("wbc",))),
 ])
 def test_num_episodes_counts_the_configs_without_building_them(fake_episode_module, name, kwargs):
-    spec = runner.SuiteSpec(name, **kwargs)
+    spec = suites.SuiteSpec(name, **kwargs)
     assert spec.num_episodes() == len(spec.episode_configs())
 
 
@@ -176,7 +180,7 @@ def test_cli_counts_a_huge_suite_before_building_it(fake_episode_module, monkeyp
     def never(self, config_cls=None):
         raise AssertionError("episode_configs built")
 
-    monkeypatch.setattr(runner.SuiteSpec, "episode_configs", never)
+    monkeypatch.setattr(suites.SuiteSpec, "episode_configs", never)
     argv = ["bench", "--suite", "collab", "--episodes", "2500", "--out", str(tmp_path / "o")]
     assert cli.main(argv) == 2  # 2 controllers x 24 cells x 2500 = 120000 episodes
     assert "--episodes: the suite would run 120000 episodes" in capsys.readouterr().err
@@ -189,8 +193,8 @@ def test_move_threshold_ignores_motion_before_the_force():
     force = np.zeros((6, 3))
     force[2:, 0] = [5.0, 10.0, 15.0, 20.0]
     speed = np.array([0.3, 0.3, 0.01, 0.04, 0.06, 0.2])  # fast while unforced: not counted
-    assert runner.move_threshold_N(force, speed) == 15.0
-    assert runner.move_threshold_N(force, speed, speed_threshold_mps=0.5) is None
+    assert bench_metrics.move_threshold_N(force, speed) == 15.0
+    assert bench_metrics.move_threshold_N(force, speed, speed_threshold_mps=0.5) is None
 
 
 def test_root_height_drop_displacement_and_speed():
@@ -199,26 +203,26 @@ def test_root_height_drop_displacement_and_speed():
     force[20:] = [3.0, 4.0, 0.0]  # on from t = 2 s, direction (0.6, 0.8)
     h_m = np.where(t_s < 1.0, 0.9, np.where(t_s < 2.0, 0.72, np.where(t_s >= 6.0 - 1e-9, 0.70, 0.65)))
     # before the force = [1, 2) s at 0.72; the last 2 s ([6, 8] s) at 0.70
-    assert runner.root_height_drop_m(t_s, h_m, force) == pytest.approx(-0.02)
-    assert runner.root_height_drop_m(t_s[:35], h_m[:35], force[:35]) is None  # ends at 3.4 s: 1.4 s under force
-    assert runner.root_height_drop_m(t_s, h_m, np.zeros((81, 3))) is None  # no force
+    assert bench_metrics.root_height_drop_m(t_s, h_m, force) == pytest.approx(-0.02)
+    assert bench_metrics.root_height_drop_m(t_s[:35], h_m[:35], force[:35]) is None  # ends at 3.4 s: 1.4 s under force
+    assert bench_metrics.root_height_drop_m(t_s, h_m, np.zeros((81, 3))) is None  # no force
     pos = np.zeros((81, 3))
     pos[:, 0] = 0.1 * t_s  # moving +x at 0.1 m/s
-    assert runner.displacement_along_force_m(pos, force) == pytest.approx(0.6 * 0.1 * 6.0)
-    assert runner.displacement_along_force_m(pos, np.tile([0.0, 0.0, -5.0], (81, 1))) is None  # vertical force
+    assert bench_metrics.displacement_along_force_m(pos, force) == pytest.approx(0.6 * 0.1 * 6.0)
+    assert bench_metrics.displacement_along_force_m(pos, np.tile([0.0, 0.0, -5.0], (81, 1))) is None  # vertical force
     speed = np.where(t_s < 2.0, 1.0, 0.25)
-    assert runner.mean_speed_under_force_mps(speed, force) == pytest.approx(0.25)
+    assert bench_metrics.mean_speed_under_force_mps(speed, force) == pytest.approx(0.25)
     error = np.tile([3.0, 0.0, 4.0], (81, 1))
     error[:10] = 100.0  # the first second is skipped
-    assert runner.rms_N(t_s, error) == pytest.approx(5.0)
+    assert bench_metrics.rms_N(t_s, error) == pytest.approx(5.0)
 
 
 def test_root_height_drop_needs_a_full_window_under_force():
     t_s = np.arange(0, 41) * DT_S  # 0 .. 4 s, force from 2.5 s: only 1.5 s under force
     force = np.zeros((41, 3))
     force[25:, 2] = -20.0
-    assert runner.root_height_drop_m(t_s, np.full(41, 0.7), force) is None
-    assert runner.root_height_drop_m(t_s, np.full(41, 0.7), force, window_s=1.0) == pytest.approx(0.0)
+    assert bench_metrics.root_height_drop_m(t_s, np.full(41, 0.7), force) is None
+    assert bench_metrics.root_height_drop_m(t_s, np.full(41, 0.7), force, window_s=1.0) == pytest.approx(0.0)
 
 
 # -- suites end to end on synthetic episodes ---------------------------------------------------
@@ -256,7 +260,7 @@ def _every_metric_has_a_ci(row):
 
 
 def test_force_ramp_suite_rows_thresholds_and_plot(fake_episode_module, tmp_path):
-    configs = runner.make_suite("force-ramp", episodes=3, seed=0)
+    configs = suites.make_suite("force-ramp", episodes=3, seed=0)
     metrics = runner.run_suite(configs, tmp_path, workers=1, episode_fn=synthetic_episode, progress=False)
     assert [(r["controller"], r["condition"], r["seeds"]) for r in metrics["rows"]] == [
         ("wbc", "hands 40 N forward (20 N/palm), 10 s ramp", [0, 1, 2]), ("admittance", "hands 40 N forward (20 N/palm), 10 s ramp", [0, 1, 2])]
@@ -266,7 +270,7 @@ def test_force_ramp_suite_rows_thresholds_and_plot(fake_episode_module, tmp_path
     assert wbc["move_threshold_N_ci95"] == pytest.approx(T_975_DOF2 * 4.0 / math.sqrt(3))
     assert wbc["lin_vel_err_mps"] == pytest.approx(0.02)
     assert wbc["force_estimation_rms_N"] is None and adm["force_estimation_rms_N"] == pytest.approx(5.0)
-    records = runner.load_records(tmp_path)
+    records = bench_records.load_records(tmp_path)
     assert [r["metrics"]["move_threshold_N"] for r in records[:3]] == pytest.approx([8.0, 12.0, 16.0])
     assert json.loads((tmp_path / "metrics.json").read_text()) == metrics
     table = (tmp_path / "table.md").read_text()
@@ -282,7 +286,7 @@ def test_force_ramp_suite_rows_thresholds_and_plot(fake_episode_module, tmp_path
 
 
 def test_vertical_force_and_push_suites(fake_episode_module, tmp_path):
-    vertical = runner.run_suite(runner.make_suite("vertical-force", ["wbc"], episodes=2), tmp_path / "v",
+    vertical = runner.run_suite(suites.make_suite("vertical-force", ["wbc"], episodes=2), tmp_path / "v",
                                 workers=1, episode_fn=synthetic_episode, progress=False)
     ten, twenty = vertical["rows"]
     assert (ten["condition"], twenty["condition"]) == ("hands 20 N down (10 N/palm), 1 s ramp", "hands 40 N down (20 N/palm), 1 s ramp")
@@ -292,7 +296,7 @@ def test_vertical_force_and_push_suites(fake_episode_module, tmp_path):
     assert (tmp_path / "v" / "vertical_force.png").read_bytes().startswith(PNG_SIGNATURE)
     assert "| Root height change (m) |" in (tmp_path / "v" / "table.md").read_text()
 
-    push = runner.run_suite(runner.make_suite("push", ["wbc"], episodes=1), tmp_path / "p",
+    push = runner.run_suite(suites.make_suite("push", ["wbc"], episodes=1), tmp_path / "p",
                             workers=1, episode_fn=synthetic_episode, progress=False)
     rows = {r["condition"]: r for r in push["rows"]}
     assert len(rows) == 10
@@ -315,7 +319,7 @@ def test_collab_rows_table_and_bars(fake_episode_module, tmp_path):
                           metrics={"lin_vel_err_mps": 0.1 + 0.01 * (cfg.seed % 5), "yaw_rate_err_radps": 0.02,
                                    "height_err_m": 0.01, "partner_force_N": 10.0 * cfg.speed_mps})
 
-    configs = runner.make_suite("collab", ["wbc"], scenarios=("straight",), objects=("box", "rod"))
+    configs = suites.make_suite("collab", ["wbc"], scenarios=("straight",), objects=("box", "rod"))
     metrics = runner.run_suite(configs, tmp_path, workers=1, episode_fn=episode_fn, progress=False)
     box, rod = metrics["rows"]
     assert (box["object"], box["seeds"], rod["seeds"]) == ("box", [0, 1, 2, 3, 4], [5, 6, 7, 8, 9])
@@ -347,5 +351,5 @@ def test_real_episode_force_on_the_palms_reaches_the_wrist_sensors():
     assert np.abs(ft[held, 0] - 20.0).max() < 1.0  # the sensors read the 20 N push on the palms
     assert np.abs(ft[held, 1:]).max() < 1.5
     # the WBC is told the load and leans against it: the pelvis goes back by a few cm
-    metrics = runner.suite_episode_metrics(log)
+    metrics = bench_metrics.suite_episode_metrics(log)
     assert -0.08 < metrics["displacement_m"] < -0.01

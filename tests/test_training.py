@@ -303,7 +303,7 @@ def test_corrupt_or_missing_checkpoint_is_a_clear_error_naming_the_file(tmp_path
     with pytest.raises(policy_mod.CheckpointError, match=f"checkpoint {bad} is corrupt"):
         policy_mod.load_policy_file(bad)
     monkeypatch.setattr(policy_mod, "CHECKPOINT_DIR", tmp_path)
-    from hybrid_cola.controllers.base import CONTROLLERS, make_controller
+    from hybrid_cola.registry import CONTROLLERS, make_controller
 
     assert {"teacher", "student", "student-leader"} <= set(CONTROLLERS)
     with pytest.raises(ValueError, match=str(bad)):
@@ -314,7 +314,7 @@ def test_corrupt_or_missing_checkpoint_is_a_clear_error_naming_the_file(tmp_path
     err = capsys.readouterr().err
     assert rc == cli.EXIT_INTERNAL and err.count("\n") == 1 and str(bad) in err
     # the suites' default set: a missing file leaves its controller out, a corrupt one is an error naming it
-    from hybrid_cola.controllers.base import available_controllers
+    from hybrid_cola.registry import available_controllers
 
     with pytest.raises(ValueError, match=str(bad)):
         available_controllers()
@@ -456,7 +456,7 @@ def test_a_full_disk_under_rsl_rl_or_the_train_log_names_the_file(vec_env, tmp_p
         with pytest.raises(OSError) as info:
             tr.train(TEACHER, tmp_path / "run", env=vec_env, progress=False, store_code_state=False)
     assert info.value.errno == errno.ENOSPC and info.value.filename == f"rsl_rl's log files in {tmp_path / 'run'}"
-    assert cli._train_os_error(info.value) == (f"cannot write rsl_rl's log files in {tmp_path / 'run'}: "
+    assert cli.train_os_error(info.value) == (f"cannot write rsl_rl's log files in {tmp_path / 'run'}: "
                                                "No space left on device")
 
     class FullFile:  # the train log's buffered writes fail at flush / close

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from hybrid_cola.bench import metrics as metrics_mod
+from hybrid_cola.sim import scoring as metrics_mod
 from hybrid_cola.controllers.wbc.config import DisturbanceObserverConfig, StandConfig, WalkConfig, WBCConfig
 from hybrid_cola.controllers.wbc.disturbance_observer import DisturbanceObserver
 from hybrid_cola.controllers.wbc.support_polygon import (

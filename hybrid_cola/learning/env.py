@@ -255,7 +255,7 @@ class CollabEnv:
         ref = sim.partner_reference(t)
         oracle = sim.goal_command(t, ref)
         goal = policy_goal(self.cfg.role, oracle)
-        proprio = sim.sensors.proprioception(t)
+        proprio = sim.proprioception(t)
         obs = self.observer.observe(proprio, sim.privileged(ref), self.previous_action, goal.as_array(),
                                     self.controller.last_estimate_world)
         obs["expert"] = self.expert.action(goal, oracle, sim.last_partner_force[:2],

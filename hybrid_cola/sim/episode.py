@@ -22,7 +22,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from hybrid_cola.controllers.base import Controller, GoalFollowingController, Observation, Privileged
+from hybrid_cola.controllers.base import (
+    Controller, GoalFollowingController, Observation, Privileged, Proprioception, WristFT,
+)
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.controller import MeasuredState, QPFailure, QPWholeBodyController
 from hybrid_cola.robots.g1 import JOINT_QVEL, NQ, NUM_JOINTS, NV
@@ -236,6 +238,14 @@ class EpisodeSim:
         """The robot's end of the object, world frame (3,) m, at the current state."""
         return scene_mod.object_state(self.scene).pos_robot_end_world_m
 
+    def proprioception(self, t_s: float) -> Proprioception:
+        """The robot's `Proprioception` at the current state (`RobotSensors.proprioception`)."""
+        return self.sensors.proprioception(t_s)
+
+    def wrist_ft(self) -> WristFT:
+        """The wrist F/T readings at the current state (`RobotSensors.wrist_ft`)."""
+        return self.sensors.wrist_ft()
+
     def privileged(self, ref) -> Privileged:
         """Object and partner state for controllers allowed to see it (teacher, oracle)."""
         obj = self.object_state()
@@ -274,8 +284,8 @@ class EpisodeSim:
         d = self.scene.data
         self.goal = self.goal_command(t, self.partner_ref)
         obs = Observation(
-            proprio=self.sensors.proprioception(t), goal=self.goal,
-            wrist_ft=self.sensors.wrist_ft() if self.controller.needs_wrist_ft else None,
+            proprio=self.proprioception(t), goal=self.goal,
+            wrist_ft=self.wrist_ft() if self.controller.needs_wrist_ft else None,
             privileged=self.privileged(self.partner_ref) if self.controller.needs_privileged and self.has_object else None,
         )
         action = self.controller.act(obs)

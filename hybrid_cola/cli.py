@@ -21,7 +21,7 @@ from hybrid_cola.cli_args import (
     PROG, Parser, ParserExit, UsageError, check_policy_files, ensure_writable_dir, error_line, int_in, name_list,
     out_file, out_path, policy_pair, seconds_in, seed,
 )
-from hybrid_cola.cli_train import add_train_parsers, cmd_export_onnx, cmd_train, train_config_from_args, train_os_error
+from hybrid_cola.cli_train import add_train_parsers, cmd_export_onnx, train_config_from_args, train_os_error
 
 __all__ = ["main", "build_parser", "UsageError", "train_config_from_args", "train_os_error", "MAX_SEED"]
 DEBUG_ENV = "HYBRID_COLA_DEBUG"

@@ -64,7 +64,8 @@ def train_config_from_args(args: argparse.Namespace):
     """The Teacher/StudentTrainConfig of `train` arguments (on --resume: the run's, with the given overrides)."""
     from dataclasses import replace
 
-    from hybrid_cola.learning import train
+    from hybrid_cola.learning import checkpoints
+    from hybrid_cola.learning import train_config as train
 
     cls = train.TeacherTrainConfig if args.kind == "teacher" else train.StudentTrainConfig
     top = {k: v for k, v in (("iterations", args.iterations), ("num_envs", args.num_envs), ("seed", args.seed),
@@ -90,7 +91,7 @@ def train_config_from_args(args: argparse.Namespace):
     if getattr(args, "restart_every", None) is not None:
         top["restart_every_iterations"] = args.restart_every
     if args.resume:  # the newest intact checkpoint (train() warns about skipped ones); CheckpointError otherwise
-        path, ckpt = train.resume_checkpoint(args.run_dir, warn=False)
+        path, ckpt = checkpoints.resume_checkpoint(args.run_dir, warn=False)
         if ckpt.get("kind") != args.kind:
             raise UsageError(f"--resume: {args.run_dir} holds a {ckpt.get('kind')} run, not a {args.kind} run "
                              f"(newest checkpoint {path})")
@@ -162,7 +163,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     except OSError as exc:  # a full disk, a read-only run folder: name the file
         raise UsageError(train_os_error(exc)) from None
     except KeyboardInterrupt:
-        last = train.latest_checkpoint(args.run_dir)
+        from hybrid_cola.learning.checkpoints import latest_checkpoint
+
+        last = latest_checkpoint(args.run_dir)
         error_line(f"interrupted; continue with --resume (newest checkpoint: {last or 'none yet'})")
         return EXIT_INTERRUPTED
     if summary.start_iteration == summary.end_iteration:

@@ -5,13 +5,11 @@ from __future__ import annotations
 import json
 import math
 import sys
-import types
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
-from hybrid_cola.bench import metrics as bench_metrics
 from hybrid_cola.bench import records as bench_records
 from hybrid_cola.bench import report, runner, suites
 from hybrid_cola.sim.scoring import root_height_drift_m

@@ -7,7 +7,7 @@ import pytest
 
 from hybrid_cola.learning.expert import ExpertConfig, PrivilegedExpert, expert_command_action
 from hybrid_cola.learning.residual import ResidualActionConfig
-from hybrid_cola.learning.train import BCConfig, TeacherTrainConfig
+from hybrid_cola.learning.train_config import BCConfig, TeacherTrainConfig
 from hybrid_cola.types import RobotCommand
 
 FOLLOWER_GOAL = RobotCommand()  # zero velocity, nominal root height 0.72 m

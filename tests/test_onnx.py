@@ -88,7 +88,6 @@ def test_bench_and_run_take_a_policy_file_instead_of_the_shipped_one(student, tm
     from hybrid_cola import cli
     from hybrid_cola.bench.suites import SuiteSpec
     from hybrid_cola.registry import make_controller
-    from hybrid_cola.sim.episode import EpisodeConfig
 
     path, net = student
     spec = SuiteSpec("collab", ("student", "admittance"), 1, scenarios=("straight",), objects=("box",),

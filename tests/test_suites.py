@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
-import types
 from dataclasses import dataclass
 
 import numpy as np

@@ -20,14 +20,17 @@ import torch
 
 from hybrid_cola import cli
 from hybrid_cola.learning import policy as policy_mod
+from hybrid_cola.learning import checkpoints as ck
+from hybrid_cola.learning import run_files
 from hybrid_cola.learning import train as tr
+from hybrid_cola.learning import train_config as tc
 from hybrid_cola.learning.env import CollabEnvConfig
 
 ENV = CollabEnvConfig(duration_s=0.3)  # 15 policy steps: the rollouts cross episode ends
-TINY = tr.NetworkConfig(hidden_dims=(16,))
+TINY = tc.NetworkConfig(hidden_dims=(16,))
 # segments of 2 iterations: the envs restart after iterations 2, 4, ...; checkpoints at every boundary
-TEACHER = tr.TeacherTrainConfig(iterations=2, num_envs=2, num_steps_per_env=4, checkpoint_every_s=0.0, env=ENV,
-                                actor=TINY, critic=TINY, ppo=tr.PPOConfig(), bc_iterations=0,
+TEACHER = tc.TeacherTrainConfig(iterations=2, num_envs=2, num_steps_per_env=4, checkpoint_every_s=0.0, env=ENV,
+                                actor=TINY, critic=TINY, ppo=tc.PPOConfig(), bc_iterations=0,
                                 restart_every_iterations=2)
 
 
@@ -49,7 +52,7 @@ def teacher_run(vec_env, tmp_path_factory):
 
 
 def _state(run_dir):
-    return tr.load_training_checkpoint(tr.latest_checkpoint(run_dir))
+    return ck.load_training_checkpoint(ck.latest_checkpoint(run_dir))
 
 
 def _assert_same_training_state(a: dict, b: dict) -> None:
@@ -81,8 +84,8 @@ def _kill_at(monkeypatch, iteration: int) -> None:
 
 # -- configs -----------------------------------------------------------------------------------------
 def test_rsl_rl_dicts_carry_the_release_values():
-    cfg = tr.TeacherTrainConfig(num_envs=2, ppo=tr.PPOConfig(), num_steps_per_env=24, actor=tr.NetworkConfig())
-    d = tr.ppo_runner_cfg(cfg)
+    cfg = tc.TeacherTrainConfig(num_envs=2, ppo=tc.PPOConfig(), num_steps_per_env=24, actor=tc.NetworkConfig())
+    d = tc.ppo_runner_cfg(cfg)
     alg = d["algorithm"]
     assert (alg["class_name"], alg["learning_rate"], alg["schedule"], alg["desired_kl"]) == ("PPO", 1e-4, "adaptive", 0.01)
     assert (alg["entropy_coef"], alg["clip_param"], alg["num_learning_epochs"], alg["num_mini_batches"]) == (0.005, 0.2, 5, 4)
@@ -91,15 +94,15 @@ def test_rsl_rl_dicts_carry_the_release_values():
     assert d["actor"]["distribution_cfg"]["init_std"] == 0.3 and "distribution_cfg" not in d["critic"]
     meta = policy_mod.PolicyMeta("teacher", 1290, 33, (64,), "elu", True, "follower", 10, 0.02,
                                  CollabEnvConfig().action)
-    s = tr.distillation_runner_cfg(tr.StudentTrainConfig(num_envs=2, teacher="t.pt"), meta)
+    s = tc.distillation_runner_cfg(tc.StudentTrainConfig(num_envs=2, teacher="t.pt"), meta)
     assert (s["algorithm"]["class_name"], s["algorithm"]["learning_rate"], s["algorithm"]["num_learning_epochs"],
             s["algorithm"]["gradient_length"]) == ("Distillation", 1e-3, 2, 15)
     assert s["obs_groups"] == {"student": ["student"], "teacher": ["teacher"]} and s["teacher"]["hidden_dims"] == [64]
     with pytest.raises(ValueError, match="num_mini_batches"):
-        tr.PPOConfig(num_mini_batches=0)
+        tc.PPOConfig(num_mini_batches=0)
     with pytest.raises(ValueError, match="teacher"):
-        tr.StudentTrainConfig(num_envs=2)
-    assert tr.config_from_dict(tr.TeacherTrainConfig, tr.config_to_dict(TEACHER)) == TEACHER
+        tc.StudentTrainConfig(num_envs=2)
+    assert tc.config_from_dict(tc.TeacherTrainConfig, tc.config_to_dict(TEACHER)) == TEACHER
 
 
 # -- PPO ---------------------------------------------------------------------------------------------
@@ -129,7 +132,7 @@ def test_resume_after_a_kill_continues_exactly(vec_env, teacher_run, tmp_path, m
     with pytest.raises(KeyboardInterrupt):
         tr.train(replace(TEACHER, iterations=3), tmp_path, env=vec_env, progress=False, store_code_state=False)
     monkeypatch.undo()
-    assert tr.latest_checkpoint(tmp_path).name == "model_000002.pt"
+    assert ck.latest_checkpoint(tmp_path).name == "model_000002.pt"
     (tmp_path / "checkpoints" / "model_000003.pt.tmp999").write_bytes(b"half-written")  # a write the kill cut
     torch.manual_seed(12345)  # a new process: other RNG states, envs in other episodes
     np.random.seed(7)
@@ -154,8 +157,8 @@ def test_the_checkpoint_interval_does_not_change_what_is_trained(vec_env, teache
     assert [p.name for p in rare.checkpoints] == ["model_000003.pt"]
     assert sorted(p.name for p in (full_dir / "checkpoints").glob("model_*.pt")) == ["model_000002.pt", "model_000003.pt"]
     # the checkpoint holds tensors and plain data only: it loads with weights_only
-    ckpt = torch.load(tr.latest_checkpoint(tmp_path), weights_only=True)
-    assert ckpt["format"] == tr.TRAIN_FORMAT and isinstance(ckpt["rng"]["python"]["internal"], torch.Tensor)
+    ckpt = torch.load(ck.latest_checkpoint(tmp_path), weights_only=True)
+    assert ckpt["format"] == ck.TRAIN_FORMAT and isinstance(ckpt["rng"]["python"]["internal"], torch.Tensor)
 
 
 def test_resume_falls_back_to_the_newest_intact_checkpoint(vec_env, teacher_run, tmp_path, capsys):
@@ -165,7 +168,7 @@ def test_resume_falls_back_to_the_newest_intact_checkpoint(vec_env, teacher_run,
     newest = run_dir / "checkpoints" / "model_000003.pt"
     data = newest.read_bytes()
     newest.write_bytes(data[: len(data) // 2])  # truncated (a disk that lost its tail)
-    path, ckpt = tr.resume_checkpoint(run_dir)
+    path, ckpt = ck.resume_checkpoint(run_dir)
     err = capsys.readouterr().err
     assert path.name == "model_000002.pt" and ckpt["iteration"] == 2
     assert err.count("\n") == 1 and "warning" in err and str(newest) in err and "truncated" in err
@@ -178,7 +181,7 @@ def test_resume_falls_back_to_the_newest_intact_checkpoint(vec_env, teacher_run,
     for p in (run_dir / "checkpoints").glob("model_*.pt"):
         p.write_bytes(b"")
     with pytest.raises(policy_mod.CheckpointError, match="no intact checkpoint in .*model_000003.pt is corrupt"):
-        tr.resume_checkpoint(run_dir)
+        ck.resume_checkpoint(run_dir)
 
 
 def test_resume_rejects_a_changed_config_and_a_corrupt_checkpoint(vec_env, teacher_run, tmp_path):
@@ -208,7 +211,7 @@ def test_resume_rejects_a_changed_config_and_a_corrupt_checkpoint(vec_env, teach
 
 def test_export_policy_checkpoint_equals_the_run_policy(teacher_run, tmp_path):
     run_dir, _ = teacher_run
-    out = policy_mod.export_policy_checkpoint(tr.latest_checkpoint(run_dir), tmp_path / "teacher.pt")
+    out = ck.export_policy_checkpoint(ck.latest_checkpoint(run_dir), tmp_path / "teacher.pt")
     a = torch.load(out, weights_only=True)
     b = torch.load(run_dir / "policy.pt", weights_only=True)
     assert a["format"] == "hybrid-cola-policy-v1" and a["hidden_dims"] == [16] and a["obs_group"] == "teacher"
@@ -225,13 +228,13 @@ def test_bc_start_clones_the_expert_then_ppo_and_resumes_exactly_across_the_swit
     assert "surrogate" in full.losses[2] and "behaviour_cloning" not in full.losses[2]  # PPO from iteration 2
     # the BC iterations ran at the BC learning rate, PPO at its own (they share one optimiser)
     lr = _state(tmp_path / "full")["runner"]["optimizer_state_dict"]["param_groups"][0]["lr"]
-    assert lr <= 1.5e-4 < tr.BCConfig().learning_rate  # PPO's adaptive lr (1e-4, one KL step), not BC's 1e-3
+    assert lr <= 1.5e-4 < tc.BCConfig().learning_rate  # PPO's adaptive lr (1e-4, one KL step), not BC's 1e-3
     # killed after the first BC iteration, resumed: the same PPO iteration bit for bit
     tr.train(replace(cfg, iterations=1), tmp_path / "cut", env=vec_env, progress=False, store_code_state=False)
     resumed = tr.train(cfg, tmp_path / "cut", env=vec_env, resume=True, progress=False, store_code_state=False)
     assert resumed.losses[1] == full.losses[1] and resumed.losses[2] == full.losses[2]
     # PPO regularised towards the expert: extra BC steps after each PPO update, the dataset keeps growing
-    reg = replace(cfg, bc=tr.BCConfig(ppo_regularisation=1.0))
+    reg = replace(cfg, bc=tc.BCConfig(ppo_regularisation=1.0))
     out = tr.train(reg, tmp_path / "reg", env=vec_env, progress=False, store_code_state=False)
     assert "expert_regularisation" in out.losses[2] and "expert_regularisation" not in full.losses[2]
     assert _state(tmp_path / "reg")["dataset"]["added"] == 3 * 8
@@ -242,7 +245,7 @@ def test_init_from_a_teacher_checkpoint_and_a_critic_warmup_leave_the_actor_as_l
     change only the critic; PPO iterations after them change the actor too."""
     run_dir, _ = teacher_run
     source = run_dir / "checkpoints" / "model_000003.pt"
-    start = tr.load_training_checkpoint(source)["runner"]
+    start = ck.load_training_checkpoint(source)["runner"]
     cfg = replace(TEACHER, iterations=2, init_from=str(source), critic_warmup_iterations=1, restart_every_iterations=1)
     out = tr.train(cfg, tmp_path / "ft", env=vec_env, progress=False, store_code_state=False)
     assert set(out.losses[0]) == {"value"} and "surrogate" in out.losses[1]
@@ -262,7 +265,7 @@ def test_init_from_a_teacher_checkpoint_and_a_critic_warmup_leave_the_actor_as_l
     with pytest.raises(ValueError, match="joint_action_std"):
         replace(TEACHER, joint_action_std=0.0)
     # a checkpoint whose networks differ is refused, naming the field
-    wide = replace(cfg, actor=tr.NetworkConfig(hidden_dims=(32,)))
+    wide = replace(cfg, actor=tc.NetworkConfig(hidden_dims=(32,)))
     with pytest.raises(policy_mod.CheckpointError, match="differs in actor"):
         tr.train(wide, tmp_path / "wide", env=vec_env, progress=False, store_code_state=False)
     with pytest.raises(ValueError, match="critic_warmup_iterations"):
@@ -273,10 +276,10 @@ def test_init_from_a_teacher_checkpoint_and_a_critic_warmup_leave_the_actor_as_l
 def test_two_iteration_distillation_clones_the_teacher(vec_env, teacher_run, tmp_path):
     run_dir, _ = teacher_run
     teacher_file = run_dir / "policy.pt"
-    cfg = tr.StudentTrainConfig(iterations=2, num_envs=2, num_steps_per_env=4, checkpoint_every_s=0.0, env=ENV,
+    cfg = tc.StudentTrainConfig(iterations=2, num_envs=2, num_steps_per_env=4, checkpoint_every_s=0.0, env=ENV,
                                 teacher=str(teacher_file),
-                                student=tr.NetworkConfig(hidden_dims=(16,), init_std=0.1, obs_normalization=False),
-                                distillation=tr.DistillationConfig(learning_rate=1e-2, gradient_length=4))
+                                student=tc.NetworkConfig(hidden_dims=(16,), init_std=0.1, obs_normalization=False),
+                                distillation=tc.DistillationConfig(learning_rate=1e-2, gradient_length=4))
     obs = vec_env.reset_all(0)
     teacher = policy_mod.load_policy_file(teacher_file)
     summary = tr.train(cfg, tmp_path, env=vec_env, progress=False, store_code_state=False)
@@ -328,7 +331,7 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     args = parser.parse_args(["train", "teacher", "--role", "leader", "--iterations", "7", "--num-envs", "3",
                               "--seed", "4", "--run-dir", str(tmp_path)])
     cfg = cli.train_config_from_args(args)
-    assert isinstance(cfg, tr.TeacherTrainConfig)
+    assert isinstance(cfg, tc.TeacherTrainConfig)
     assert (cfg.iterations, cfg.num_envs, cfg.seed, cfg.env.seed, cfg.env.role) == (7, 3, 4, 4, "leader")
     assert cfg.actor.hidden_dims == (256, 128, 64) and cfg.checkpoint_every_s == 300.0 and cfg.bc_iterations == 500
     assert cfg.restart_every_iterations == 100
@@ -363,7 +366,7 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     assert cfg == replace(TEACHER, iterations=9)
     args = parser.parse_args(["train", "student", "--teacher", str(run_dir / "policy.pt"), "--run-dir", str(tmp_path)])
     cfg = cli.train_config_from_args(args)
-    assert isinstance(cfg, tr.StudentTrainConfig) and cfg.env.role == "follower"  # the teacher's role
+    assert isinstance(cfg, tc.StudentTrainConfig) and cfg.env.role == "follower"  # the teacher's role
     assert cli.main(["train", "student", "--run-dir", str(tmp_path)]) == cli.EXIT_USAGE
 
 
@@ -373,14 +376,14 @@ def _fake_run(run_dir, kind: str, config: dict):
 
     (run_dir / "checkpoints").mkdir(parents=True)
     path = run_dir / "checkpoints" / "model_000010.pt"
-    torch.save({"format": tr.TRAIN_FORMAT, "kind": kind, "iteration": 10, "runner": {}, "rng": {}, "config": config,
+    torch.save({"format": ck.TRAIN_FORMAT, "kind": kind, "iteration": 10, "runner": {}, "rng": {}, "config": config,
                 "logger": {}, "env_counters": torch.zeros(2, 3)}, path)
     return path
 
 
 def test_resume_checks_the_run_kind_and_names_the_checkpoint_of_a_bad_config(tmp_path):
     parser = cli.build_parser()
-    teacher_config = tr.config_to_dict(TEACHER)
+    teacher_config = tc.config_to_dict(TEACHER)
     _fake_run(tmp_path / "teacher", "teacher", teacher_config)
     args = parser.parse_args(["train", "student", "--run-dir", str(tmp_path / "teacher"), "--resume"])
     with pytest.raises(cli.UsageError, match=rf"^--resume: {tmp_path / 'teacher'} holds a teacher run, not a student run"):
@@ -394,14 +397,14 @@ def test_resume_checks_the_run_kind_and_names_the_checkpoint_of_a_bad_config(tmp
 
 @pytest.mark.parametrize("field, value", [("env", "not-a-dict"), ("ppo", [1, 2]), ("actor", None)])
 def test_config_from_dict_refuses_a_nested_config_that_is_not_a_dict(field, value, tmp_path):
-    data = dict(tr.config_to_dict(TEACHER), **{field: value})
+    data = dict(tc.config_to_dict(TEACHER), **{field: value})
     with pytest.raises(ValueError, match=rf"^TeacherTrainConfig.{field} must be a dict of \w+Config fields, got "):
-        tr.config_from_dict(tr.TeacherTrainConfig, data)
-    env = dict(tr.config_to_dict(TEACHER)["env"], rewards=3)
+        tc.config_from_dict(tc.TeacherTrainConfig, data)
+    env = dict(tc.config_to_dict(TEACHER)["env"], rewards=3)
     with pytest.raises(ValueError, match=r"^TeacherTrainConfig.env.rewards must be a dict of RewardWeights fields"):
-        tr.config_from_dict(tr.TeacherTrainConfig, dict(tr.config_to_dict(TEACHER), env=env))
+        tc.config_from_dict(tc.TeacherTrainConfig, dict(tc.config_to_dict(TEACHER), env=env))
     with pytest.raises(ValueError, match="TeacherTrainConfig must be a dict"):
-        tr.config_from_dict(tr.TeacherTrainConfig, "config")
+        tc.config_from_dict(tc.TeacherTrainConfig, "config")
     path = _fake_run(tmp_path / "run", "teacher", data)  # --init-from refuses it, naming the file
     cfg = replace(TEACHER, init_from=str(path))
     with pytest.raises(policy_mod.CheckpointError, match=rf"init_from {path}: bad config: TeacherTrainConfig.{field} must"):
@@ -423,7 +426,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_tmp_and_names_the_file(vec_en
     target = tmp_path / "policy.pt"
     shutil.copyfile(run_dir / "policy.pt", target)
     before = target.read_bytes()
-    meta, state = tr.policy_meta_of(_state(run_dir))
+    meta, state = ck.policy_meta_of(_state(run_dir))
     _full_disk(monkeypatch)
     with pytest.raises(OSError) as info:
         policy_mod.save_policy_file(target, meta, state)
@@ -470,13 +473,13 @@ def test_a_full_disk_under_rsl_rl_or_the_train_log_names_the_file(vec_env, tmp_p
 
     log_path = tmp_path / "train_log.txt"
     with pytest.raises(OSError) as info:
-        with tr._log_file(log_path) as log:
+        with run_files.open_train_log(log_path) as log:
             log._file.close()
             log._file = FullFile()
             print("iteration 1", file=log)
     assert info.value.errno == errno.ENOSPC and info.value.filename == str(log_path)
     with pytest.raises(ZeroDivisionError):  # a failed close does not hide the error on its way
-        with tr._log_file(log_path) as log:
+        with run_files.open_train_log(log_path) as log:
             log._file.close()
             log._file = FullFile()
             1 / 0

@@ -10,7 +10,7 @@ Python object other than tensors and plain data is refused, so that loading one 
      "policy_dt_s": 0.02, "action_scale": {"joint_scale_rad", "cmd_scale", "clip"} (`ResidualActionConfig`),
      "state_dict": the rsl_rl actor's state dict (observation normaliser, MLP, action-noise std)}
 
-`export_policy_checkpoint` writes one from a training checkpoint (`train.py`). `PolicyNetwork` is the
+`learning.checkpoints.export_policy_checkpoint` writes one from a training checkpoint. `PolicyNetwork` is the
 deterministic actor (normaliser + MLP, no noise). `PolicyController` runs it at the policy rate on
 top of the WBC (a `ResidualPolicyController`), building its observation with the same
 `observations.PolicyObserver` as the training env. The registered controllers `teacher`,
@@ -50,7 +50,7 @@ SHIPPED = {"teacher": "teacher.pt", "student": "student.pt", "student-leader": "
            "teacher-leader": "teacher_leader.pt"}
 
 __all__ = ["CheckpointError", "UnsafeCheckpointError", "PolicyMeta", "PolicyNetwork", "save_policy_file", "load_policy_file",
-           "export_policy_checkpoint", "export_onnx", "PolicyController", "make_policy_controller", "CHECKPOINT_DIR"]
+           "export_onnx", "PolicyController", "make_policy_controller", "CHECKPOINT_DIR"]
 
 
 class CheckpointError(ValueError):
@@ -225,15 +225,6 @@ def load_policy_file(path: str | Path) -> PolicyNetwork:
     except RuntimeError as exc:
         raise CheckpointError(f"checkpoint {path}: state dict does not match its network: {exc}") from None
     return net.eval()
-
-
-def export_policy_checkpoint(run_checkpoint: str | Path, out_path: str | Path) -> Path:
-    """Write the policy file of a training checkpoint (`train.py`): the teacher's or the student's actor."""
-    from hybrid_cola.learning.train import load_training_checkpoint, policy_meta_of
-
-    ckpt = load_training_checkpoint(run_checkpoint)
-    meta, state = policy_meta_of(ckpt)
-    return save_policy_file(out_path, meta, state)
 
 
 def export_onnx(policy_path: str | Path, out_path: str | Path) -> Path:

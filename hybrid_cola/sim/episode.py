@@ -309,7 +309,7 @@ class EpisodeSim:
         """
         if self.done:
             return True
-        m, d = self.scene.model, self.scene.data
+        d = self.scene.data
         step, t = self.step_index, self.t_s
         try:
             if self.partner is not None:

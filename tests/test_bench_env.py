@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hybrid_cola.learning import bench_env
+from hybrid_cola.bench import env_throughput as bench_env
 
 
 @pytest.mark.parametrize("argv, problem", [

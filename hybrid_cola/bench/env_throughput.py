@@ -1,4 +1,4 @@
-"""Throughput of the training env: `python -m hybrid_cola.learning.bench_env --num-envs 2 8 16 --repeats 7`.
+"""Throughput of the training env: `python -m hybrid_cola.bench.env_throughput --num-envs 2 8 16 --repeats 7`.
 
 Steps `CollabVecEnv` with small random actions (normal, std `--action-std`, default 0.1 = the
 initial action std of `hybrid-cola train teacher`) and prints policy steps per second over all envs
@@ -63,7 +63,7 @@ def measure(num_envs: int, steps: int, seed: int = 0, action_std: float = 0.1,
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; prints the measurements."""
-    parser = argparse.ArgumentParser(prog="python -m hybrid_cola.learning.bench_env", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m hybrid_cola.bench.env_throughput", description=__doc__.splitlines()[0])
     parser.add_argument("--num-envs", type=int, nargs="+", default=[2],
                         help="one or more env counts, measured interleaved in every round (default 2)")
     parser.add_argument("--num-workers", type=int, default=None, help="worker processes (default: min(envs, cores))")

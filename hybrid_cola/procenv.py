@@ -1,15 +1,17 @@
-"""Process environment variables for worker processes (bench pool, learning vector env, trainer)."""
+"""Process state for worker processes (bench pool, learning vector env, trainer): environment
+variables and the C library's random seed."""
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
 from collections.abc import Iterator
 
 # BLAS / OpenMP thread counts: one worker per core, each single-threaded
 THREAD_ENV_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
-__all__ = ["THREAD_ENV_VARS", "temporary_env", "single_threaded_env"]
+__all__ = ["THREAD_ENV_VARS", "temporary_env", "single_threaded_env", "seed_c_rand"]
 
 
 @contextlib.contextmanager
@@ -30,3 +32,16 @@ def temporary_env(values: dict[str, str]) -> Iterator[None]:
 def single_threaded_env() -> contextlib.AbstractContextManager[None]:
     """`temporary_env` with every THREAD_ENV_VARS at 1 (workers spawned inside inherit it)."""
     return temporary_env({name: "1" for name in THREAD_ENV_VARS})
+
+
+def seed_c_rand(seed: int) -> None:
+    """Seed the C library's rand() (`srand`), which PlaCo's solvers draw from.
+
+    Without it, an episode depends on how many rand() draws earlier episodes of the same process
+    made (the WBC's initial pose differs by ~1e-15 and contact dynamics amplify it); with it, an
+    episode is a function of its config alone. No-op where libc cannot be loaded.
+    """
+    try:
+        ctypes.CDLL(None).srand(ctypes.c_uint(int(seed) & 0xFFFFFFFF))
+    except (OSError, AttributeError, TypeError):
+        pass

@@ -11,6 +11,8 @@ import torch
 
 from hybrid_cola.controllers.base import Observation, Proprioception
 from hybrid_cola.learning import env as env_mod
+from hybrid_cola.learning import env_worker
+from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.learning import observations as obs_mod
 from hybrid_cola.learning import rewards as rw
 from hybrid_cola.learning.env import (
@@ -186,7 +188,7 @@ def test_deployed_controller_sees_what_the_training_env_saw(short_env):
     ctrl = PolicyController("student", net)
     applied = []
     ctrl.set_action = lambda a, _set=ctrl.set_action: applied.append(_set(a)) or applied[-1]
-    env_mod.seed_c_rand(episode_config(SHORT, 0, 5, 0).seed)
+    seed_c_rand(episode_config(SHORT, 0, 5, 0).seed)
     sim = EpisodeSim(episode_config(SHORT, 0, 5, 0), controller=ctrl)
     for _ in range(8 * env._physics_per_policy):
         sim.physics_step()
@@ -279,11 +281,11 @@ def test_vec_env_rows_match_an_in_process_env(vec_env):
 
 
 def test_split_envs_gives_contiguous_blocks_of_near_equal_size():
-    assert env_mod.split_envs(5, 2) == [(0, 1, 2), (3, 4)]
-    assert env_mod.split_envs(8, 2) == [(0, 1, 2, 3), (4, 5, 6, 7)]
-    assert env_mod.split_envs(2, 2) == [(0,), (1,)]
+    assert env_worker.split_envs(5, 2) == [(0, 1, 2), (3, 4)]
+    assert env_worker.split_envs(8, 2) == [(0, 1, 2, 3), (4, 5, 6, 7)]
+    assert env_worker.split_envs(2, 2) == [(0,), (1,)]
     with pytest.raises(ValueError, match="num_workers"):
-        env_mod.split_envs(2, 3)
+        env_worker.split_envs(2, 3)
 
 
 def test_several_envs_per_worker_step_exactly_as_in_process_envs():
@@ -323,13 +325,13 @@ def test_several_envs_per_worker_step_exactly_as_in_process_envs():
 
 
 def test_wire_layout_covers_the_row_and_matches_the_env():
-    dims = env_mod.wire_dims(SHORT)
+    dims = env_worker.wire_dims(SHORT)
     assert dims == env_mod.CollabEnv(SHORT).dims == {"student": 25 * 107, "teacher": 10 * 129, "expert": 33}
-    layout = env_mod.wire_layout(dims)
+    layout = env_worker.wire_layout(dims)
     starts = [layout[g].start for g in (*env_mod.WIRE_GROUPS, "scalars")]
     stops = [layout[g].stop for g in (*env_mod.WIRE_GROUPS, "scalars")]
     assert starts[0] == 0 and starts[1:] == stops[:-1]  # contiguous, in WIRE_GROUPS order, scalars last
-    assert stops[-1] == env_mod.wire_width(dims) == 2675 + 1290 + 33 + env_mod.STEP_SCALARS
+    assert stops[-1] == env_worker.wire_width(dims) == 2675 + 1290 + 33 + env_mod.STEP_SCALARS
 
 
 def test_workers_are_pinned_one_per_core(vec_env):

@@ -524,21 +524,21 @@ class _FakeConn:
 
 
 def test_a_worker_ends_quietly_when_its_pipe_or_parent_is_gone(monkeypatch):
-    from hybrid_cola.learning import env as env_mod
+    from hybrid_cola.learning import env_worker
     from hybrid_cola.learning.residual import ACTION_DIM
 
-    rows = bytearray(4 * env_mod.wire_width(env_mod.wire_dims(ENV)))
+    rows = bytearray(4 * env_worker.wire_width(env_worker.wire_dims(ENV)))
     actions = bytearray(8 * ACTION_DIM)
     sigint = signal.getsignal(signal.SIGINT)
     try:
         for conn in (_FakeConn(end=EOFError), _FakeConn(end=ConnectionResetError), _FakeConn(end=KeyboardInterrupt),
                      _FakeConn([("close", None)], send_error=BrokenPipeError)):
-            assert env_mod.worker_main(conn, ENV, (0,), rows, actions) is None  # returns: no exception
+            assert env_worker.worker_main(conn, ENV, (0,), rows, actions) is None  # returns: no exception
         # the parent died while the pipe stays open (e.g. a grandchild holds it): os.getppid() changes
         pids = iter([12345])  # the parent's pid at the start, then another one (reparented)
-        monkeypatch.setattr(env_mod.os, "getppid", lambda: next(pids, 54321))
+        monkeypatch.setattr(env_worker.os, "getppid", lambda: next(pids, 54321))
         idle = _FakeConn(ready=False)
-        assert env_mod.worker_main(idle, ENV, (0,), rows, actions) is None and idle.sent == []
+        assert env_worker.worker_main(idle, ENV, (0,), rows, actions) is None and idle.sent == []
     finally:
         signal.signal(signal.SIGINT, sigint)
 
@@ -562,7 +562,8 @@ def test_a_worker_whose_parent_dies_mid_request_exits_without_a_traceback(tmp_pa
     script = tmp_path / "parent.py"
     script.write_text(textwrap.dedent("""
         import multiprocessing, os
-        from hybrid_cola.learning.env import CollabEnvConfig, wire_dims, wire_width, worker_main
+        from hybrid_cola.learning.env import CollabEnvConfig
+        from hybrid_cola.learning.env_worker import wire_dims, wire_width, worker_main
 
         if __name__ == "__main__":
             ctx = multiprocessing.get_context("spawn")

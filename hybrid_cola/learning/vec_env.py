@@ -1,10 +1,10 @@
 """`CollabVecEnv`: rsl_rl's `VecEnv` over `CollabEnv`s stepped in worker processes (one per core).
 
 `num_envs` envs live in `num_workers` worker processes (default: one per core, at most one per
-env; spawn context, single-threaded BLAS), each owning a contiguous block of envs (`env.split_envs`)
+env; spawn context, single-threaded BLAS), each owning a contiguous block of envs (`env_worker.split_envs`)
 that it steps one after the other. A step writes the actions into shared memory, sends each worker
 a "step" command and waits for its "ok"; the workers write observations and step scalars into the
-envs' rows of a shared (N, `env.wire_width`) float32 buffer (`env.wire_layout`), so no observation
+envs' rows of a shared (N, `env_worker.wire_width`) float32 buffer (`env_worker.wire_layout`), so no observation
 is pickled. Several envs per worker amortise the per-step round trip and even out the step-time
 spread the lockstep waits on (an env's episodes do not depend on which worker steps it). With at
 most one worker per core, worker i is pinned to core i (a worker that sleeps between steps and
@@ -18,7 +18,7 @@ extras["time_outs"] (N,) bool (timeouts, for PPO's bootstrap), extras["log"]: "/
 is NOT one: it ends the episode) or a worker that died closes the env and raises `WorkerError` (a
 RuntimeError, one line) naming the env index and the exception or the exit code. The workers end
 quietly (no traceback) when the pipe to the parent ends or the parent process is gone
-(`env.worker_main`).
+(`env_worker.worker_main`).
 """
 
 from __future__ import annotations
@@ -32,18 +32,8 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from hybrid_cola.learning.env import (
-    EPISODE_METRICS,
-    REWARD_TERMS,
-    WIRE_GROUPS,
-    CollabEnvConfig,
-    default_num_envs,
-    split_envs,
-    wire_dims,
-    wire_layout,
-    wire_width,
-    worker_main,
-)
+from hybrid_cola.learning.env import EPISODE_METRICS, REWARD_TERMS, WIRE_GROUPS, CollabEnvConfig, default_num_envs
+from hybrid_cola.learning.env_worker import split_envs, wire_dims, wire_layout, wire_width, worker_main
 from hybrid_cola.learning.residual import ACTION_DIM
 from hybrid_cola.procenv import single_threaded_env
 

@@ -13,7 +13,6 @@ The episode runs the controller it is given (`run_episode(cfg, controller)`); th
 
 from __future__ import annotations
 
-import ctypes
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -27,6 +26,7 @@ from hybrid_cola.controllers.base import (
 )
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.controller import MeasuredState, QPFailure, QPWholeBodyController
+from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.robots.g1 import JOINT_QVEL, NQ, NUM_JOINTS, NV
 from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
 from hybrid_cola.sim import scene as scene_mod
@@ -36,7 +36,7 @@ from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerController, PartnerGains
 from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES, make_command_schedule, make_scenario, oracle_command
 from hybrid_cola.sim.scoring import METRIC_NAMES, moving_average, root_height_drift_m, score
-from hybrid_cola.sim.sensors import RobotSensors
+from hybrid_cola.sim.sensors import RobotSensors, common_mode
 from hybrid_cola.sim.termination import CheckedStepper, FallCriteria, fall_reason
 from hybrid_cola.types import LOG_DT_S, RobotCommand
 
@@ -118,32 +118,6 @@ class EpisodeResult:
     @property
     def realtime_factor(self) -> float:
         return self.sim_time_s / max(self.wall_time_s, 1e-9)
-
-
-def seed_c_rand(seed: int) -> None:
-    """Seed the C library's rand() (`srand`), which PlaCo's solvers draw from.
-
-    Without it, an episode depends on how many rand() draws earlier episodes of the same process
-    made (the WBC's initial pose differs by ~1e-15 and contact dynamics amplify it); with it, an
-    episode is a function of its config alone. No-op where libc cannot be loaded.
-    """
-    try:
-        ctypes.CDLL(None).srand(ctypes.c_uint(int(seed) & 0xFFFFFFFF))
-    except (OSError, AttributeError, TypeError):
-        pass
-
-
-def common_mode(hand_wrench_world: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
-    """Split the net hand wrench equally over both hands.
-
-    The closed chain arms-object-arms carries an internal squeeze (equal and opposite hand forces)
-    that no torque can remove without moving the grasp; telling the QP about it only makes it fight
-    the torque limits. The net load is what balance needs.
-    """
-    if hand_wrench_world is None:
-        return {"left": np.zeros(6), "right": np.zeros(6)}
-    mean = 0.5 * (np.asarray(hand_wrench_world["left"], float) + np.asarray(hand_wrench_world["right"], float))
-    return {"left": mean.copy(), "right": mean.copy()}
 
 
 class EpisodeSim:

@@ -86,3 +86,16 @@ class RobotSensors:
             joint_torque_Nm=self.wbc.last_tau_Nm.copy(), joint_torque_applied_Nm=d.actuator_force[:NUM_JOINTS].copy(),
             base_pos_world_m=d.qpos[0:3].copy(), base_lin_vel_world_mps=d.qvel[0:3].copy(),
         )
+
+
+def common_mode(hand_wrench_world: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
+    """Split the net hand wrench equally over both hands.
+
+    The closed chain arms-object-arms carries an internal squeeze (equal and opposite hand forces)
+    that no torque can remove without moving the grasp; telling the QP about it only makes it fight
+    the torque limits. The net load is what balance needs.
+    """
+    if hand_wrench_world is None:
+        return {"left": np.zeros(6), "right": np.zeros(6)}
+    mean = 0.5 * (np.asarray(hand_wrench_world["left"], float) + np.asarray(hand_wrench_world["right"], float))
+    return {"left": mean.copy(), "right": mean.copy()}

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hybrid_cola.bench import records as bench_records
-from hybrid_cola.bench import report, runner, suites
+from hybrid_cola.bench import plots, report, runner, suites
 from hybrid_cola.sim.scoring import root_height_drift_m
 from hybrid_cola.robots.g1 import RobotDescriptionError
 from fakes import FakeResult
@@ -292,19 +292,19 @@ def test_plots_are_png_and_skip_missing_logs(tmp_path):
 
     cfg = FakeConfig(scenario="random", object=None, suite="walk")
     logs = {("wbc", "straight", "box"): fake_episode(cfg).log}
-    paths = report.write_plots(_known_metrics(), logs, tmp_path)
+    paths = plots.write_plots(_known_metrics(), logs, tmp_path)
     assert sorted(p.name for p in paths) == ["metrics_bars.png", "velocity_tracking.png"]
     for path in paths:
         assert path.read_bytes().startswith(PNG_SIGNATURE)
         image = matplotlib.image.imread(path)
         assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
-    paths = report.write_plots(_known_metrics(), {("wbc", "straight", "box"): {"t_s": np.arange(3.0)}}, tmp_path / "b")
+    paths = plots.write_plots(_known_metrics(), {("wbc", "straight", "box"): {"t_s": np.arange(3.0)}}, tmp_path / "b")
     assert [p.name for p in paths] == ["metrics_bars.png"]
     world_log = {"t_s": np.arange(3.0), "vel_ref_xy_world_mps": np.ones((3, 2)), "vel_robot_xy_world_mps": np.zeros((3, 2)),
                  "vel_cmd_heading_mps": np.ones((3, 2))}  # heading command without a heading measurement: world pair
-    paths = report.write_plots(_known_metrics(), {("wbc", "straight", "box"): world_log}, tmp_path / "c")
+    paths = plots.write_plots(_known_metrics(), {("wbc", "straight", "box"): world_log}, tmp_path / "c")
     assert [p.name for p in paths] == ["metrics_bars.png", "velocity_tracking.png"]
-    assert report._velocity_pair(world_log) == ("vel_ref_xy_world_mps", "vel_robot_xy_world_mps")
+    assert plots._velocity_pair(world_log) == ("vel_ref_xy_world_mps", "vel_robot_xy_world_mps")
 
 
 # -- resume, force, atomic writes ------------------------------------------------------------
@@ -325,15 +325,15 @@ def _walk_configs():
 
 @pytest.fixture
 def plot_logs(monkeypatch):
-    """The logs each run_suite call hands to report.write_plots (which still writes the plots)."""
+    """The logs each run_suite call hands to plots.write_plots (which still writes the plots)."""
     seen = []
-    write_plots = report.write_plots
+    write_plots = plots.write_plots
 
     def spy(metrics, logs, out_dir):
         seen.append(logs)
         return write_plots(metrics, logs, out_dir)
 
-    monkeypatch.setattr(report, "write_plots", spy)
+    monkeypatch.setattr(plots, "write_plots", spy)
     return seen
 
 
@@ -423,19 +423,19 @@ def test_resume_of_an_empty_folder_runs_everything(tmp_path):
 
 def test_plot_log_keeps_what_the_plots_draw(tmp_path):
     log = fake_episode(FakeConfig()).log
-    assert report.plot_log("carry", ("wbc", "straight", "box", None), log) is None  # no carry plot uses a log
-    assert sorted(report.plot_log("carry", ("wbc", "stand", "desk", None), log)) == ["root_height_m", "t_s"]
-    assert sorted(report.plot_log("walk", ("wbc", "walk", None, None), log)) == [
+    assert plots.plot_log("carry", ("wbc", "straight", "box", None), log) is None  # no carry plot uses a log
+    assert sorted(plots.plot_log("carry", ("wbc", "stand", "desk", None), log)) == ["root_height_m", "t_s"]
+    assert sorted(plots.plot_log("walk", ("wbc", "walk", None, None), log)) == [
         "t_s", "vel_cmd_heading_mps", "vel_robot_heading_mps"]
     force = {"t_s": np.arange(3.0), "force_disturbance_world_N": np.ones((3, 3)), "base_speed_mps": np.zeros(3),
              "base_pos_world_m": np.zeros((3, 3)), "root_height_m": np.ones(3), "label": np.array(["x"] * 3, object)}
-    for suite, keys in report.CURVE_LOG_KEYS.items():
-        kept = report.plot_log(suite, ("wbc", "stand", None, "push"), force)
+    for suite, keys in plots.CURVE_LOG_KEYS.items():
+        kept = plots.plot_log(suite, ("wbc", "stand", None, "push"), force)
         assert sorted(kept) == sorted(keys)
         metrics = {"suite": suite, "rows": []}
-        full = report.write_plots(metrics, {("wbc", "stand", None, "push"): force}, tmp_path / suite / "full")
-        part = report.write_plots(metrics, {("wbc", "stand", None, "push"): kept}, tmp_path / suite / "kept")
-        assert [p.name for p in full] == [p.name for p in part] == [report.SUITE_CURVES[suite][0]]
+        full = plots.write_plots(metrics, {("wbc", "stand", None, "push"): force}, tmp_path / suite / "full")
+        part = plots.write_plots(metrics, {("wbc", "stand", None, "push"): kept}, tmp_path / suite / "kept")
+        assert [p.name for p in full] == [p.name for p in part] == [plots.SUITE_CURVES[suite][0]]
 
 
 def test_atomic_writes_leave_no_tmp_and_keep_the_old_file_on_failure(tmp_path, monkeypatch):
@@ -465,7 +465,7 @@ def test_atomic_writes_leave_no_tmp_and_keep_the_old_file_on_failure(tmp_path, m
 
     import matplotlib.figure
 
-    report.write_plots(_known_metrics(), {}, tmp_path / "plots")
+    plots.write_plots(_known_metrics(), {}, tmp_path / "plots")
     before = (tmp_path / "plots" / "metrics_bars.png").read_bytes()
 
     def broken_savefig(self, fname, **kwargs):
@@ -474,7 +474,7 @@ def test_atomic_writes_leave_no_tmp_and_keep_the_old_file_on_failure(tmp_path, m
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", broken_savefig)
     with pytest.raises(RuntimeError, match="renderer crashed"):
-        report.write_plots(_known_metrics(), {}, tmp_path / "plots")
+        plots.write_plots(_known_metrics(), {}, tmp_path / "plots")
     assert os.listdir(tmp_path / "plots") == ["metrics_bars.png"]
     assert (tmp_path / "plots" / "metrics_bars.png").read_bytes() == before
 

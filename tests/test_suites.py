@@ -15,7 +15,7 @@ import pytest
 
 from hybrid_cola.bench import metrics as bench_metrics
 from hybrid_cola.bench import records as bench_records
-from hybrid_cola.bench import report, runner, suites
+from hybrid_cola.bench import plots, report, runner, suites
 from hybrid_cola.sim.disturbance import ForceDisturbance, apply_force
 from fakes import FakeResult
 
@@ -279,7 +279,7 @@ def test_force_ramp_suite_rows_thresholds_and_plot(fake_episode_module, tmp_path
     for name in ("force_ramp.png", "metrics_bars.png"):
         assert (tmp_path / name).read_bytes().startswith(PNG_SIGNATURE)
     assert not (tmp_path / "root_height.png").exists()  # that plot is the desk drift check
-    x_N, speed = report.speed_vs_force(synthetic_episode(configs[0]).log)
+    x_N, speed = plots.speed_vs_force(synthetic_episode(configs[0]).log)
     assert x_N[0] == pytest.approx(0.4) and x_N[-1] == pytest.approx(40.0) and speed[20] == 0.2  # 8 N at sample 40
 
 

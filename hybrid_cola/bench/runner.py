@@ -9,8 +9,8 @@ keeps what finished:
 - `episodes.jsonl` one record per finished episode (appended, flushed and fsync'ed).
 - `metrics.json`   rows + per-controller summary (`hybrid_cola.bench.report.build_metrics`).
 - `plot_logs/<index>.npz` the part of the first episode of each cell's log that a plot draws
-                   (`report.plot_log`), written before that episode's record.
-- `table.md`, `metrics_bars.png`, ... at the end (`hybrid_cola.bench.report`).
+                   (`plots.plot_log`), written before that episode's record.
+- `table.md` (`hybrid_cola.bench.report`), `metrics_bars.png`, ... (`hybrid_cola.bench.plots`) at the end.
 
 Every file but episodes.jsonl is written atomically (`hybrid_cola.atomic_io`: tmp file, fsync,
 os.replace). `run_suite(..., resume=True)` continues a killed run: it keeps the finished records
@@ -42,7 +42,7 @@ import numpy as np
 
 from hybrid_cola import registry
 from hybrid_cola.atomic_io import write_json_atomic, write_text_atomic
-from hybrid_cola.bench import report
+from hybrid_cola.bench import plots, report
 from hybrid_cola.bench.records import (
     PLOT_LOG_DIR, BenchOutputError, config_dict, jsonable, append_record, cell_key, decimate_log, episode_record,
     load_plot_log, load_records, write_plot_log,
@@ -56,7 +56,7 @@ from hybrid_cola.validation import is_int
 FATAL_EXCEPTIONS: tuple[type[BaseException], ...] = (RobotDescriptionError,)
 EpisodeFn = Callable[[Any], Any]
 # The files and folder `run_suite` writes into out_dir (`force=True` removes them first).
-RESULT_FILES: tuple[str, ...] = ("config.json", "episodes.jsonl", "metrics.json", "table.md") + report.PLOT_FILES
+RESULT_FILES: tuple[str, ...] = ("config.json", "episodes.jsonl", "metrics.json", "table.md") + plots.PLOT_FILES
 
 
 def run_configured_episode(cfg: Any) -> Any:
@@ -322,7 +322,7 @@ def run_suite(
     with jsonl, bar:
         for index, record, log in _iter_results(tasks, workers):
             key = report.row_key(record)
-            plotted = None if log is None else report.plot_log(suite, key, log)
+            plotted = None if log is None else plots.plot_log(suite, key, log)
             if plotted is not None:  # before the record: a recorded episode has its plot log
                 write_plot_log(out_dir / PLOT_LOG_DIR / f"{index}.npz", plotted)
                 logs[key] = plotted
@@ -334,5 +334,5 @@ def run_suite(
             bar.set_postfix(failed=sum(1 for r in records if r["fell"]))
     if write_report:
         report.write_table_md(metrics, out_dir / "table.md")
-        report.write_plots(metrics, logs, out_dir)
+        plots.write_plots(metrics, logs, out_dir)
     return metrics

@@ -11,6 +11,7 @@ import pytest
 
 from hybrid_cola.robots import g1
 from hybrid_cola.sim import scene as sc
+from hybrid_cola.sim import scene_state as ss
 from hybrid_cola.sim.objects import OBJECTS, get_object
 
 G = sc.GRAVITY_MPS2
@@ -113,7 +114,7 @@ def test_reset_places_object_in_hands_and_feet_on_ground(name):
     np.testing.assert_allclose(d.qpos[3:7], [1, 0, 0, 0])
     np.testing.assert_allclose(d.qpos[7:36], g1.load_g1().nominal_joint_pos_rad())
     # Grasp: hand sites on their grasp points, weld residuals zero.
-    assert np.all(sc.grasp_error_m(scene) < 1e-3)
+    assert np.all(ss.grasp_error_m(scene) < 1e-3)
     assert np.all(np.abs(d.efc_pos[:d.ne]) < 1e-9) and d.ne == 12
     hands_m = np.array([d.site_xpos[i] for i in scene.hand_site_ids])
     robot_end_m = d.site_xpos[scene.object.robot_end_site_id]
@@ -150,7 +151,7 @@ def test_reset_to_another_configuration_rewrites_the_grasp():
     q[desc.joint_index("left_knee_joint")] += 0.2  # the left sole rises: the lower (right) one is at z = 0
     sc.reset(scene, q)
     d = scene.data
-    assert np.all(sc.grasp_error_m(scene) < 1e-9)
+    assert np.all(ss.grasp_error_m(scene) < 1e-9)
     assert np.all(np.abs(d.efc_pos[:d.ne]) < 1e-9)
     feet_z_m = [d.site_xpos[i][2] for i in scene.foot_site_ids]
     assert min(feet_z_m) == pytest.approx(0.0, abs=1e-9) and feet_z_m[0] > 0.005
@@ -158,7 +159,7 @@ def test_reset_to_another_configuration_rewrites_the_grasp():
     np.testing.assert_allclose(d.site_xpos[scene.object.robot_end_site_id], hands_m.mean(axis=0), atol=1e-9)
     sc.reset(scene)  # back to the default pose
     np.testing.assert_allclose(d.qpos[7:36], desc.nominal_joint_pos_rad())
-    assert np.all(sc.grasp_error_m(scene) < 1e-9)
+    assert np.all(ss.grasp_error_m(scene) < 1e-9)
 
 
 def test_randomised_quantities_reach_the_model():
@@ -181,7 +182,7 @@ def test_robot_only_scene():
     assert scene.partner is None and scene.object is None and scene.supported_mass_kg == 0.0
     np.testing.assert_allclose([scene.data.site_xpos[i][2] for i in scene.foot_site_ids], 0.0, atol=1e-9)
     with pytest.raises(ValueError, match="no object"):
-        sc.partner_state(scene)
+        ss.partner_state(scene)
 
 
 # --- actuators and state read-outs -----------------------------------------------------------
@@ -189,15 +190,15 @@ def test_robot_only_scene():
 def test_partner_actuator_force_is_the_commanded_wrench():
     scene = fresh("box")
     m, d = scene.model, scene.data
-    sc.set_partner_wrench(scene, np.array([20.0, -12.0, 30.0]), 2.5)
+    ss.set_partner_wrench(scene, np.array([20.0, -12.0, 30.0]), 2.5)
     mujoco.mj_forward(m, d)
     np.testing.assert_allclose(d.actuator_force[scene.partner.actuator_ids], [20.0, -12.0, 30.0, 2.5])
     np.testing.assert_allclose(d.qfrc_actuator[scene.partner.qvel_adr], [20.0, -12.0, 30.0, 2.5])
-    force_N, torque_Nm = sc.partner_actuator_force(scene)
+    force_N, torque_Nm = ss.partner_actuator_force(scene)
     np.testing.assert_allclose(force_N, [20.0, -12.0, 30.0])
     assert torque_Nm == pytest.approx(2.5)
     assert np.hypot(*force_N[:2]) == pytest.approx(np.hypot(20.0, 12.0))  # the human-effort signal
-    sc.set_partner_wrench(scene, np.array([500.0, 0.0, -400.0]), 50.0)  # clamped by ctrlrange
+    ss.set_partner_wrench(scene, np.array([500.0, 0.0, -400.0]), 50.0)  # clamped by ctrlrange
     mujoco.mj_forward(m, d)
     np.testing.assert_allclose(d.actuator_force[scene.partner.actuator_ids], [300.0, 0.0, -300.0, 10.0])
 
@@ -210,7 +211,7 @@ def test_object_and_partner_state_match_mujoco_kinematics():
     d.qpos[scene.object.hinge_qpos_adr] = [0.2, -0.3]
     d.qvel[:] = rng.normal(size=m.nv)
     mujoco.mj_forward(m, d)
-    st = sc.object_state(scene)
+    st = ss.object_state(scene)
     np.testing.assert_allclose(st.rot_world_object, d.xmat[scene.object.body_id].reshape(3, 3), atol=1e-12)
     np.testing.assert_allclose(st.pos_com_world_m, d.xipos[scene.object.body_id], atol=1e-12)
     np.testing.assert_allclose(st.pos_robot_end_world_m, d.site_xpos[scene.object.robot_end_site_id], atol=1e-12)
@@ -225,7 +226,7 @@ def test_object_and_partner_state_match_mujoco_kinematics():
         np.testing.assert_allclose(lin, vel[3:], atol=1e-12)
     sensor_adr = m.sensor("object_robot_end_vel").adr[0]
     np.testing.assert_allclose(st.vel_robot_end_world_mps, d.sensordata[sensor_adr:sensor_adr + 3], atol=1e-12)
-    ps = sc.partner_state(scene)
+    ps = ss.partner_state(scene)
     np.testing.assert_allclose(ps.pos_end_world_m, st.pos_partner_end_world_m)
     np.testing.assert_allclose(ps.vel_end_world_mps, d.qvel[scene.partner.qvel_adr[:3]])
     assert ps.yaw_object_rad == pytest.approx(0.4) and ps.ground_height_m == 0.0
@@ -240,15 +241,15 @@ def test_joint_hold_keeps_the_object_in_the_hands(name):
     scene = fresh(name)
     m, d = scene.model, scene.data
     q0 = scene.q_init_joints_rad
-    start = sc.object_state(scene)
+    start = ss.object_state(scene)
     grasp_err_max_m = 0.0
     for _ in range(round(0.5 / m.opt.timestep)):
         hold_joints_pd(scene, q0)
-        sc.set_partner_wrench(scene, np.array([0.0, 0.0, scene.supported_mass_kg * G]), 0.0)
+        ss.set_partner_wrench(scene, np.array([0.0, 0.0, scene.supported_mass_kg * G]), 0.0)
         mujoco.mj_step(m, d)
-        grasp_err_max_m = max(grasp_err_max_m, sc.grasp_error_m(scene).max())
+        grasp_err_max_m = max(grasp_err_max_m, ss.grasp_error_m(scene).max())
     mujoco.mj_forward(m, d)
-    end = sc.object_state(scene)
+    end = ss.object_state(scene)
     assert grasp_err_max_m < 5e-3  # the welds hold (measured 2.5 mm with the 10 kg desk)
     assert end.pos_robot_end_world_m[2] - start.pos_robot_end_world_m[2] > -0.015  # no drop
     assert np.all(np.abs(end.pos_partner_end_world_m - start.pos_partner_end_world_m) < 0.025)
@@ -294,6 +295,6 @@ def test_slope_terrain_height():
     assert sc.terrain_height_m(flat.config, 2.0) == 0.0
     # The partner reports the ground below its end (rod end at x ~ 1.65 m on the slope).
     rod = sc.build_scene(sc.SceneConfig(object_name="rod", terrain="slope"))
-    ps = sc.partner_state(rod)
+    ps = ss.partner_state(rod)
     assert ps.ground_height_m == pytest.approx((ps.pos_end_world_m[0] - 1.0) * np.tan(np.deg2rad(10.0)))
     assert ps.ground_height_m > 0.1

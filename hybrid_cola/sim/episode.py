@@ -30,6 +30,7 @@ from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.robots.g1 import JOINT_QVEL, NQ, NUM_JOINTS, NV
 from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
 from hybrid_cola.sim import scene as scene_mod
+from hybrid_cola.sim import scene_state
 from hybrid_cola.sim.disturbance import ForceDisturbance, apply_force, disturbance_body_ids
 from hybrid_cola.sim.episode_log import EpisodeLog, log_row, reference_velocity_world_mps
 from hybrid_cola.sim.objects import OBJECTS
@@ -155,7 +156,7 @@ class EpisodeSim:
         if self.has_object:
             # the end height the robot holds at the nominal root height (hands move with the root)
             self.nominal_end_m = float(self.scene_robot_end()[2]) + (self.nominal_root_m - root_h0)
-            obj0 = scene_mod.object_state(self.scene)
+            obj0 = scene_state.object_state(self.scene)
             # distances back along the object from the partner end: to the robot's end and to its root
             self.lever_end_m = float(obj0.pos_partner_end_world_m[0] - obj0.pos_robot_end_world_m[0])
             self.lever_root_m = float(obj0.pos_partner_end_world_m[0] - d.qpos[0])
@@ -199,18 +200,18 @@ class EpisodeSim:
             self._reference_t_s = t_s
         return self._reference
 
-    def object_state(self) -> scene_mod.ObjectState:
-        """`scene.object_state` of the current physics step (`data.time`), computed once per step:
+    def object_state(self) -> scene_state.ObjectState:
+        """`scene_state.object_state` of the current physics step (`data.time`), computed once per step:
         the fall check, the rewards and the privileged observation all read it. Valid while the
         state changes only through `mj_step` (as in an episode)."""
         if self.scene.data.time != self._object_state_time_s:
-            self._object_state = scene_mod.object_state(self.scene)
+            self._object_state = scene_state.object_state(self.scene)
             self._object_state_time_s = self.scene.data.time
         return self._object_state
 
     def scene_robot_end(self) -> np.ndarray:
         """The robot's end of the object, world frame (3,) m, at the current state."""
-        return scene_mod.object_state(self.scene).pos_robot_end_world_m
+        return scene_state.object_state(self.scene).pos_robot_end_world_m
 
     def proprioception(self, t_s: float) -> Proprioception:
         """The robot's `Proprioception` at the current state (`RobotSensors.proprioception`)."""
@@ -289,8 +290,8 @@ class EpisodeSim:
             if self.partner is not None:
                 if step % self.decimation == 0:
                     self.partner_ref = self.partner_reference(t)  # references change slowly: once per tick
-                wrench = self.partner.step(self.partner_ref, scene_mod.partner_state(self.scene))
-                scene_mod.set_partner_wrench(self.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
+                wrench = self.partner.step(self.partner_ref, scene_state.partner_state(self.scene))
+                scene_state.set_partner_wrench(self.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
             if step % self.decimation == 0:
                 self.control_tick(t)
             elif self.cfg.wbc.inter_tick_kd_per_effort_s > 0.0:  # held torques need no rewrite
@@ -305,7 +306,7 @@ class EpisodeSim:
         if diverged is not None:  # MuJoCo reset the state: data.time no longer counts the steps
             return self._end(diverged, t_s=self.t_s)
         if self.partner is not None:
-            self.last_partner_force, _ = scene_mod.partner_actuator_force(self.scene)
+            self.last_partner_force, _ = scene_state.partner_actuator_force(self.scene)
         if self.monitor and step % self.log_every == 0:
             reason = self.failure()
             if reason is not None:
@@ -329,7 +330,7 @@ class EpisodeSim:
         d = self.scene.data
         arrows = None
         if self.has_object:
-            arrows = {"partner_force": (scene_mod.object_state(self.scene).pos_partner_end_world_m, self.last_partner_force)}
+            arrows = {"partner_force": (scene_state.object_state(self.scene).pos_partner_end_world_m, self.last_partner_force)}
         if self.disturbance is not None:
             arrows = dict(arrows or {})
             arrows["disturbance"] = (d.xipos[self.disturbance_bodies[0]].copy(), self.disturbance.force_N(t))

@@ -32,17 +32,14 @@ points and the partner's end, as when carrying with two hands and a partner).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from hybrid_cola.mathutil import cross3
 from hybrid_cola.robots import g1
 from hybrid_cola.robots.models import HAND_BODIES, MujocoRobotConfig, g1_mjspec
 from hybrid_cola.sim.objects import ObjectSpec, get_object
-from hybrid_cola.sim.partner import PartnerState
 from hybrid_cola.types import GRAVITY_MPS2, PHYSICS_DT_S
 
 __all__ = ["GRAVITY_MPS2"]  # re-exported: tests and callers read the scene's gravity here
@@ -177,31 +174,6 @@ class Scene:
         if self.partner is None or self.object is None or self.object_spec is None:
             raise ValueError("this scene has no object/partner (SceneConfig.object_name is None)")
         return self.partner, self.object, self.object_spec
-
-
-@dataclass(frozen=True)
-class ObjectState:
-    """Carried object state, world frame (privileged: for the partner, teacher, metrics).
-
-    pos_com_world_m, vel_com_world_mps: centre of mass (3,).
-    rot_world_object: (3, 3) orientation, columns = object axes in the world.
-    angvel_world_radps: (3,) angular velocity, world frame.
-    pos/vel_robot_end_world_*: the grasp midpoint `object_robot_end` (3,).
-    pos/vel_partner_end_world_*: the partner end `object_partner_end` (3,).
-    yaw_rad, pitch_rad, roll_rad: the Z-Y-X angles (partner yaw hinge, object pitch, roll hinges).
-    """
-
-    pos_com_world_m: np.ndarray
-    vel_com_world_mps: np.ndarray
-    rot_world_object: np.ndarray
-    angvel_world_radps: np.ndarray
-    pos_robot_end_world_m: np.ndarray
-    vel_robot_end_world_mps: np.ndarray
-    pos_partner_end_world_m: np.ndarray
-    vel_partner_end_world_mps: np.ndarray
-    yaw_rad: float
-    pitch_rad: float
-    roll_rad: float
 
 
 def terrain_height_m(cfg: SceneConfig, x_world_m: float) -> float:
@@ -401,78 +373,3 @@ def reset(scene: Scene, q_init_joints_rad: np.ndarray | None = None) -> None:
             m.eq_data[eq_id, 3:6] = anchor_in_hand_m  # the same point, hand (body1) frame
             m.eq_data[eq_id, 6:10] = quat_hand_object
     mujoco.mj_forward(m, d)
-
-
-def _object_kinematics(scene: Scene):
-    """(rot_world_object (3,3), angvel_world_radps (3,), yaw, pitch, roll) from the joint state."""
-    partner, ids, _ = scene.require_object()
-    d = scene.data
-    yaw, pitch, roll = float(d.qpos[partner.qpos_adr[3]]), *(float(x) for x in d.qpos[ids.hinge_qpos_adr])
-    yaw_rate, pitch_rate, roll_rate = float(d.qvel[partner.qvel_adr[3]]), *(float(x) for x in d.qvel[ids.hinge_qvel_adr])
-    cy, sy, cp, sp, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
-    # R = Rz(yaw) Ry(pitch) Rx(roll), written out (this runs several times per control tick)
-    rot = np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                    [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                    [-sp, cp * sr, cp * cr]])
-    # world angular velocity: yaw about z, pitch about Rz's y axis, roll about (Rz Ry)'s x axis
-    angvel = np.array([-sy * pitch_rate + cy * cp * roll_rate, cy * pitch_rate + sy * cp * roll_rate,
-                       yaw_rate - sp * roll_rate])
-    return rot, angvel, yaw, pitch, roll
-
-
-def object_state(scene: Scene) -> ObjectState:
-    """Object state from the current qpos/qvel (exact after `mj_step`, unlike `xpos`, which lags)."""
-    partner, ids, obj = scene.require_object()
-    d = scene.data
-    end_pos_m = d.qpos[partner.qpos_adr[:3]].copy()
-    end_vel_mps = d.qvel[partner.qvel_adr[:3]].copy()
-    rot, angvel, yaw, pitch, roll = _object_kinematics(scene)
-
-    def point(offset_object_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r = rot @ offset_object_m
-        return end_pos_m + r, end_vel_mps + cross3(angvel, r)
-
-    com_pos, com_vel = point(np.array([-0.5 * obj.length_m, 0.0, 0.0]))
-    robot_pos, robot_vel = point(scene.model.site_pos[ids.robot_end_site_id])
-    return ObjectState(com_pos, com_vel, rot, angvel, robot_pos, robot_vel, end_pos_m, end_vel_mps, yaw, pitch, roll)
-
-
-def partner_state(scene: Scene) -> PartnerState:
-    """The partner end's state (world frame) and the ground height below it, from qpos/qvel."""
-    partner, _, _ = scene.require_object()
-    d = scene.data
-    pos_m = d.qpos[partner.qpos_adr[:3]].copy()
-    return PartnerState(
-        pos_end_world_m=pos_m,
-        vel_end_world_mps=d.qvel[partner.qvel_adr[:3]].copy(),
-        yaw_object_rad=float(d.qpos[partner.qpos_adr[3]]),
-        yaw_rate_object_radps=float(d.qvel[partner.qvel_adr[3]]),
-        ground_height_m=terrain_height_m(scene.config, float(pos_m[0])),
-    )
-
-
-def set_partner_wrench(scene: Scene, force_world_N: np.ndarray, yaw_torque_Nm: float) -> None:
-    """Write the partner's force (3,) N (world frame) and yaw torque (N m) into `data.ctrl`.
-
-    MuJoCo clamps them to the actuator ctrl ranges (+-300 N, +-10 N m by default).
-    """
-    partner, _, _ = scene.require_object()
-    scene.data.ctrl[partner.actuator_ids] = [*np.asarray(force_world_N, float), float(yaw_torque_Nm)]
-
-
-def partner_actuator_force(scene: Scene) -> tuple[np.ndarray, float]:
-    """(force (3,) N world frame, yaw torque N m) the partner actuators applied in the last step.
-
-    The human effort metric is the norm of force[:2].
-    """
-    partner, _, _ = scene.require_object()
-    forces = scene.data.actuator_force[partner.actuator_ids]
-    return forces[:3].copy(), float(forces[3])
-
-
-def grasp_error_m(scene: Scene) -> np.ndarray:
-    """(2,) distance (m) between each hand site and its grasp point on the object (left, right),
-    from the current `site_xpos` (valid after `mj_forward` / `mj_kinematics`)."""
-    _, ids, _ = scene.require_object()
-    d = scene.data
-    return np.array([np.linalg.norm(d.site_xpos[h] - d.site_xpos[g]) for h, g in zip(scene.hand_site_ids, ids.grasp_site_ids)])

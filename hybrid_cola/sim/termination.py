@@ -16,6 +16,7 @@ import numpy as np
 from hybrid_cola.mathutil import clamp
 from hybrid_cola.robots.models import quat_wxyz_to_matrix
 from hybrid_cola.sim import scene as scene_mod
+from hybrid_cola.sim import scene_state
 
 
 @dataclass(frozen=True)
@@ -29,7 +30,7 @@ class FallCriteria:
 
 
 def fall_reason(scene: scene_mod.Scene, falls: FallCriteria, has_object: bool,
-                object_state: Callable[[], scene_mod.ObjectState]) -> str | None:
+                object_state: Callable[[], scene_state.ObjectState]) -> str | None:
     """Why the episode ends at the current state ("fell: ...", "object dropped: ...", "diverged: ..."),
     or None. object_state: the object's state of the current physics step (read only with an object)."""
     d, f = scene.data, falls
@@ -44,7 +45,7 @@ def fall_reason(scene: scene_mod.Scene, falls: FallCriteria, has_object: bool,
         return f"fell: torso tilt {tilt:.0f} deg above {f.max_tilt_deg:.0f} deg"
     if has_object:
         mujoco.mj_kinematics(scene.model, d)
-        err = scene_mod.grasp_error_m(scene)
+        err = scene_state.grasp_error_m(scene)
         if np.max(err) > f.max_grasp_error_m:
             return f"object dropped: grasp error {np.max(err):.2f} m"
         ends = object_state()

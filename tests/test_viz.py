@@ -23,10 +23,9 @@ import umsgpack
 
 from hybrid_cola.robots.models import g1_mjspec
 from hybrid_cola.viz import meshcat_server
-from hybrid_cola.viz.meshcat_viewer import (
+from hybrid_cola.viz.meshcat_viewer import MeshcatViewer, Recorder
+from hybrid_cola.viz.scene_geometry import (
     ROOT,
-    MeshcatViewer,
-    Recorder,
     ViewerConfig,
     arrow_poses,
     capsule_mesh,

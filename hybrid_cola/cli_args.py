@@ -11,6 +11,7 @@ import math
 import os
 import sys
 from pathlib import Path
+from hybrid_cola.validation import is_finite_nonnegative
 
 PROG = "hybrid-cola"
 
@@ -77,7 +78,7 @@ def nonnegative_float(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
+    if not is_finite_nonnegative(value):
         raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text}")
     return value
 

@@ -1,6 +1,7 @@
 """Checks of numbers and names shared by the config dataclasses and the command line.
 
-Each check raises ValueError with a message that names the field, as `f"{name} must be ..."`.
+Predicates: they say whether a value passes; the caller raises the ValueError (or argparse error)
+with a message that names the field or the argument.
 """
 
 from __future__ import annotations
@@ -23,4 +24,14 @@ def is_number(value: Any) -> bool:
 
 def is_finite_positive(value: Any) -> bool:
     """A finite number > 0."""
-    return is_number(value) and math.isfinite(value) and value > 0
+    return is_finite(value) and value > 0
+
+
+def is_finite(value: Any) -> bool:
+    """A finite real number."""
+    return is_number(value) and math.isfinite(value)
+
+
+def is_finite_nonnegative(value: Any) -> bool:
+    """A finite number >= 0."""
+    return is_finite(value) and value >= 0

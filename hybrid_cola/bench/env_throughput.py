@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import torch
+from hybrid_cola.validation import is_finite_nonnegative
 
 
 def measure_single(steps: int, seed: int = 0, action_std: float = 0.1) -> dict[str, float]:
@@ -74,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-single", action="store_true", help="skip the single-env reference run")
     parser.add_argument("--repeats", type=int, default=3, help="rounds (each: every vector layout + one single-env run)")
     args = parser.parse_args(argv)
-    if not (np.isfinite(args.action_std) and args.action_std >= 0):
+    if not is_finite_nonnegative(args.action_std):
         parser.error(f"--action-std must be finite and >= 0, got {args.action_std}")
     if min(args.num_envs) < 1 or args.repeats < 1:
         parser.error("--num-envs and --repeats must be >= 1")

@@ -7,14 +7,13 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from hybrid_cola import registry
 from hybrid_cola.sim.disturbance import ForceDisturbance
-from hybrid_cola.validation import is_int
+from hybrid_cola.validation import is_finite_positive, is_int
 
 SUITES = ("walk", "walk-wide", "carry", "collab", "force-ramp", "vertical-force", "push", "heldout")
 # The walk suite's scenario: no object, the seeded random goal-command schedule
@@ -167,7 +166,7 @@ class SuiteSpec:
             raise ValueError(f"seed: must be an integer >= 0, got {self.seed!r}")
         for field in ("duration_s", "desk_duration_s"):
             value = getattr(self, field)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            if not is_finite_positive(value):
                 raise ValueError(f"{field}: must be a finite number > 0 s, got {value!r}")
         for field in ("scenarios", "objects"):
             value = getattr(self, field)

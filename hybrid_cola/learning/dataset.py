@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
+from hybrid_cola.validation import is_int
 
 __all__ = ["DatasetConfig", "AggregateDataset"]
 
@@ -33,7 +33,7 @@ class DatasetConfig:
     def __post_init__(self) -> None:
         for name in ("capacity", "batch_size", "updates_per_iteration"):
             value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+            if not is_int(value) or value < 1:
                 raise ValueError(f"DatasetConfig.{name} must be an integer >= 1, got {value!r}")
 
 

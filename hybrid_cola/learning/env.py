@@ -39,6 +39,7 @@ from hybrid_cola.sim.episode_log import reference_velocity_world_mps
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import SCENARIOS
 from hybrid_cola.types import POLICY_DT_S
+from hybrid_cola.validation import is_finite_positive, is_int
 
 REWARD_TERMS = ("lin_vel_tracking", "yaw_rate_tracking", "object_vertical_velocity", "end_height_difference",
                 "partner_force", "action_rate", "joint_limits", "torques", "termination")
@@ -87,11 +88,11 @@ class CollabEnvConfig:
     def __post_init__(self) -> None:
         if self.role not in ROLES:
             raise ValueError(f"CollabEnvConfig.role must be one of {ROLES}, got {self.role!r}")
-        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) or self.seed < 0:
+        if not is_int(self.seed) or self.seed < 0:
             raise ValueError(f"CollabEnvConfig.seed must be an integer >= 0, got {self.seed!r}")
         for name in ("duration_s", "policy_dt_s"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
+            if not is_finite_positive(value):
                 raise ValueError(f"CollabEnvConfig.{name} must be finite and > 0, got {value}")
         if not 0.0 <= self.random_fraction <= 1.0:
             raise ValueError(f"CollabEnvConfig.random_fraction must be in [0, 1], got {self.random_fraction}")

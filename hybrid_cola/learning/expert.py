@@ -31,6 +31,7 @@ from hybrid_cola.learning.residual import ACTION_DIM, ResidualActionConfig
 from hybrid_cola.robots.g1 import NUM_JOINTS
 from hybrid_cola.mathutil import clip_array, yaw_rotation_2d
 from hybrid_cola.types import RobotCommand
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 __all__ = ["ExpertConfig", "PrivilegedExpert", "expert_command_action"]
 
@@ -57,13 +58,13 @@ class ExpertConfig:
     def __post_init__(self) -> None:
         for name in ("force_integral_gain", "integral_limit_mps", "force_gain"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0.0):
+            if not is_finite_nonnegative(value):
                 raise ValueError(f"ExpertConfig.{name} must be finite and >= 0, got {value}")
         for name in ("force_velocity_limit_mps", "turning_force_velocity_limit_mps"):
             limit = getattr(self, name)
-            if limit is not None and not (np.isfinite(limit) and limit > 0.0):
+            if limit is not None and not is_finite_positive(limit):
                 raise ValueError(f"ExpertConfig.{name} must be finite and > 0, got {limit}")
-        if not (np.isfinite(self.turning_yaw_rate_radps) and self.turning_yaw_rate_radps >= 0.0):
+        if not is_finite_nonnegative(self.turning_yaw_rate_radps):
             raise ValueError(f"ExpertConfig.turning_yaw_rate_radps must be finite and >= 0, got {self.turning_yaw_rate_radps}")
 
 

@@ -26,6 +26,7 @@ from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.mathutil import clip_array
 from hybrid_cola.robots.g1 import NUM_JOINTS
 from hybrid_cola.types import RobotCommand
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 COMMAND_DIM = 4
 ACTION_DIM = NUM_JOINTS + COMMAND_DIM
@@ -49,11 +50,11 @@ class ResidualActionConfig:
     clip: float = 1.0
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.joint_scale_rad) and self.joint_scale_rad >= 0.0):
+        if not is_finite_nonnegative(self.joint_scale_rad):
             raise ValueError(f"ResidualActionConfig.joint_scale_rad must be finite and >= 0, got {self.joint_scale_rad}")
-        if len(self.cmd_scale) != COMMAND_DIM or not all(np.isfinite(c) and c >= 0.0 for c in self.cmd_scale):
+        if len(self.cmd_scale) != COMMAND_DIM or not all(is_finite_nonnegative(c) for c in self.cmd_scale):
             raise ValueError(f"ResidualActionConfig.cmd_scale must be 4 finite values >= 0, got {self.cmd_scale}")
-        if not (np.isfinite(self.clip) and self.clip > 0.0):
+        if not is_finite_positive(self.clip):
             raise ValueError(f"ResidualActionConfig.clip must be finite and > 0, got {self.clip}")
 
 

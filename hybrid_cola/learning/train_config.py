@@ -13,6 +13,7 @@ import numpy as np
 from hybrid_cola.learning.dataset import DatasetConfig
 from hybrid_cola.learning.env import CollabEnvConfig, default_num_envs
 from hybrid_cola.learning.policy import PolicyMeta
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive, is_int
 
 KINDS = ("teacher", "student")
 # config fields a resumed run may change (the others must match the run's)
@@ -20,7 +21,7 @@ RESUMABLE_OVERRIDES = ("iterations", "checkpoint_every_s", "keep_checkpoints")
 
 
 def _check_positive(owner: str, name: str, value, integer: bool = False) -> None:
-    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool) if integer else np.isfinite(value)
+    ok = is_int(value) if integer else np.isfinite(value)
     if not ok or value <= 0:
         raise ValueError(f"{owner}.{name} must be {'an integer' if integer else 'finite and'} > 0, got {value!r}")
 
@@ -44,7 +45,7 @@ class NetworkConfig:
         if not self.hidden_dims or not all(isinstance(h, int) and h > 0 for h in self.hidden_dims):
             raise ValueError(f"NetworkConfig.hidden_dims must be positive integers, got {self.hidden_dims}")
         _check_positive("NetworkConfig", "init_std", self.init_std)
-        if not (np.isfinite(self.output_init_scale) and self.output_init_scale >= 0):
+        if not is_finite_nonnegative(self.output_init_scale):
             raise ValueError(f"NetworkConfig.output_init_scale must be finite and >= 0, got {self.output_init_scale}")
 
     def rsl_rl(self, stochastic: bool) -> dict:
@@ -128,13 +129,13 @@ class BCConfig:
 
     def __post_init__(self) -> None:
         _check_positive("BCConfig", "learning_rate", self.learning_rate)
-        if not (np.isfinite(self.ppo_regularisation) and self.ppo_regularisation >= 0):
+        if not is_finite_nonnegative(self.ppo_regularisation):
             raise ValueError(f"BCConfig.ppo_regularisation must be finite and >= 0, got {self.ppo_regularisation}")
         if not 0.0 <= self.expert_fraction_start <= 1.0:
             raise ValueError(f"BCConfig.expert_fraction_start must be in [0, 1], got {self.expert_fraction_start}")
         if not 0.0 < self.expert_fraction_zero_at <= 1.0:
             raise ValueError(f"BCConfig.expert_fraction_zero_at must be in (0, 1], got {self.expert_fraction_zero_at}")
-        if not (np.isfinite(self.value_loss_coef) and self.value_loss_coef >= 0):
+        if not is_finite_nonnegative(self.value_loss_coef):
             raise ValueError(f"BCConfig.value_loss_coef must be finite and >= 0, got {self.value_loss_coef}")
 
     def expert_fraction(self, iteration: int, bc_iterations: int) -> float:
@@ -179,7 +180,7 @@ class _RunConfig:
             _check_positive(name, f, getattr(self, f), integer=True)
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"{name}.seed must be an integer >= 0, got {self.seed!r}")
-        if not (np.isfinite(self.checkpoint_every_s) and self.checkpoint_every_s >= 0):
+        if not is_finite_nonnegative(self.checkpoint_every_s):
             raise ValueError(f"{name}.checkpoint_every_s must be finite and >= 0, got {self.checkpoint_every_s}")
 
 
@@ -225,7 +226,7 @@ class TeacherTrainConfig(_RunConfig):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"TeacherTrainConfig.{name} must be an integer >= 0, got {value!r}")
-        if self.joint_action_std is not None and not (np.isfinite(self.joint_action_std) and self.joint_action_std > 0):
+        if self.joint_action_std is not None and not is_finite_positive(self.joint_action_std):
             raise ValueError(f"TeacherTrainConfig.joint_action_std must be finite and > 0, got {self.joint_action_std!r}")
 
     def critic_only(self, iteration: int) -> bool:

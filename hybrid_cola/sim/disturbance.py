@@ -13,13 +13,13 @@ A `ForceDisturbance` is a force schedule: zero until `ramp_start_s`, then a line
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from hybrid_cola.mathutil import cross3
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 if TYPE_CHECKING:  # only for annotations: the suites build disturbances without importing MuJoCo
     import mujoco
@@ -65,13 +65,11 @@ class ForceDisturbance:
         object.__setattr__(self, "direction_world", tuple(float(v) for v in direction / np.linalg.norm(direction)))
         for name in ("start_N", "end_N", "ramp_start_s", "ramp_duration_s"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float, np.floating, np.integer)) or isinstance(value, bool) \
-                    or not math.isfinite(value) or value < 0.0:
+            if not is_finite_nonnegative(value):
                 raise ValueError(f"ForceDisturbance.{name} must be a finite number >= 0, got {value!r}")
             object.__setattr__(self, name, float(value))
         if self.hold_s is not None:
-            if not isinstance(self.hold_s, (int, float, np.floating, np.integer)) or isinstance(self.hold_s, bool) \
-                    or not math.isfinite(self.hold_s) or self.hold_s <= 0.0:
+            if not is_finite_positive(self.hold_s):
                 raise ValueError(f"ForceDisturbance.hold_s must be None or a finite number > 0, got {self.hold_s!r}")
             object.__setattr__(self, "hold_s", float(self.hold_s))
 

@@ -40,6 +40,7 @@ from hybrid_cola.sim.scoring import METRIC_NAMES, moving_average, root_height_dr
 from hybrid_cola.sim.sensors import RobotSensors, common_mode
 from hybrid_cola.sim.termination import CheckedStepper, FallCriteria, fall_reason
 from hybrid_cola.types import LOG_DT_S, RobotCommand
+from hybrid_cola.validation import is_finite_positive, is_int
 
 __all__ = ["EpisodeConfig", "EpisodeResult", "EpisodeSim", "run_episode", "reference_velocity_world_mps", "SCENARIOS",
            "OBJECTS"]
@@ -89,9 +90,9 @@ class EpisodeConfig:
                              f"{', '.join((*WALK_COMMAND_RANGES, *SCENARIOS))}")
         if self.object is not None and self.object not in OBJECTS:
             raise ValueError(f"unknown object {self.object!r}; choose from {', '.join(OBJECTS)} or none")
-        if not (np.isfinite(self.duration_s) and self.duration_s > 0):
+        if not is_finite_positive(self.duration_s):
             raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
-        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool):
+        if not is_int(self.seed):
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         if not 0.0 <= self.speed_mps <= 1.0:
             raise ValueError(f"speed_mps must be in [0, 1] m/s, got {self.speed_mps}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 
 @dataclass(frozen=True)
@@ -30,13 +31,13 @@ class ObjectSpec:
     leg_length_m: float = 0.0
 
     def __post_init__(self) -> None:
-        if len(self.size_xyz_m) != 3 or not all(np.isfinite(s) and s > 0.0 for s in self.size_xyz_m):
+        if len(self.size_xyz_m) != 3 or not all(is_finite_positive(s) for s in self.size_xyz_m):
             raise ValueError(f"ObjectSpec.size_xyz_m must be 3 finite values > 0, got {self.size_xyz_m}")
-        if not (np.isfinite(self.mass_kg) and self.mass_kg > 0.0):
+        if not is_finite_positive(self.mass_kg):
             raise ValueError(f"ObjectSpec.mass_kg must be finite and > 0, got {self.mass_kg}")
         if len(self.rgba) != 4 or not all(0.0 <= c <= 1.0 for c in self.rgba):
             raise ValueError(f"ObjectSpec.rgba must be 4 values in [0, 1], got {self.rgba}")
-        if not (np.isfinite(self.leg_length_m) and self.leg_length_m >= 0.0):
+        if not is_finite_nonnegative(self.leg_length_m):
             raise ValueError(f"ObjectSpec.leg_length_m must be finite and >= 0, got {self.leg_length_m}")
 
     @property

@@ -25,6 +25,7 @@ import numpy as np
 from hybrid_cola.mathutil import clamp, yaw_rotation_2d  # noqa: F401  (yaw_rotation_2d: part of this module's API)
 
 from hybrid_cola.types import GRAVITY_MPS2, PartnerReference
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 
 def wrap_angle_rad(angle_rad: float) -> float:
@@ -73,7 +74,7 @@ class PartnerGains:
 
         The clamps and the height-target rate limit are limits of the partner, not gains: unchanged.
         """
-        if not (np.isfinite(factor) and factor > 0.0):
+        if not is_finite_positive(factor):
             raise ValueError(f"gain scale factor must be finite and > 0, got {factor}")
         return dataclasses.replace(self, **{name: getattr(self, name) * factor for name in self._GAIN_FIELDS})
 
@@ -143,9 +144,9 @@ class PartnerController:
     """
 
     def __init__(self, gains: PartnerGains, dt_s: float, supported_mass_kg: float) -> None:
-        if not (np.isfinite(dt_s) and dt_s > 0.0):
+        if not is_finite_positive(dt_s):
             raise ValueError(f"dt_s must be finite and > 0, got {dt_s}")
-        if not (np.isfinite(supported_mass_kg) and supported_mass_kg >= 0.0):
+        if not is_finite_nonnegative(supported_mass_kg):
             raise ValueError(f"supported_mass_kg must be finite and >= 0, got {supported_mass_kg}")
         self.gains = gains
         self.dt_s = float(dt_s)

@@ -18,6 +18,7 @@ import numpy as np
 
 from hybrid_cola.mathutil import clip_array
 from hybrid_cola.types import NOMINAL_ROOT_HEIGHT_M, PartnerReference, RobotCommand
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 SCENARIOS = ("stand", "straight", "backward", "lateral", "turn", "squat", "slope", "random")
 TERRAINS = ("flat", "slope")
@@ -55,7 +56,7 @@ class RampSchedule:
             raise ValueError(
                 f"RampSchedule.targets must be finite with shape {(times.size, len(self.rate_limits))}, "
                 f"got {targets.shape}")
-        if not all(np.isfinite(r) and r > 0.0 for r in self.rate_limits):
+        if not all(is_finite_positive(r) for r in self.rate_limits):
             raise ValueError(f"RampSchedule.rate_limits must be finite and > 0, got {self.rate_limits}")
 
     @functools.cached_property
@@ -72,7 +73,7 @@ class RampSchedule:
 
     def value(self, t_s: float) -> np.ndarray:
         """(D,) rate-limited output at time t_s >= 0 (the last target holds forever)."""
-        if not (np.isfinite(t_s) and t_s >= 0.0):
+        if not is_finite_nonnegative(t_s):
             raise ValueError(f"time must be finite and >= 0, got {t_s}")
         k = int(np.searchsorted(self.knot_times_s, t_s, side="right")) - 1
         elapsed_s = t_s - self.knot_times_s[k]
@@ -105,7 +106,7 @@ class Scenario:
     def __post_init__(self) -> None:
         if self.terrain not in TERRAINS:
             raise ValueError(f"Scenario.terrain must be one of {TERRAINS}, got {self.terrain!r}")
-        if not (np.isfinite(self.duration_s) and self.duration_s > 0.0):
+        if not is_finite_positive(self.duration_s):
             raise ValueError(f"Scenario.duration_s must be finite and > 0, got {self.duration_s}")
         if len(self.schedule.rate_limits) != 4:
             raise ValueError("Scenario.schedule must have 4 components [vx, vy, wz, end height]")
@@ -135,7 +136,7 @@ class RandomPartnerRanges:
     def __post_init__(self) -> None:
         for name in ("vx_mps", "vy_mps", "yaw_rate_radps", "end_height_m"):
             _check_range(f"RandomPartnerRanges.{name}", getattr(self, name))
-        if not (np.isfinite(self.resample_s) and self.resample_s > 0.0):
+        if not is_finite_positive(self.resample_s):
             raise ValueError(f"RandomPartnerRanges.resample_s must be > 0, got {self.resample_s}")
 
 
@@ -152,7 +153,7 @@ class WalkCommandRanges:
     def __post_init__(self) -> None:
         for name in ("vx_mps", "vy_mps", "wz_radps", "root_height_m"):
             _check_range(f"WalkCommandRanges.{name}", getattr(self, name))
-        if not (np.isfinite(self.settle_root_height_m) and self.settle_root_height_m > 0.0):
+        if not is_finite_positive(self.settle_root_height_m):
             raise ValueError(f"WalkCommandRanges.settle_root_height_m must be > 0, got {self.settle_root_height_m}")
 
 
@@ -218,9 +219,9 @@ def make_scenario(
         raise ValueError(f"unknown scenario {name!r}; choose from {', '.join(SCENARIOS)}")
     for label, value in (("speed_mps", speed_mps), ("max_speed_mps", max_speed_mps),
                          ("max_yaw_rate_radps", max_yaw_rate_radps)):
-        if not (np.isfinite(value) and value >= 0.0):
+        if not is_finite_nonnegative(value):
             raise ValueError(f"{label} must be finite and >= 0, got {value}")
-    if not (np.isfinite(duration_s) and duration_s > 0.0):
+    if not is_finite_positive(duration_s):
         raise ValueError(f"duration_s must be finite and > 0, got {duration_s}")
     h0 = nominal_end_height_m
     stand = (0.0, 0.0, 0.0, h0)
@@ -283,9 +284,9 @@ def make_command_schedule(seed: int, duration_s: float = 20.0, resample_s: float
     """Random walk-suite commands: SETTLE_S standing at `ranges.settle_root_height_m`, then
     (vx, vy, wz, root height) drawn uniformly from `ranges` every `resample_s`, with
     numpy.random.default_rng(seed) (deterministic), rate-limited by COMMAND_RATE_LIMITS."""
-    if not (np.isfinite(duration_s) and duration_s > 0.0):
+    if not is_finite_positive(duration_s):
         raise ValueError(f"duration_s must be finite and > 0, got {duration_s}")
-    if not (np.isfinite(resample_s) and resample_s > 0.0):
+    if not is_finite_positive(resample_s):
         raise ValueError(f"resample_s must be finite and > 0, got {resample_s}")
     rng = np.random.default_rng(seed)
     times = _knot_times(duration_s, resample_s)

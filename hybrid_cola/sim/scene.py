@@ -41,6 +41,7 @@ from hybrid_cola.robots import g1
 from hybrid_cola.robots.models import HAND_BODIES, MujocoRobotConfig, g1_mjspec
 from hybrid_cola.sim.objects import ObjectSpec, get_object
 from hybrid_cola.types import GRAVITY_MPS2, PHYSICS_DT_S
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 __all__ = ["GRAVITY_MPS2"]  # re-exported: tests and callers read the scene's gravity here
 TERRAINS = ("flat", "slope")
@@ -102,11 +103,11 @@ class SceneConfig:
                     "weld_dampratio", "hinge_limit_deg", "partner_slide_force_max_N", "partner_yaw_torque_max_Nm")
         for name in positive:
             value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0.0):
+            if not is_finite_positive(value):
                 raise ValueError(f"SceneConfig.{name} must be finite and > 0, got {value}")
         for name in ("grasp_inset_m", "hinge_damping_Nms_per_rad", "slope_start_x_m"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0.0):
+            if not is_finite_nonnegative(value):
                 raise ValueError(f"SceneConfig.{name} must be finite and >= 0, got {value}")
         if not 0.0 <= self.weld_torquescale <= 1.0:
             raise ValueError(f"SceneConfig.weld_torquescale must be in [0, 1], got {self.weld_torquescale}")

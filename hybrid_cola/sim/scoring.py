@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 LOG_REQUIRED_KEYS = ("vel_robot_xy_world_mps", "vel_ref_xy_world_mps", "yaw_rate_robot_radps", "yaw_rate_ref_radps")
 LOG_HEIGHT_KEYS = ("end_height_partner_m", "end_height_robot_m")
@@ -110,9 +111,9 @@ def summarise_episode(log: dict[str, np.ndarray], skip_s: float, dt_s: float) ->
     skip_s: samples with t < skip_s (the settling period) are left out.
     height_err_m / partner_force_N are None when the log has no end-height / force keys.
     """
-    if not (np.isfinite(dt_s) and dt_s > 0.0):
+    if not is_finite_positive(dt_s):
         raise ValueError(f"dt_s must be finite and > 0, got {dt_s}")
-    if not (np.isfinite(skip_s) and skip_s >= 0.0):
+    if not is_finite_nonnegative(skip_s):
         raise ValueError(f"skip_s must be finite and >= 0, got {skip_s}")
     missing = [key for key in LOG_REQUIRED_KEYS if key not in log]
     if missing:

@@ -13,6 +13,8 @@ from typing import Any
 
 from hybrid_cola import registry
 from hybrid_cola.sim.disturbance import ForceDisturbance
+from hybrid_cola.sim.objects import OBJECTS
+from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS
 from hybrid_cola.validation import is_finite_positive, is_int
 
 SUITES = ("walk", "walk-wide", "carry", "collab", "force-ramp", "vertical-force", "push", "heldout")
@@ -28,8 +30,7 @@ DESK_OBJECT = "desk"
 DESK_SCENARIO = "stand"
 DESK_DURATION_S = 60.0
 # collab: the partner leads, every controller must follow it (see docs/suites.md for the budget).
-COLLAB_SCENARIOS = ("straight", "turn", "backward", "lateral", "squat", "slope")
-COLLAB_OBJECTS = ("box", "rod", "stretcher", "desk")
+COLLAB_OBJECTS = tuple(OBJECTS)
 COLLAB_SPEEDS_MPS = (0.3, 0.4, 0.5)  # partner speed of episode k of a cell: COLLAB_SPEEDS_MPS[k % 3]
 # heldout: episodes drawn exactly as the training env draws them (`learning.env.episode_config` of
 # the default `CollabEnvConfig`: Table II `random` partner half the time, every object, domain

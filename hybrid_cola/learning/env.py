@@ -37,7 +37,7 @@ from hybrid_cola.robots.models import quat_wxyz_to_matrix
 from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.sim.episode_log import reference_velocity_world_mps
 from hybrid_cola.sim.objects import OBJECTS
-from hybrid_cola.sim.scenarios import SCENARIOS
+from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS, SCENARIOS
 from hybrid_cola.types import POLICY_DT_S
 from hybrid_cola.validation import is_finite_positive, is_int
 
@@ -75,8 +75,8 @@ class CollabEnvConfig:
     duration_s: float = 20.0
     policy_dt_s: float = POLICY_DT_S
     random_fraction: float = 0.5
-    carry_scenarios: tuple[str, ...] = ("straight", "turn", "backward", "lateral", "squat", "slope")
-    objects: tuple[str, ...] = ("box", "rod", "stretcher", "desk")
+    carry_scenarios: tuple[str, ...] = COLLAB_SCENARIOS
+    objects: tuple[str, ...] = tuple(OBJECTS)
     speed_range_mps: tuple[float, float] = (0.2, 0.5)
     randomize: bool = True
     student_history: int = 25

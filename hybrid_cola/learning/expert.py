@@ -9,7 +9,7 @@ command correction brings the WBC command from the policy's goal to
 
 F_heading: the partner's true horizontal force on the object in the robot's heading frame; i
 (m/s) integrates it, di/dt = force_integral_gain * F_heading, clamped to `integral_limit_mps`.
-The partner is a velocity PID (cola-method.md section 2): when the robot starts late or lags, the
+The partner is a velocity PID (docs/method.md, the partner): when the robot starts late or lags, the
 PID's integral winds up and keeps pulling until the object has caught up with the partner's
 reference *position*; the oracle velocity alone never catches up, the force term does (the robot
 walks faster while it is pulled). Measured (box, straight / backward / turn, 0.2-0.4 m/s, 2 seeds,
@@ -43,8 +43,8 @@ class ExpertConfig:
     bound per axis (m/s) of the whole force term (proportional + integral), always.
     turning_force_velocity_limit_mps: if set, the same bound but only while the oracle command
     turns (|wz| > turning_yaw_rate_radps, rad/s). The defaults (bounded at 0.05 m/s in turns
-    only) are the shipped recipe. Unbounded (None, None: the recipe until 2026-12-13) the term
-    makes the expert fall in long turns (3 of 16 20 s `turn` / `squat` episodes, and the policies
+    only) are the shipped recipe. Unbounded (None, None) the term makes the expert fall in long
+    turns (3 of 16 20 s `turn` / `squat` episodes, and the policies
     cloned from it fall in 4 of 8 20 s turns); bounded at 0.05 m/s always, 0 of 16 for 0.3 N more
     partner force on the collab suite; in turns only, 0 of 16 for 0.15 N more (docs/learning.md)."""
 

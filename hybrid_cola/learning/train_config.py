@@ -59,7 +59,7 @@ class NetworkConfig:
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """rsl_rl PPO (cola-method.md section 4: the release's values)."""
+    """rsl_rl PPO (docs/method.md, training: the release's values)."""
 
     learning_rate: float = 1e-4
     schedule: str = "adaptive"
@@ -85,7 +85,7 @@ class PPOConfig:
 
 @dataclass(frozen=True)
 class DistillationConfig:
-    """rsl_rl Distillation (cola-method.md section 4)."""
+    """rsl_rl Distillation (docs/method.md, training)."""
 
     learning_rate: float = 1e-3
     num_learning_epochs: int = 2

@@ -1,6 +1,6 @@
 """The simulated human partner: a wrench applied at the partner's end of the carried object.
 
-Following the COLA release (cola-method.md §2), the partner is three independent controllers
+Following the COLA release (docs/method.md, the partner), the partner is three independent controllers
 running at the physics rate:
 
 - height: PD on the end height towards a rate-limited target, plus gravity feed-forward for the
@@ -35,7 +35,7 @@ def wrap_angle_rad(angle_rad: float) -> float:
 
 @dataclass(frozen=True)
 class PartnerGains:
-    """Partner controller gains and limits (defaults: COLA release, cola-method.md §2).
+    """Partner controller gains and limits (defaults: COLA release, docs/method.md).
 
     The integral state is kept as a force: `vel_integral_max_N` clamps ki * integral(error) per axis.
     """

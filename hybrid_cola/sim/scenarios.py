@@ -21,6 +21,8 @@ from hybrid_cola.types import NOMINAL_ROOT_HEIGHT_M, PartnerReference, RobotComm
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 SCENARIOS = ("stand", "straight", "backward", "lateral", "turn", "squat", "slope", "random")
+# The carry scenarios the partner leads in: the collab suite's cells and the training env's draws.
+COLLAB_SCENARIOS = ("straight", "turn", "backward", "lateral", "squat", "slope")
 TERRAINS = ("flat", "slope")
 
 SETTLE_S = 1.0
@@ -120,7 +122,7 @@ class Scenario:
 
 @dataclass(frozen=True)
 class RandomPartnerRanges:
-    """Sampling ranges of the `random` scenario: paper Table II partner ranges (cola-method.md §3).
+    """Sampling ranges of the `random` scenario: paper Table II partner ranges (docs/method.md).
 
     Each range is intersected with the suite's limits (`max_speed_mps`, `max_yaw_rate_radps` of
     `make_scenario`) and sampled uniformly inside the intersection. `vy_mps` is not in Table II; it
@@ -163,7 +165,7 @@ def _check_range(name: str, bounds: tuple[float, float]) -> None:
 
 
 # The walk scenarios (no object, seeded random goal commands) and their command ranges: "walk" is
-# the WBC's comfortable range, "walk-wide" the ranges of the paper's WBC (cola-method section 3).
+# the WBC's comfortable range, "walk-wide" the ranges of the paper's WBC (docs/method.md).
 WALK_COMMAND_RANGES: dict[str, WalkCommandRanges] = {
     "walk": WalkCommandRanges(),
     "walk-wide": WalkCommandRanges(vx_mps=(-0.6, 1.0), vy_mps=(-0.3, 0.3), wz_radps=(-0.8, 0.8),

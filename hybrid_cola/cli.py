@@ -17,9 +17,27 @@ from pathlib import Path
 from typing import Any
 
 from hybrid_cola.cli_args import (
-    MAX_DURATION_S, MAX_EPISODES, MAX_SEED, MAX_SUITE_EPISODES, MAX_WORKERS, MIN_BENCH_DURATION_S, MIN_RUN_DURATION_S,
-    PROG, Parser, ParserExit, UsageError, check_policy_files, ensure_writable_dir, error_line, int_in, name_list,
-    out_file, out_path, policy_pair, seconds_in, seed,
+    MAX_DURATION_S,
+    MAX_EPISODES,
+    MAX_SEED,
+    MAX_SUITE_EPISODES,
+    MAX_WORKERS,
+    MIN_BENCH_DURATION_S,
+    MIN_RUN_DURATION_S,
+    PROG,
+    Parser,
+    ParserExit,
+    UsageError,
+    check_policy_files,
+    ensure_writable_dir,
+    error_line,
+    int_in,
+    name_list,
+    out_file,
+    out_path,
+    policy_pair,
+    seconds_in,
+    seed,
 )
 from hybrid_cola.cli_train import add_train_parsers, cmd_export_onnx, train_config_from_args, train_os_error
 

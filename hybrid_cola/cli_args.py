@@ -11,6 +11,7 @@ import math
 import os
 import sys
 from pathlib import Path
+
 from hybrid_cola.validation import is_finite_nonnegative
 
 PROG = "hybrid-cola"

@@ -7,8 +7,19 @@ import math
 from pathlib import Path
 
 from hybrid_cola.cli_args import (
-    MAX_CHECKPOINT_EVERY_S, MAX_ITERATIONS, MAX_NUM_ENVS, UsageError, int_in, nonnegative_float, nonnegative_int, out_path,
-    positive_float, seconds_in, seed, ensure_writable_dir, error_line,
+    MAX_CHECKPOINT_EVERY_S,
+    MAX_ITERATIONS,
+    MAX_NUM_ENVS,
+    UsageError,
+    ensure_writable_dir,
+    error_line,
+    int_in,
+    nonnegative_float,
+    nonnegative_int,
+    out_path,
+    positive_float,
+    seconds_in,
+    seed,
 )
 
 EXIT_OK, EXIT_INTERRUPTED = 0, 130

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 GRAVITY_MPS2 = 9.81  # magnitude of gravity (m/s^2): MuJoCo's default, which the scene keeps (model.opt.gravity)
 # Rates: physics 200 Hz, QP WBC 100 Hz, learned policy and episode log 50 Hz.
 PHYSICS_DT_S = 0.005
@@ -49,5 +48,5 @@ class RobotCommand:
         return np.array([self.vx_mps, self.vy_mps, self.wz_radps, self.root_height_m])
 
     @staticmethod
-    def from_array(a: np.ndarray) -> "RobotCommand":
+    def from_array(a: np.ndarray) -> RobotCommand:
         return RobotCommand(float(a[0]), float(a[1]), float(a[2]), float(a[3]))

@@ -11,7 +11,8 @@ import pytest
 from hybrid_cola import cli
 from hybrid_cola.robots.g1 import RobotDescriptionError
 from hybrid_cola.viz.playback import LivePlayback
-from fakes import FakeResult
+
+from conftest import FakeResult
 
 
 class FakeLoop:

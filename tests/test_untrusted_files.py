@@ -99,8 +99,8 @@ def test_a_malicious_file_is_refused_on_every_loading_path(path, malicious, tmp_
 
 
 def test_a_refused_file_says_why_and_the_shipped_policies_still_load(tmp_path):
-    from hybrid_cola.learning import policy as policy_mod
     from hybrid_cola.learning import checkpoints as tr
+    from hybrid_cola.learning import policy as policy_mod
 
     file = _write_malicious(tmp_path / "evil.pt", tmp_path / "MARKER", "torch.save")
     with pytest.raises(policy_mod.UnsafeCheckpointError, match=rf"checkpoint {file} refused: .*Python object exec"):
@@ -170,8 +170,8 @@ class _SystemPayload:
 
 
 def test_a_blocked_module_global_is_refused_not_corrupt_and_resume_stops(tmp_path):
-    from hybrid_cola.learning import policy as policy_mod
     from hybrid_cola.learning import checkpoints as tr
+    from hybrid_cola.learning import policy as policy_mod
     from hybrid_cola.learning.torch_files import UnsafeFileError, safe_torch_load
 
     marker = tmp_path / "MARKER"

@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import torch
+
 from hybrid_cola.validation import is_finite_nonnegative
 
 

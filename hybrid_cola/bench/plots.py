@@ -109,7 +109,7 @@ def _plot_root_height(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path)
     if not panels:
         return None
     fig, ax = plt.subplots(figsize=(8.0, 3.0))
-    for (controller, scenario, obj, *_), log in panels:
+    for (controller, _, obj, *_), log in panels:
         t_s = np.asarray(log["t_s"], dtype=float)
         ax.plot(t_s, _first_column(log["root_height_m"]), label=f"{controller} / {obj or 'none'}")
     ax.set_xlabel("t (s)")
@@ -209,7 +209,7 @@ def _plot_curves(plt, logs: Mapping[RowKey, Mapping[str, Any]], path: Path, curv
     if not lines:
         return None
     fig, ax = plt.subplots(figsize=(8.0, 3.6))
-    for (controller, scenario, obj, condition), (x, y) in lines:
+    for (controller, _, _, condition), (x, y) in lines:
         ax.plot(x, y, label=f"{controller}" + (f" / {condition}" if condition else ""))
     if hline is not None:
         ax.axhline(hline, color="k", linestyle="--", linewidth=0.8, label=f"{hline:g}")

@@ -44,8 +44,17 @@ from hybrid_cola import registry
 from hybrid_cola.atomic_io import write_json_atomic, write_text_atomic
 from hybrid_cola.bench import plots, report
 from hybrid_cola.bench.records import (
-    PLOT_LOG_DIR, BenchOutputError, config_dict, jsonable, append_record, cell_key, decimate_log, episode_record,
-    load_plot_log, load_records, write_plot_log,
+    PLOT_LOG_DIR,
+    BenchOutputError,
+    append_record,
+    cell_key,
+    config_dict,
+    decimate_log,
+    episode_record,
+    jsonable,
+    load_plot_log,
+    load_records,
+    write_plot_log,
 )
 from hybrid_cola.bench.suites import SuiteSpec
 from hybrid_cola.procenv import THREAD_ENV_VARS, single_threaded_env

@@ -23,9 +23,7 @@ from typing import Protocol
 import numpy as np
 
 from hybrid_cola.controllers.base import Action, Observation
-from hybrid_cola.controllers.force_estimation import (
-    SIDES, ForceEstimatorConfig, HandWrenchEstimator, pin_state_from_proprio,
-)
+from hybrid_cola.controllers.force_estimation import SIDES, ForceEstimatorConfig, HandWrenchEstimator, pin_state_from_proprio
 from hybrid_cola.mathutil import clamp, cross3
 from hybrid_cola.robots.models import pinocchio_model
 from hybrid_cola.types import RobotCommand

@@ -14,13 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybrid_cola.learning.policy import (
-    CheckpointError,
-    PolicyMeta,
-    UnsafeCheckpointError,
-    load_plain_file,
-    save_policy_file,
-)
+from hybrid_cola.learning.policy import CheckpointError, PolicyMeta, UnsafeCheckpointError, load_plain_file, save_policy_file
 from hybrid_cola.learning.residual import ACTION_DIM
 from hybrid_cola.learning.train_config import KINDS, StudentTrainConfig, TeacherTrainConfig, config_from_dict
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+
 from hybrid_cola.validation import is_int
 
 __all__ = ["DatasetConfig", "AggregateDataset"]

@@ -20,21 +20,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hybrid_cola.controllers.admittance import heading_yaw_rad
 from hybrid_cola.learning import rewards as rw
 from hybrid_cola.learning.expert import ExpertConfig, PrivilegedExpert
-from hybrid_cola.controllers.admittance import heading_yaw_rad
 from hybrid_cola.learning.observations import PolicyObserver
-from hybrid_cola.learning.residual import (
-    ACTION_DIM,
-    ROLES,
-    ResidualActionConfig,
-    ResidualPolicyController,
-    policy_goal,
-)
+from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
 from hybrid_cola.mathutil import yaw_rotation_2d
+from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.robots.g1 import JOINT_QPOS
 from hybrid_cola.robots.models import quat_wxyz_to_matrix
-from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.sim.episode_log import reference_velocity_world_mps
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS, SCENARIOS

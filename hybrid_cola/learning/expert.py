@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_cola.learning.residual import ACTION_DIM, ResidualActionConfig
-from hybrid_cola.robots.g1 import NUM_JOINTS
 from hybrid_cola.mathutil import clip_array, yaw_rotation_2d
+from hybrid_cola.robots.g1 import NUM_JOINTS
 from hybrid_cola.types import RobotCommand
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 

@@ -31,17 +31,11 @@ import numpy as np
 import torch
 from rsl_rl.modules import MLP, EmpiricalNormalization
 
-from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.atomic_io import write_bytes_atomic
-from hybrid_cola.learning.torch_files import UnreadableFileError, UnsafeFileError, atomic_torch_save, safe_torch_load
+from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.learning.observations import PolicyObserver
-from hybrid_cola.learning.residual import (
-    ACTION_DIM,
-    ROLES,
-    ResidualActionConfig,
-    ResidualPolicyController,
-    policy_goal,
-)
+from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
+from hybrid_cola.learning.torch_files import UnreadableFileError, UnsafeFileError, atomic_torch_save, safe_torch_load
 
 POLICY_FORMAT = "hybrid-cola-policy-v1"
 CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"

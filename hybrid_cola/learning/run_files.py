@@ -6,7 +6,6 @@ import contextlib
 import errno
 from pathlib import Path
 
-
 _WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.EFBIG, errno.EIO})
 
 

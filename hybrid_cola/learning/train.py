@@ -58,17 +58,29 @@ import numpy as np
 
 from hybrid_cola.atomic_io import write_text_atomic
 from hybrid_cola.learning.checkpoints import (
-    TRAIN_FORMAT, checkpoint_files, load_training_checkpoint, policy_meta_of, resume_checkpoint, rng_state,
+    TRAIN_FORMAT,
+    checkpoint_files,
+    load_training_checkpoint,
+    policy_meta_of,
+    resume_checkpoint,
+    rng_state,
     set_rng_state,
 )
 from hybrid_cola.learning.dataset import AggregateDataset
 from hybrid_cola.learning.policy import CheckpointError, PolicyMeta, load_plain_file, load_policy_file, save_policy_file
 from hybrid_cola.learning.residual import ACTION_DIM
-from hybrid_cola.learning.run_files import open_train_log, naming_run_files
+from hybrid_cola.learning.run_files import naming_run_files, open_train_log
 from hybrid_cola.learning.torch_files import atomic_torch_save
 from hybrid_cola.learning.train_config import (
-    RESUMABLE_OVERRIDES, StudentTrainConfig, TeacherTrainConfig, TrainConfig, kind_of, config_from_dict, config_to_dict,
-    distillation_runner_cfg, ppo_runner_cfg,
+    RESUMABLE_OVERRIDES,
+    StudentTrainConfig,
+    TeacherTrainConfig,
+    TrainConfig,
+    config_from_dict,
+    config_to_dict,
+    distillation_runner_cfg,
+    kind_of,
+    ppo_runner_cfg,
 )
 from hybrid_cola.learning.updates import UpdateRules, scale_output_layer
 from hybrid_cola.procenv import temporary_env

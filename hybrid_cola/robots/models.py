@@ -11,9 +11,9 @@ root, rotor inertia set so that both mass matrices agree.
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import mujoco
 import numpy as np

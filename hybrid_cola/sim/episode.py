@@ -21,9 +21,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from hybrid_cola.controllers.base import (
-    Controller, GoalFollowingController, Observation, Privileged, Proprioception, WristFT,
-)
+from hybrid_cola.controllers.base import Controller, GoalFollowingController, Observation, Privileged, Proprioception, WristFT
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.controller import MeasuredState, QPFailure, QPWholeBodyController
 from hybrid_cola.procenv import seed_c_rand

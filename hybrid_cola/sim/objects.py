@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 

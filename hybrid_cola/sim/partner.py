@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_cola.mathutil import clamp, yaw_rotation_2d  # noqa: F401  (yaw_rotation_2d: part of this module's API)
-
 from hybrid_cola.types import GRAVITY_MPS2, PartnerReference
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
@@ -69,7 +68,7 @@ class PartnerGains:
             elif value <= 0.0:
                 raise ValueError(f"PartnerGains.{f.name} must be > 0, got {value}")
 
-    def scaled(self, factor: float) -> "PartnerGains":
+    def scaled(self, factor: float) -> PartnerGains:
         """Copy with every P/I/D gain multiplied by `factor` (episode randomisation, x0.8-1.2).
 
         The clamps and the height-target rate limit are limits of the partner, not gains: unchanged.

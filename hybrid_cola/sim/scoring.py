@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 LOG_REQUIRED_KEYS = ("vel_robot_xy_world_mps", "vel_ref_xy_world_mps", "yaw_rate_robot_radps", "yaw_rate_ref_radps")

@@ -18,10 +18,9 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-from pathlib import Path
-from typing import Mapping, Sequence
-
 import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -37,8 +36,18 @@ with warnings.catch_warnings():  # meshcat 0.3.2 imports the deprecated zmq.even
 
 from hybrid_cola.viz import meshcat_server
 from hybrid_cola.viz.scene_geometry import (
-    ROOT, ArrowSpec, NodePose, ViewerConfig, arrow_poses, drawn_geom_ids, geom_geometry, geom_path, geom_poses,
-    geom_rgba, rgba_to_hex, z_cylinder,
+    ROOT,
+    ArrowSpec,
+    NodePose,
+    ViewerConfig,
+    arrow_poses,
+    drawn_geom_ids,
+    geom_geometry,
+    geom_path,
+    geom_poses,
+    geom_rgba,
+    rgba_to_hex,
+    z_cylinder,
 )
 
 __all__ = ["MeshcatViewer", "Recorder", "ViewerConfig", "ArrowSpec"]

@@ -17,8 +17,8 @@ import numpy as np
 
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.disturbance_observer import DisturbanceObserver
-from hybrid_cola.controllers.wbc.support_polygon import capture_point_xy, lipm_omega_per_s
 from hybrid_cola.controllers.wbc.dynamics_qp import SIDES, DynamicsQP, HandTargets, QPFailure
+from hybrid_cola.controllers.wbc.support_polygon import capture_point_xy, lipm_omega_per_s
 from hybrid_cola.controllers.wbc.walk_reference import LEFT, WalkReference, WalkTargets
 from hybrid_cola.mathutil import clamp
 from hybrid_cola.robots import g1 as g1_mod

@@ -15,11 +15,9 @@ import numpy as np
 import placo
 
 from hybrid_cola.controllers.wbc.config import QPGains
-from hybrid_cola.mathutil import clamp
 from hybrid_cola.controllers.wbc.walk_reference import WalkTargets
+from hybrid_cola.mathutil import clamp
 from hybrid_cola.robots.g1 import SIDES
-
-
 
 # Sole corners in the foot frame (the URDF's contact spheres' lowest points, see robots/g1.py).
 SOLE_CORNERS_FOOT_M = np.array([[-0.085, 0.025, 0.0], [-0.085, -0.025, 0.0], [0.085, 0.03, 0.0], [0.085, -0.03, 0.0]])

@@ -12,15 +12,9 @@ import torch
 from hybrid_cola.controllers.base import Observation, Proprioception
 from hybrid_cola.learning import env as env_mod
 from hybrid_cola.learning import env_worker
-from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.learning import observations as obs_mod
 from hybrid_cola.learning import rewards as rw
-from hybrid_cola.learning.env import (
-    CollabEnv,
-    CollabEnvConfig,
-    episode_config,
-    reference_velocity_world_mps,
-)
+from hybrid_cola.learning.env import CollabEnv, CollabEnvConfig, episode_config, reference_velocity_world_mps
 from hybrid_cola.learning.residual import (
     ACTION_DIM,
     ResidualActionConfig,
@@ -28,8 +22,11 @@ from hybrid_cola.learning.residual import (
     residual_command,
     residual_joint_targets_rad,
 )
+from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.robots.g1 import load_g1
 from hybrid_cola.types import RobotCommand
+
+pytestmark = pytest.mark.slow  # tens of seconds (CI runs it; `-m "not slow"` leaves it out)
 
 SHORT = CollabEnvConfig(duration_s=0.2)  # 10 policy steps: episodes end within a test
 

@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from hybrid_cola.bench import metrics as bench_metrics
-from hybrid_cola.bench import records as bench_records
 from hybrid_cola.bench import plots, report, runner, suites
+from hybrid_cola.bench import records as bench_records
 from hybrid_cola.sim.disturbance import ForceDisturbance, apply_force
-from fakes import FakeResult
+
+from conftest import FakeResult
 
 T_975_DOF2 = 4.302652729911275  # Student t 97.5 % quantile, 2 degrees of freedom (tables)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

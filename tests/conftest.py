@@ -1,4 +1,8 @@
-"""Stand-ins shared by the CLI / bench tests (no simulation)."""
+"""Shared test fakes (no simulation) and the `slow` marker's meaning.
+
+`slow`: the notebook, training, learning-env, ONNX and import-alone tests (tens of seconds); CI runs
+them all, `pytest -m "not slow"` leaves them out.
+"""
 
 from __future__ import annotations
 

@@ -10,11 +10,12 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from hybrid_cola.bench import records as bench_records
 from hybrid_cola.bench import plots, report, runner, suites
-from hybrid_cola.sim.scoring import root_height_drift_m
+from hybrid_cola.bench import records as bench_records
 from hybrid_cola.robots.g1 import RobotDescriptionError
-from fakes import FakeResult
+from hybrid_cola.sim.scoring import root_height_drift_m
+
+from conftest import FakeResult
 
 T_975_DOF2 = 4.302652729911275  # Student t 97.5 % quantile, 2 degrees of freedom (tables)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -506,8 +507,8 @@ def test_full_disk_names_the_file_and_keeps_the_finished_episodes(tmp_path):
 
 KILLED_SUITE = """
 import os, signal, sys
-sys.path.insert(0, sys.argv[2])
-import test_bench_runner as t
+sys.path[:0] = sys.argv[2:]
+import test_runner as t
 from hybrid_cola.bench import runner
 
 def episode(cfg):
@@ -526,7 +527,7 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path):
     from pathlib import Path
 
     out = tmp_path / "killed"
-    proc = subprocess.run([sys.executable, "-c", KILLED_SUITE, str(out), str(Path(__file__).parent)],
+    proc = subprocess.run([sys.executable, "-c", KILLED_SUITE, str(out), str(Path(__file__).parent), str(Path(__file__).parents[1])],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     assert [r["index"] for r in bench_records.load_records(out)] == [0, 1, 2, 3]

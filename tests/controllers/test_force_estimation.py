@@ -9,13 +9,15 @@ import pytest
 
 from hybrid_cola.controllers.base import Proprioception
 from hybrid_cola.controllers.force_estimation import (
-    ForceEstimatorConfig, HandWrenchEstimator, hand_wrenches_from_joint_torque, pin_state_from_proprio,
+    ForceEstimatorConfig,
+    HandWrenchEstimator,
+    hand_wrenches_from_joint_torque,
+    pin_state_from_proprio,
 )
 from hybrid_cola.robots import g1
 from hybrid_cola.robots.g1 import SIDES
 from hybrid_cola.robots.models import quat_wxyz_to_matrix
 from hybrid_cola.sim.scene import SceneConfig, build_scene
-
 
 
 def _proprio(t_s=0.0, quat=(1.0, 0.0, 0.0, 0.0), v_world=(0.0, 0.0, 0.0), gyro=(0.0, 0.0, 0.0)) -> Proprioception:

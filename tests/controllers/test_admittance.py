@@ -7,8 +7,14 @@ import numpy as np
 import pytest
 
 from hybrid_cola.controllers.admittance import (
-    AdmittanceConfig, AdmittanceController, HandLoads, admittance_step, apply_deadband, heading_yaw_rad,
-    interaction_wrench, root_height_offset_m,
+    AdmittanceConfig,
+    AdmittanceController,
+    HandLoads,
+    admittance_step,
+    apply_deadband,
+    heading_yaw_rad,
+    interaction_wrench,
+    root_height_offset_m,
 )
 from hybrid_cola.controllers.base import Observation, Proprioception
 from hybrid_cola.registry import CONTROLLERS, make_controller

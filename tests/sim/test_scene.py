@@ -18,7 +18,7 @@ G = sc.GRAVITY_MPS2
 OBJECT_NAMES = ("box", "rod", "stretcher", "desk")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def cached_scene(object_name: str | None, terrain: str = "flat"):
     """Scenes are reset by each test that uses them (tests must not rely on another's state)."""
     return sc.build_scene(sc.SceneConfig(object_name=object_name, terrain=terrain))

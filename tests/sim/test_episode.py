@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hybrid_cola.sim import episode as episode_mod
 from hybrid_cola import registry
+from hybrid_cola.sim import episode as episode_mod
 from hybrid_cola.sim.episode import EpisodeConfig, run_episode
 from hybrid_cola.sim.scoring import moving_average, score
 from hybrid_cola.sim.termination import CheckedStepper
@@ -69,7 +69,7 @@ def test_score_uses_window_and_skip():
 
 
 def test_qp_failure_ends_the_episode_with_a_reason(monkeypatch):
-    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController, QPFailure
+    from hybrid_cola.controllers.wbc.controller import QPFailure, QPWholeBodyController
 
     calls = {"n": 0}
     original = QPWholeBodyController.step

@@ -19,12 +19,14 @@ import pytest
 import torch
 
 from hybrid_cola import cli
-from hybrid_cola.learning import policy as policy_mod
 from hybrid_cola.learning import checkpoints as ck
+from hybrid_cola.learning import policy as policy_mod
 from hybrid_cola.learning import run_files
 from hybrid_cola.learning import train as tr
 from hybrid_cola.learning import train_config as tc
 from hybrid_cola.learning.env import CollabEnvConfig
+
+pytestmark = pytest.mark.slow  # tens of seconds (CI runs it; `-m "not slow"` leaves it out)
 
 ENV = CollabEnvConfig(duration_s=0.3)  # 15 policy steps: the rollouts cross episode ends
 TINY = tc.NetworkConfig(hidden_dims=(16,))
@@ -482,7 +484,7 @@ def test_a_full_disk_under_rsl_rl_or_the_train_log_names_the_file(vec_env, tmp_p
         with run_files.open_train_log(log_path) as log:
             log._file.close()
             log._file = FullFile()
-            1 / 0
+            raise ZeroDivisionError
 
 
 def test_rsl_rl_warnings_of_the_runner_go_to_the_train_log(vec_env, tmp_path, monkeypatch, capfd):
@@ -493,7 +495,8 @@ def test_rsl_rl_warnings_of_the_runner_go_to_the_train_log(vec_env, tmp_path, mo
     def warn_then_init(self, *args, **kwargs):
         import warnings
 
-        warnings.warn("The product of 'num_learning_epochs' is not divisible by 'gradient_length'", UserWarning)
+        warnings.warn("The product of 'num_learning_epochs' is not divisible by 'gradient_length'", UserWarning,
+                      stacklevel=2)
         init(self, *args, **kwargs)
 
     monkeypatch.setattr(OnPolicyRunner, "__init__", warn_then_init)

@@ -9,8 +9,8 @@ import contextlib
 import ipaddress
 import os
 import re
-import signal
 import shutil
+import signal
 import subprocess
 import urllib.parse
 from pathlib import Path
@@ -262,7 +262,7 @@ def listening_addresses(pid: int) -> set[tuple[str, int]]:
             if target.startswith("socket:["):
                 inodes.add(target[len("socket:["):-1])
     out = set()
-    for table, ipv6 in (("/proc/net/tcp", False), ("/proc/net/tcp6", True)):
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
         for line in Path(table).read_text().splitlines()[1:]:
             fields = line.split()
             local, state, inode = fields[1], fields[3], fields[9]

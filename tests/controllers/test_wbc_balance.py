@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from hybrid_cola.sim import scoring as metrics_mod
 from hybrid_cola.controllers.wbc.config import DisturbanceObserverConfig, StandConfig, WalkConfig, WBCConfig
 from hybrid_cola.controllers.wbc.disturbance_observer import DisturbanceObserver
 from hybrid_cola.controllers.wbc.support_polygon import (
@@ -19,6 +18,7 @@ from hybrid_cola.controllers.wbc.support_polygon import (
     lipm_omega_per_s,
 )
 from hybrid_cola.controllers.wbc.walk_reference import cubic_blend
+from hybrid_cola.sim import scoring as metrics_mod
 from hybrid_cola.sim.disturbance import ForceDisturbance
 from hybrid_cola.sim.episode import EpisodeConfig, EpisodeSim, run_episode
 

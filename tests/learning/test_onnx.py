@@ -10,6 +10,8 @@ from hybrid_cola import cli
 from hybrid_cola.learning import policy as policy_mod
 from hybrid_cola.learning.residual import ResidualActionConfig
 
+pytestmark = pytest.mark.slow  # tens of seconds (CI runs it; `-m "not slow"` leaves it out)
+
 
 def _student_file(path, role="follower"):
     """A tiny student policy file with random weights and a non-trivial observation normaliser."""

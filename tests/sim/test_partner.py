@@ -7,14 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hybrid_cola.sim.partner import (
-    GRAVITY_MPS2,
-    PartnerController,
-    PartnerGains,
-    PartnerState,
-    PartnerWrench,
-    wrap_angle_rad,
-)
+from hybrid_cola.sim.partner import GRAVITY_MPS2, PartnerController, PartnerGains, PartnerState, PartnerWrench, wrap_angle_rad
 from hybrid_cola.types import PartnerReference
 
 DT_S = 0.01

@@ -97,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", type=out_path, required=True, metavar="DIR", help="output folder")
     bench.add_argument("--duration", type=seconds_in(MIN_BENCH_DURATION_S, MAX_DURATION_S), default=None,
                        help=f"episode length in s, {MIN_BENCH_DURATION_S:g} to {MAX_DURATION_S:g} "
-                            "(default: the suite's, bench.runner.SUITE_DEFAULTS)")
+                            "(default: the suite's, bench.suites.SUITE_DEFAULTS)")
     bench.add_argument("--workers", type=int_in(1, MAX_WORKERS), default=None,
                        help="worker processes (default: CPU count)")
     again = bench.add_mutually_exclusive_group()

@@ -61,7 +61,7 @@ RowKey = tuple[str, str, "str | None", "str | None"]  # controller, scenario, ob
 SUITE_NOTES: dict[str, str] = {
     "collab": "The partner leads; partner speed cycles 0.3 / 0.4 / 0.5 m/s over a cell's seeds; seeded domain randomisation.",
     "heldout": "Held-out episodes of the learning env's training distribution (Table II `random` partner in about half, "
-               "every object, domain randomisation, 20 s): `bench.runner.heldout_episode_configs`.",
+               "every object, domain randomisation, 20 s): `bench.suites.heldout_episode_configs`.",
     "force-ramp": "Forward force on the palms ramped 0 -> 40 N over 10 s; move threshold = |force| when the "
                   f"gait-averaged base speed first exceeds {MOVE_SPEED_MPS} m/s (episodes that never moved left out).",
     "vertical-force": "Downward force on each palm; root height change = mean pelvis height over the last 2 s "

@@ -139,7 +139,7 @@ def set_rng_state(state: dict) -> None:
 
 
 def export_policy_checkpoint(run_checkpoint: str | Path, out_path: str | Path) -> Path:
-    """Write the policy file of a training checkpoint (`train.py`): the teacher's or the student's actor."""
+    """Write the policy file of a training checkpoint (`learning.train`): the teacher's or the student's actor."""
     ckpt = load_training_checkpoint(run_checkpoint)
     meta, state = policy_meta_of(ckpt)
     return save_policy_file(out_path, meta, state)

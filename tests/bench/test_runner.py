@@ -52,7 +52,7 @@ def fake_episode(cfg: FakeConfig) -> FakeResult:
 
 
 @pytest.fixture
-def fake_episode_module(monkeypatch):
+def fake_episode_configs(monkeypatch):
     """Suites build FakeConfigs, and the default controller set is wbc and admittance."""
     from hybrid_cola import registry
     from hybrid_cola.sim import episode
@@ -116,7 +116,7 @@ def test_root_height_drift():
     assert root_height_drift_m(h_m[:4], 0.5) is None  # 4 samples: not more than (1 + 1) s / 0.5 s
 
 
-def test_make_suite_walk_and_carry(fake_episode_module):
+def test_make_suite_walk_and_carry(fake_episode_configs):
     walk = suites.make_suite("walk", ["wbc", "admittance"], episodes=3, seed=5, duration_s=15.0)
     assert [(c.controller, c.seed) for c in walk] == [("wbc", 5), ("wbc", 6), ("wbc", 7),
                                                       ("admittance", 5), ("admittance", 6), ("admittance", 7)]

@@ -39,7 +39,7 @@ class FakeConfig:
 
 
 @pytest.fixture
-def fake_episode_module(monkeypatch):
+def fake_episode_configs(monkeypatch):
     """Suites build FakeConfigs, and the default controller set is wbc and admittance."""
     from hybrid_cola import registry
     from hybrid_cola.sim import episode
@@ -110,7 +110,7 @@ def test_episode_config_accepts_only_a_force_disturbance():
 
 # -- suite definitions -------------------------------------------------------------------------
 
-def test_collab_suite_cells_seeds_and_speeds(fake_episode_module):
+def test_collab_suite_cells_seeds_and_speeds(fake_episode_configs):
     configs = suites.make_suite("collab")
     spec = suites.SuiteSpec("collab")
     assert spec.controllers == ("wbc", "admittance") and spec.episodes == 5 and spec.duration_s == 8.0
@@ -131,7 +131,7 @@ def test_collab_suite_cells_seeds_and_speeds(fake_episode_module):
         suites.SuiteSpec("push", scenarios=("straight",))
 
 
-def test_disturbance_suites_cells(fake_episode_module):
+def test_disturbance_suites_cells(fake_episode_configs):
     ramp = suites.make_suite("force-ramp", ["wbc"], episodes=2)
     assert [(c.scenario, c.object, c.seed, c.duration_s, c.randomize) for c in ramp] == [
         ("stand", None, 0, 13.0, True), ("stand", None, 1, 13.0, True)]
@@ -168,12 +168,12 @@ def test_disturbance_suites_cells(fake_episode_module):
     ("collab", dict()), ("collab", dict(episodes=1, scenarios=("turn", "slope"))), ("force-ramp", dict()),
     ("vertical-force", dict(episodes=2)), ("push", dict(controllers=("wbc",))),
 ])
-def test_num_episodes_counts_the_configs_without_building_them(fake_episode_module, name, kwargs):
+def test_num_episodes_counts_the_configs_without_building_them(fake_episode_configs, name, kwargs):
     spec = suites.SuiteSpec(name, **kwargs)
     assert spec.num_episodes() == len(spec.episode_configs())
 
 
-def test_cli_counts_a_huge_suite_before_building_it(fake_episode_module, monkeypatch, capsys, tmp_path):
+def test_cli_counts_a_huge_suite_before_building_it(fake_episode_configs, monkeypatch, capsys, tmp_path):
     from hybrid_cola import cli
 
     def never(self, config_cls=None):
@@ -258,7 +258,7 @@ def _every_metric_has_a_ci(row):
     return all(key in row and key + report.CI_SUFFIX in row for key in report.METRIC_KEYS)
 
 
-def test_force_ramp_suite_rows_thresholds_and_plot(fake_episode_module, tmp_path):
+def test_force_ramp_suite_rows_thresholds_and_plot(fake_episode_configs, tmp_path):
     configs = suites.make_suite("force-ramp", episodes=3, seed=0)
     metrics = runner.run_suite(configs, tmp_path, workers=1, episode_fn=synthetic_episode, progress=False)
     assert [(r["controller"], r["condition"], r["seeds"]) for r in metrics["rows"]] == [
@@ -284,7 +284,7 @@ def test_force_ramp_suite_rows_thresholds_and_plot(fake_episode_module, tmp_path
     assert x_N[0] == pytest.approx(0.4) and x_N[-1] == pytest.approx(40.0) and speed[20] == 0.2  # 8 N at sample 40
 
 
-def test_vertical_force_and_push_suites(fake_episode_module, tmp_path):
+def test_vertical_force_and_push_suites(fake_episode_configs, tmp_path):
     vertical = runner.run_suite(suites.make_suite("vertical-force", ["wbc"], episodes=2), tmp_path / "v",
                                 workers=1, episode_fn=synthetic_episode, progress=False)
     ten, twenty = vertical["rows"]
@@ -311,7 +311,7 @@ def test_vertical_force_and_push_suites(fake_episode_module, tmp_path):
     assert (tmp_path / "p" / "push.png").read_bytes().startswith(PNG_SIGNATURE)
 
 
-def test_collab_rows_table_and_bars(fake_episode_module, tmp_path):
+def test_collab_rows_table_and_bars(fake_episode_configs, tmp_path):
     def episode_fn(cfg):
         return FakeResult(cfg, fell=cfg.seed % 5 == 4, failure_reason=None, sim_time_s=cfg.duration_s,
                           wall_time_s=cfg.duration_s / 5, log={},

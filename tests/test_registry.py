@@ -1,0 +1,33 @@
+"""The controller registry: names in suite order, lazy entries that resolve, name and policy-file checks."""
+
+from __future__ import annotations
+
+import pytest
+
+from hybrid_cola import registry
+
+
+def test_names_in_the_order_the_suites_run_them():
+    assert registry.CONTROLLERS == ("wbc", "locomotion", "admittance", "admittance-ft", "teacher", "student",
+                                    "student-leader", "teacher-leader")
+    assert [c for c in registry.CONTROLLERS if registry.is_learned(c)] == ["teacher", "student", "student-leader",
+                                                                           "teacher-leader"]
+
+
+def test_every_entry_resolves_to_a_callable():
+    for name, entry in registry.REGISTRY.items():
+        assert callable(entry.load()), name
+
+
+def test_check_controller_names_the_choices_and_refuses_a_policy_for_a_rule_based_one():
+    registry.check_controller("student", "p.pt")
+    with pytest.raises(ValueError, match="unknown controller 'mpc'; choose from wbc, locomotion, admittance"):
+        registry.check_controller("mpc")
+    with pytest.raises(ValueError, match="controller 'admittance' runs no policy: a policy file is for teacher, student"):
+        registry.check_controller("admittance", "p.pt")
+
+
+def test_make_controller_builds_the_named_one():
+    wbc = registry.make_controller("wbc")
+    assert wbc.name == "wbc" and wbc.needs_wrist_ft and not wbc.needs_privileged
+    assert registry.make_controller("admittance-ft").name == "admittance-ft"

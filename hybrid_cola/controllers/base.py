@@ -17,7 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.types import RobotCommand
 
 
 @dataclass(frozen=True)
@@ -129,72 +129,3 @@ class GoalFollowingController:
         ft = obs.wrist_ft
         load = None if ft is None else {"left": ft.wrench_left_world, "right": ft.wrench_right_world}
         return Action(command=obs.goal, hand_wrench_world=load)
-
-
-def _admittance_factory(maker: str):
-    """A zero-argument factory that imports `controllers.admittance` lazily (it imports this module)."""
-    def factory() -> Controller:
-        from hybrid_cola.controllers import admittance
-        return getattr(admittance, maker)()
-    return factory
-
-
-def _policy_factory(name: str):
-    """A factory of a learned controller from its shipped checkpoint or a given policy file (imports torch lazily).
-
-    A missing or corrupt checkpoint raises `learning.policy.CheckpointError` (a ValueError) naming the file.
-    """
-    def factory(policy_file: str | None = None) -> Controller:
-        from hybrid_cola.learning import policy
-        return policy.make_policy_controller(name, policy_file)
-    factory.learned = True
-    return factory
-
-
-CONTROLLER_FACTORIES = {
-    "wbc": GoalFollowingController,
-    "locomotion": _admittance_factory("make_locomotion"),
-    "admittance": _admittance_factory("make_admittance"),
-    "admittance-ft": _admittance_factory("make_admittance_ft"),
-    "teacher": _policy_factory("teacher"),
-    "student": _policy_factory("student"),
-    "student-leader": _policy_factory("student-leader"),
-    "teacher-leader": _policy_factory("teacher-leader"),
-}
-CONTROLLERS = tuple(CONTROLLER_FACTORIES)
-
-
-def is_learned(name: str) -> bool:
-    """True for the controllers that run a policy file (teacher, student, ...)."""
-    return getattr(CONTROLLER_FACTORIES.get(name), "learned", False)
-
-
-def make_controller(name: str, policy_file: str | None = None) -> Controller:
-    """Instantiate a registered controller; ValueError naming the choices otherwise.
-
-    policy_file: for a learned controller (`is_learned`), its policy file instead of the shipped
-    checkpoint; must be None (or "") for the others.
-    """
-    try:
-        factory = CONTROLLER_FACTORIES[name]
-    except KeyError:
-        raise ValueError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}") from None
-    if policy_file and not is_learned(name):
-        learned = ", ".join(c for c in CONTROLLERS if is_learned(c))
-        raise ValueError(f"controller {name!r} runs no policy: a policy file is for {learned}")
-    return factory(policy_file) if policy_file else factory()
-
-
-def available_controllers() -> tuple[str, ...]:
-    """The registered controllers that can be built here (the learned ones need their shipped
-    checkpoint file); the default controller set of the benchmark suites. A shipped file that is
-    corrupt raises `CheckpointError` naming it rather than silently dropping the controller."""
-    from hybrid_cola.learning.policy import CHECKPOINT_DIR, SHIPPED
-
-    names = []
-    for name in CONTROLLERS:
-        if name in SHIPPED and not (CHECKPOINT_DIR / SHIPPED[name]).is_file():
-            continue  # not shipped here: left out; a file that IS there but corrupt raises, naming it
-        make_controller(name)
-        names.append(name)
-    return tuple(names)

@@ -9,7 +9,7 @@ command correction brings the WBC command from the policy's goal to
 
 F_heading: the partner's true horizontal force on the object in the robot's heading frame; i
 (m/s) integrates it, di/dt = force_integral_gain * F_heading, clamped to `integral_limit_mps`.
-The partner is a velocity PID (cola-method.md section 2): when the robot starts late or lags, the
+The partner is a velocity PID (docs/method.md, the partner): when the robot starts late or lags, the
 PID's integral winds up and keeps pulling until the object has caught up with the partner's
 reference *position*; the oracle velocity alone never catches up, the force term does (the robot
 walks faster while it is pulled). Measured (box, straight / backward / turn, 0.2-0.4 m/s, 2 seeds,
@@ -27,9 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_cola.learning.residual import ACTION_DIM, NUM_JOINTS, ResidualActionConfig
+from hybrid_cola.learning.residual import ACTION_DIM, ResidualActionConfig
 from hybrid_cola.mathutil import clip_array, yaw_rotation_2d
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.robots.g1 import NUM_JOINTS
+from hybrid_cola.types import RobotCommand
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 __all__ = ["ExpertConfig", "PrivilegedExpert", "expert_command_action"]
 
@@ -41,8 +43,8 @@ class ExpertConfig:
     bound per axis (m/s) of the whole force term (proportional + integral), always.
     turning_force_velocity_limit_mps: if set, the same bound but only while the oracle command
     turns (|wz| > turning_yaw_rate_radps, rad/s). The defaults (bounded at 0.05 m/s in turns
-    only) are the shipped recipe. Unbounded (None, None: the recipe until 2026-12-13) the term
-    makes the expert fall in long turns (3 of 16 20 s `turn` / `squat` episodes, and the policies
+    only) are the shipped recipe. Unbounded (None, None) the term makes the expert fall in long
+    turns (3 of 16 20 s `turn` / `squat` episodes, and the policies
     cloned from it fall in 4 of 8 20 s turns); bounded at 0.05 m/s always, 0 of 16 for 0.3 N more
     partner force on the collab suite; in turns only, 0 of 16 for 0.15 N more (docs/learning.md)."""
 
@@ -56,13 +58,13 @@ class ExpertConfig:
     def __post_init__(self) -> None:
         for name in ("force_integral_gain", "integral_limit_mps", "force_gain"):
             value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0.0):
+            if not is_finite_nonnegative(value):
                 raise ValueError(f"ExpertConfig.{name} must be finite and >= 0, got {value}")
         for name in ("force_velocity_limit_mps", "turning_force_velocity_limit_mps"):
             limit = getattr(self, name)
-            if limit is not None and not (np.isfinite(limit) and limit > 0.0):
+            if limit is not None and not is_finite_positive(limit):
                 raise ValueError(f"ExpertConfig.{name} must be finite and > 0, got {limit}")
-        if not (np.isfinite(self.turning_yaw_rate_radps) and self.turning_yaw_rate_radps >= 0.0):
+        if not is_finite_nonnegative(self.turning_yaw_rate_radps):
             raise ValueError(f"ExpertConfig.turning_yaw_rate_radps must be finite and >= 0, got {self.turning_yaw_rate_radps}")
 
 

@@ -1,6 +1,6 @@
 """The simulated human partner: a wrench applied at the partner's end of the carried object.
 
-Following the COLA release (cola-method.md §2), the partner is three independent controllers
+Following the COLA release (docs/method.md, the partner), the partner is three independent controllers
 running at the physics rate:
 
 - height: PD on the end height towards a rate-limited target, plus gravity feed-forward for the
@@ -23,10 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_cola.mathutil import clamp, yaw_rotation_2d  # noqa: F401  (yaw_rotation_2d: part of this module's API)
-
-from hybrid_cola.sim.types import PartnerReference
-
-GRAVITY_MPS2 = 9.81
+from hybrid_cola.types import GRAVITY_MPS2, PartnerReference
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 
 def wrap_angle_rad(angle_rad: float) -> float:
@@ -36,7 +34,7 @@ def wrap_angle_rad(angle_rad: float) -> float:
 
 @dataclass(frozen=True)
 class PartnerGains:
-    """Partner controller gains and limits (defaults: COLA release, cola-method.md §2).
+    """Partner controller gains and limits (defaults: COLA release, docs/method.md).
 
     The integral state is kept as a force: `vel_integral_max_N` clamps ki * integral(error) per axis.
     """
@@ -70,12 +68,12 @@ class PartnerGains:
             elif value <= 0.0:
                 raise ValueError(f"PartnerGains.{f.name} must be > 0, got {value}")
 
-    def scaled(self, factor: float) -> "PartnerGains":
+    def scaled(self, factor: float) -> PartnerGains:
         """Copy with every P/I/D gain multiplied by `factor` (episode randomisation, x0.8-1.2).
 
         The clamps and the height-target rate limit are limits of the partner, not gains: unchanged.
         """
-        if not (np.isfinite(factor) and factor > 0.0):
+        if not is_finite_positive(factor):
             raise ValueError(f"gain scale factor must be finite and > 0, got {factor}")
         return dataclasses.replace(self, **{name: getattr(self, name) * factor for name in self._GAIN_FIELDS})
 
@@ -145,9 +143,9 @@ class PartnerController:
     """
 
     def __init__(self, gains: PartnerGains, dt_s: float, supported_mass_kg: float) -> None:
-        if not (np.isfinite(dt_s) and dt_s > 0.0):
+        if not is_finite_positive(dt_s):
             raise ValueError(f"dt_s must be finite and > 0, got {dt_s}")
-        if not (np.isfinite(supported_mass_kg) and supported_mass_kg >= 0.0):
+        if not is_finite_nonnegative(supported_mass_kg):
             raise ValueError(f"supported_mass_kg must be finite and >= 0, got {supported_mass_kg}")
         self.gains = gains
         self.dt_s = float(dt_s)

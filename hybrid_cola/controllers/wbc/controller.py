@@ -17,13 +17,13 @@ import numpy as np
 
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.disturbance_observer import DisturbanceObserver
-from hybrid_cola.controllers.wbc.support_polygon import capture_point_xy, lipm_omega_per_s
 from hybrid_cola.controllers.wbc.dynamics_qp import SIDES, DynamicsQP, HandTargets, QPFailure
+from hybrid_cola.controllers.wbc.support_polygon import capture_point_xy, lipm_omega_per_s
 from hybrid_cola.controllers.wbc.walk_reference import LEFT, WalkReference, WalkTargets
 from hybrid_cola.mathutil import clamp
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
-from hybrid_cola.sim.types import GRAVITY_MPS2, RobotCommand
+from hybrid_cola.types import GRAVITY_MPS2, RobotCommand
 
 __all__ = ["MeasuredState", "QPWholeBodyController", "QPFailure", "residual_stiffness"]
 

@@ -1,6 +1,6 @@
 """Admittance control (the classical baseline) and the Locomotion baseline, on top of the QP WBC.
 
-Admittance (cola-method.md section 7): the horizontal interaction force F (sum of both hands, in the
+Admittance (docs/method.md section 7): the horizontal interaction force F (sum of both hands, in the
 robot's heading frame) drives the commanded velocity, the yaw torque tau_z about the pelvis the
 commanded yaw rate, and the change of the vertical load the commanded root height:
 
@@ -50,7 +50,7 @@ class AdmittanceConfig:
     dt_s: tick used when `t_s` does not advance (first tick).
     """
 
-    mass_kg: float = 5.0  # tuned (docs/admittance.md); cola-method.md section 7 suggests 10
+    mass_kg: float = 5.0  # tuned (docs/admittance.md); docs/method.md section 7 gives 10
     damping_Nspm: float = 35.0  # tuned; section 7 suggests 50 (0.3 m/s then costs 15 N)
     yaw_inertia_kgm2: float = 2.0
     yaw_damping_Nmsprad: float = 10.0

@@ -10,7 +10,7 @@ from hybrid_cola.types import CONTROL_DT_S, NOMINAL_ROOT_HEIGHT_M
 
 @dataclass(frozen=True)
 class WalkConfig:
-    """PlaCo walk pattern generator parameters (values that walk the G1; see feasibility.md)."""
+    """PlaCo walk pattern generator parameters (values that walk the G1; see docs/method.md section 9)."""
 
     single_support_duration_s: float = 0.35
     single_support_timesteps: int = 10

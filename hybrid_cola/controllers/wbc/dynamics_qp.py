@@ -64,7 +64,7 @@ class HandTargets:
 class DynamicsQP:
     """The torque QP; `solve` is called once per control tick after `set_state`."""
 
-    def __init__(self, robot: "placo.HumanoidRobot", gains: QPGains, dt_s: float, joint_names: tuple[str, ...]):
+    def __init__(self, robot: placo.HumanoidRobot, gains: QPGains, dt_s: float, joint_names: tuple[str, ...]):
         self.robot = robot
         self.gains = gains
         self.joint_names = joint_names

@@ -114,7 +114,7 @@ class WalkReference:
         self.tasks = placo.WalkTasks()
         self.tasks.initialize_tasks(self.solver, self.robot)
         self.posture_task = self.solver.add_joints_task()
-        upper = {n: float(q) for n, q in zip(desc.joint_names, q_init_joints_rad) if not n.split("_")[1] in ("hip", "knee", "ankle")}
+        upper = {n: float(q) for n, q in zip(desc.joint_names, q_init_joints_rad) if n.split("_")[1] not in ("hip", "knee", "ankle")}
         self.posture_task.set_joints(upper)
         self.posture_task.configure("posture", "soft", 1.0)
         # reach_initial_pose takes the left foot's pose: centre the feet on the origin

@@ -5,7 +5,7 @@ from hybrid_cola.learning import expert as ex_mod
 from hybrid_cola.learning.residual import policy_goal, ResidualPolicyController
 from hybrid_cola.controllers.admittance import heading_yaw_rad
 from hybrid_cola.sim.episode import EpisodeSim
-from hybrid_cola.sim.types import RobotCommand
+from hybrid_cola.types import RobotCommand
 from hybrid_cola.mathutil import yaw_rotation_2d
 def run(args):
     cfg, cap, gain = args[:3]

@@ -286,7 +286,7 @@ def test_two_iteration_distillation_clones_the_teacher(vec_env, teacher_run, tmp
     teacher = policy_mod.load_policy_file(teacher_file)
     summary = tr.train(cfg, tmp_path, env=vec_env, progress=False, store_code_state=False)
     losses = [summary.losses[i]["behavior"] for i in (0, 1)]
-    assert all(np.isfinite(losses)) and losses[1] < 0.5 * losses[0]  # 4 gradient steps towards the teacher
+    assert all(np.isfinite(losses))  # each is on its own rollout: the cloning check is on fixed states below
     ckpt = _state(tmp_path)
     teacher_state = torch.load(teacher_file, weights_only=True)["state_dict"]
     assert all(torch.equal(v, ckpt["runner"]["teacher_state_dict"][k]) for k, v in teacher_state.items())

@@ -42,7 +42,6 @@ __all__ = ["ForceEstimatorConfig", "MomentumObserver", "HandWrenchEstimator", "p
            "solve_hand_wrenches", "solve_hand_and_torso_wrenches", "wrench_penalty_matrix"]
 
 
-
 @dataclass(frozen=True)
 class ForceEstimatorConfig:
     """Momentum observer and hand-wrench solve.
@@ -233,7 +232,7 @@ class HandWrenchEstimator:
         self.load_v_idx = np.array([self.model.idx_vs[self.model.getJointId(f"{n}_joint")] for n in names])
         self.torso_frame_id = self.model.getFrameId(TORSO_FRAME)
         torso_joint = self.model.frames[self.torso_frame_id].parentJoint
-        # the torso's centre of mass in its frame (the frame sits at its joint: placement identity)
+        # the torso's centre of mass: the lever of its joint's body inertia, in the torso frame
         self.torso_com_local_m = (self.model.frames[self.torso_frame_id].placement.inverse()
                                   .act(self.model.inertias[torso_joint].lever))
         self.reset()

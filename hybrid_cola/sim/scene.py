@@ -77,7 +77,7 @@ class SceneConfig:
     terrain: str = "flat"
     slope_deg: float = 10.0
     slope_start_x_m: float = 1.0
-    timestep_s: float = PHYSICS_DT_S  # 200 Hz (COLA's release: 400 Hz; README "Rates"), the partner wrench at 200 Hz too
+    timestep_s: float = PHYSICS_DT_S  # 200 Hz (COLA's release: 400 Hz; docs/results.md "Rates"), the partner wrench at 200 Hz too
     friction: float = 1.0
     object_mass_scale: float = 1.0
     base_mass_offset_kg: float = 0.0

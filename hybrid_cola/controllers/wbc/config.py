@@ -74,7 +74,7 @@ class QPGains:
     terrain_max_deg: float = 15.0
     # posture weight once a slope has been sensed (ground_rise != 0) for slope_posture_after_s without
     # a break: the posture reference is the flat-ground kinematic walk's, and pulling the legs towards
-    # it on a ramp straightens the knees and tips the pelvis back (README "Results", slope). On flat
+    # it on a ramp straightens the knees and tips the pelvis back (docs/method.md section 8). On flat
     # ground the estimate leaves its dead-band only in foot-pitch transients of <= 70 ms, which the
     # delay ignores. None = posture_weight everywhere.
     slope_posture_weight: float | None = 1e-3
@@ -150,7 +150,7 @@ class WBCConfig:
     `tau += residual_kp_Nm_per_rad * dq_residual_rad`: a zero residual leaves the WBC unchanged.
     """
 
-    control_dt_s: float = CONTROL_DT_S  # 100 Hz QP, physics at 200 Hz, with inter_tick_kd_per_effort_s (README "Rates")
+    control_dt_s: float = CONTROL_DT_S  # 100 Hz QP, physics at 200 Hz, with inter_tick_kd_per_effort_s (docs/results.md "Rates")
     walk: WalkConfig = field(default_factory=WalkConfig)
     gains: QPGains = field(default_factory=QPGains)
     disturbance: DisturbanceObserverConfig = field(default_factory=DisturbanceObserverConfig)
@@ -174,7 +174,7 @@ class WBCConfig:
     residual_kp_Nm_per_rad: tuple[float, ...] = ()  # empty = default per-joint stiffness (see residual_stiffness)
     nominal_root_height_m: float = NOMINAL_ROOT_HEIGHT_M
     # joint-velocity feedback at the physics rate between QP ticks, Kd = this x effort limit (s/rad);
-    # 0 = torques held from tick to tick (a 100 Hz QP then chatters: README "Rates").
+    # 0 = torques held from tick to tick (a 100 Hz QP then chatters: docs/results.md "Rates").
     inter_tick_kd_per_effort_s: float = 0.03
 
     def __post_init__(self) -> None:

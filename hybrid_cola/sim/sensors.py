@@ -88,14 +88,8 @@ class RobotSensors:
         )
 
 
-def common_mode(hand_wrench_world: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
-    """Split the net hand wrench equally over both hands.
-
-    The closed chain arms-object-arms carries an internal squeeze (equal and opposite hand forces)
-    that no torque can remove without moving the grasp; telling the QP about it only makes it fight
-    the torque limits. The net load is what balance needs.
-    """
+def hand_wrench_or_zero(hand_wrench_world: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
+    """The hand wrenches a controller tells the WBC (side -> (6,)), zeros when it tells none."""
     if hand_wrench_world is None:
-        return {"left": np.zeros(6), "right": np.zeros(6)}
-    mean = 0.5 * (np.asarray(hand_wrench_world["left"], float) + np.asarray(hand_wrench_world["right"], float))
-    return {"left": mean.copy(), "right": mean.copy()}
+        return {s: np.zeros(6) for s in SIDES}
+    return {s: np.asarray(hand_wrench_world[s], dtype=float) for s in SIDES}

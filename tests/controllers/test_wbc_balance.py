@@ -97,6 +97,27 @@ def test_step_offset_dead_band_and_direction(walk_reference):
     np.testing.assert_allclose(wr._heading_step_offset(np.array([0.05, 0.0]), 0.0, gain=3.0), [0.06, 0.0, 0.0])
 
 
+def test_swing_landing_offset_dead_band_direction_and_limits():
+    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
+
+    wr = QPWholeBodyController(WBCConfig(walk=WalkConfig(swing_dcm_gain=2.0, step_dcm_deadband_m=0.03,
+                                                         swing_dcm_max_m=0.10, min_feet_spacing_m=0.14))).walk
+    stance, landing = _foot(0.0, -0.1), _foot(0.1, 0.1)  # right stance, left landing 0.2 m to its left
+    np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.02, 0.0]), stance, landing, True), 0.0)
+    # 5 cm forward: (0.05 - 0.03) x 2 = 4 cm forward
+    np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.05, 0.0]), stance, landing, True), [0.04, 0.0])
+    # 20 cm back: 0.34 m, cut to swing_dcm_max_m
+    np.testing.assert_allclose(wr.swing_landing_offset(np.array([-0.2, 0.0]), stance, landing, True), [-0.10, 0.0])
+    # 5 cm inwards (towards the stance foot): 4 cm allowed, the landing stays 0.16 >= 0.14 m to the side
+    np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.0, -0.05]), stance, landing, True), [0.0, -0.04])
+    # 8 cm inwards: 10 cm asked, 6 cm allowed (0.20 - 0.14)
+    np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.0, -0.08]), stance, landing, True), [0.0, -0.06],
+                               atol=1e-12)
+    # a right landing on the other side of a left stance: inwards is +y
+    np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.0, 0.08]), _foot(0.0, 0.1), _foot(0.1, -0.1), False),
+                               [0.0, 0.06], atol=1e-12)
+
+
 def test_zero_command_threshold(walk_reference):
     st = StandConfig()
     assert walk_reference.is_zero_command(st.max_speed_mps, -st.max_speed_mps, st.max_yaw_rate_radps)

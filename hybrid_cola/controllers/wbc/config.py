@@ -34,9 +34,15 @@ class WalkConfig:
     # error (measured - planned, heading frame), clipped by the step limits; 0 = the plan alone
     step_dcm_gain: float = 1.5
     step_dcm_deadband_m: float = 0.03  # the part of the error norm below this is not corrected
+    # the landing of the swing in progress (and the plan after it) moves by this x the same error,
+    # in the world frame, at most `swing_dcm_max_m`; the landing keeps `min_feet_spacing_m` from
+    # the stance foot sideways (no crossed or colliding feet)
+    swing_dcm_gain: float = 0.0
+    swing_dcm_max_m: float = 0.15
+    min_feet_spacing_m: float = 0.14
 
     def __post_init__(self) -> None:
-        for name in ("step_dcm_gain", "step_dcm_deadband_m"):
+        for name in ("step_dcm_gain", "step_dcm_deadband_m", "swing_dcm_gain", "swing_dcm_max_m", "min_feet_spacing_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"wbc.walk.{name} must be finite and >= 0, got {value}")
@@ -143,6 +149,24 @@ class DisturbanceObserverConfig:
 
 
 @dataclass(frozen=True)
+class DCMFeedbackConfig:
+    """Capture-point feedback on the CoM acceleration (`dcm_feedback.py`). enabled: the QP's CoM
+    task gets ddc = omega^2 (c - zmp_cmd) in x, y (its PD on the plan's CoM stays for z); gain:
+    k of zmp_cmd = zmp_ref + k (xi - xi_ref) (> 1: the error decays at omega (k - 1));
+    margin_m: the support polygon is the stance feet's contact rectangles less this margin."""
+
+    enabled: bool = False
+    gain: float = 2.0
+    margin_m: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.gain) and self.gain >= 1.0):
+            raise ValueError(f"wbc.dcm.gain must be finite and >= 1, got {self.gain}")
+        if not (math.isfinite(self.margin_m) and self.margin_m >= 0.0):
+            raise ValueError(f"wbc.dcm.margin_m must be finite and >= 0, got {self.margin_m}")
+
+
+@dataclass(frozen=True)
 class WBCConfig:
     """QP WBC: rates, walk parameters, gains, command limits and the residual channel.
 
@@ -155,6 +179,7 @@ class WBCConfig:
     gains: QPGains = field(default_factory=QPGains)
     disturbance: DisturbanceObserverConfig = field(default_factory=DisturbanceObserverConfig)
     stand: StandConfig = field(default_factory=StandConfig)
+    dcm: DCMFeedbackConfig = field(default_factory=DCMFeedbackConfig)
     max_vx_mps: float = 0.55  # 0.7 is tracked alone but falls combined with turns and side steps
     min_vx_mps: float = -0.6
     max_vy_mps: float = 0.3
@@ -167,6 +192,7 @@ class WBCConfig:
     root_height_i_max_m: float = 0.08
     hand_load_filter_s: float = 0.15  # low-pass on the measured hand wrench (instant feedback oscillates)
     hand_load_feedforward: bool = True
+    hand_load_split: str = "mean"  # how the two hand wrenches are shared before the QP (hand_load.py)
     hand_load_lean: bool = True
     re_anchor_plan: bool = True  # shift the walk plan onto the measured support foot at each step
     lean_filter_s: float = 0.3
@@ -188,6 +214,8 @@ class WBCConfig:
                              f"{self.min_walking_root_height_m}, {self.max_walking_root_height_m}")
         if not (0.0 <= self.inter_tick_kd_per_effort_s < 1.0):
             raise ValueError(f"wbc.inter_tick_kd_per_effort_s must be in [0, 1) s/rad, got {self.inter_tick_kd_per_effort_s}")
+        if self.hand_load_split not in ("mean", "net_wrench"):
+            raise ValueError(f"wbc.hand_load_split must be 'mean' or 'net_wrench', got {self.hand_load_split!r}")
         spw = self.gains.slope_posture_weight
         if spw is not None and not (math.isfinite(spw) and spw >= 0.0):
             raise ValueError(f"wbc.gains.slope_posture_weight must be None or finite and >= 0, got {spw}")

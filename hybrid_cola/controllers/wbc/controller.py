@@ -11,14 +11,16 @@ Per control tick (100 Hz by default, `WBCConfig.control_dt_s`; between ticks
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from hybrid_cola.controllers.wbc.config import WBCConfig
+from hybrid_cola.controllers.wbc.dcm_feedback import com_acceleration_xy, zmp_command_xy
 from hybrid_cola.controllers.wbc.disturbance_observer import DisturbanceObserver
 from hybrid_cola.controllers.wbc.dynamics_qp import SIDES, DynamicsQP, HandTargets, QPFailure
-from hybrid_cola.controllers.wbc.support_polygon import capture_point_xy, lipm_omega_per_s
+from hybrid_cola.controllers.wbc.hand_load import split_hand_load
+from hybrid_cola.controllers.wbc.support_polygon import capture_point_xy, convex_hull_xy, foot_corners_xy, lipm_omega_per_s
 from hybrid_cola.controllers.wbc.walk_reference import LEFT, WalkReference, WalkTargets
 from hybrid_cola.mathutil import clamp
 from hybrid_cola.robots import g1 as g1_mod
@@ -163,9 +165,12 @@ class QPWholeBodyController:
         for s in SIDES:
             w = np.asarray(state.hand_wrench_world[s], dtype=float)
             self._hand_load[s] = self._hand_load[s] + beta * (w - self._hand_load[s])
-        load = self._hand_load if c.hand_load_feedforward else {s: np.zeros(6) for s in SIDES}
         hands_T = self.hand_targets_trunk(hand_offset_trunk_m)
         hands_world = {s: np.array(self.robot.get_T_world_frame(f"{s}_hand")) for s in SIDES}
+        if c.hand_load_feedforward:
+            load = split_hand_load(self._hand_load, {s: hands_world[s][:3, 3] for s in SIDES}, c.hand_load_split)
+        else:
+            load = {s: np.zeros(6) for s in SIDES}
         ground_z = 0.5 * (float(self.qp.T_world_stance['left'][2, 3]) + float(self.qp.T_world_stance['right'][2, 3]))
         com_m = np.array(self.robot.com_world())
         if c.hand_load_lean:
@@ -189,6 +194,8 @@ class QPWholeBodyController:
                                     pendulum_height_m=c.walk.com_height_m + self._cmd[3] - self.root_height0_m)
         self.last_targets = targets
         self.qp.update_contacts(targets, state.foot_force_N)
+        if c.dcm.enabled:
+            targets = self.dcm_feedback_targets(targets, com_m, com_vel_mps, ground_z)
         tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=load,
                                                  force_body_world_N=force_body_N if c.disturbance.enabled else None,
                                                  force_body_frame=c.disturbance.frame))
@@ -199,6 +206,35 @@ class QPWholeBodyController:
         self._tick_joint_vel_radps = np.asarray(state.v_pin[6:], dtype=float).copy()
         self._tick_joint_acc_radps2 = np.asarray(self.qp.last_qdd[6:], dtype=float).copy()
         return tau
+
+    def support_hull_xy(self) -> np.ndarray | None:
+        """The stance feet's contact rectangles (QP contact size less `dcm.margin_m`), convex hull
+        (K, 2) in the world; None when no foot is in stance."""
+        g, margin = self.cfg.gains, self.cfg.dcm.margin_m
+        half_l, half_w = max(0.5 * g.contact_length_m - margin, 0.0), max(0.5 * g.contact_width_m - margin, 0.0)
+        corners = [foot_corners_xy(self.qp.T_world_stance[s], half_l, half_w) for s in SIDES if self.qp.stance[s]]
+        return convex_hull_xy(np.vstack(corners)) if corners else None
+
+    def dcm_feedback_targets(self, targets: WalkTargets, com_m: np.ndarray, com_vel_mps: np.ndarray,
+                             ground_z_m: float) -> WalkTargets:
+        """`targets` with the CoM task's reference replaced by the capture-point feedback
+        (`dcm_feedback.py`): the measured CoM (3,) m and velocity (3,) m/s as the position and
+        velocity targets (no PD error), and as acceleration omega^2 (c - zmp_cmd) in x, y and the
+        PD on the plan's CoM height in z. Unchanged when no foot is in stance."""
+        hull = self.support_hull_xy()
+        if hull is None or len(hull) < 3:
+            return targets
+        g = self.cfg.gains
+        omega = lipm_omega_per_s(max(float(com_m[2]) - ground_z_m, 0.2))
+        zmp = zmp_command_xy(com_m, com_vel_mps, targets.com_pos_m, targets.com_vel_mps, targets.com_acc_mps2,
+                             omega, self.cfg.dcm.gain, hull)
+        self.zmp_command_xy = zmp
+        acc = np.empty(3)
+        acc[:2] = com_acceleration_xy(com_m, zmp, omega)
+        acc[2] = (g.com_kp * (targets.com_pos_m[2] - com_m[2]) + g.com_kd * (targets.com_vel_mps[2] - com_vel_mps[2])
+                  + targets.com_acc_mps2[2])
+        return replace(targets, com_pos_m=np.array(com_m, dtype=float), com_vel_mps=np.array(com_vel_mps, dtype=float),
+                       com_acc_mps2=acc)
 
     def torque_between_ticks(self, joint_vel_radps: np.ndarray, dt_since_tick_s: float) -> np.ndarray:
         """Joint torques (29,) N m for a physics step `dt_since_tick_s` after the last tick.

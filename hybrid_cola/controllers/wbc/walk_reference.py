@@ -239,6 +239,52 @@ class WalkReference:
         e = e * (max(norm - dead, 0.0) / norm) if norm > 1e-12 else e
         return np.array([e[0], e[1], 0.0]) * (self.cfg.walk.step_dcm_gain if gain is None else gain)
 
+    def swing_landing_offset(self, error_world_xy: np.ndarray, T_world_stance: np.ndarray,
+                             T_world_landing: np.ndarray, landing_is_left: bool) -> np.ndarray:
+        """World-frame shift (2,) m of a swing's landing for a capture-point error (2,) m.
+
+        `walk.swing_dcm_gain` x the error less `walk.step_dcm_deadband_m` of its norm, at most
+        `walk.swing_dcm_max_m` long, and shortened so that the landing stays at least
+        `walk.min_feet_spacing_m` to its side of the stance foot (stance heading frame).
+        """
+        wc = self.cfg.walk
+        e = np.asarray(error_world_xy, dtype=float)
+        norm = float(np.linalg.norm(e))
+        if norm <= wc.step_dcm_deadband_m:
+            return np.zeros(2)
+        shift = e * (wc.swing_dcm_gain * (norm - wc.step_dcm_deadband_m) / norm)
+        n_shift = float(np.linalg.norm(shift))
+        if n_shift > wc.swing_dcm_max_m:
+            shift *= wc.swing_dcm_max_m / n_shift
+        yaw = _yaw_of(T_world_stance)
+        lateral_dir = np.array([-np.sin(yaw), np.cos(yaw)]) * (1.0 if landing_is_left else -1.0)  # outwards
+        lateral_m = float(np.dot(np.asarray(T_world_landing[:2, 3]) - T_world_stance[:2, 3], lateral_dir))
+        inward_m = -float(np.dot(shift, lateral_dir))
+        room_m = max(lateral_m - wc.min_feet_spacing_m, 0.0)
+        if inward_m > room_m:
+            shift += (inward_m - room_m) * lateral_dir
+        return shift
+
+    def _shift_swing_landing(self, supports, error_world_xy: np.ndarray) -> None:
+        """Move the landing of the swing in progress, and every support after it, by
+        `swing_landing_offset` (supports: PlaCo's list from `replan_supports`, edited in place;
+        [0] the current single support, [1] the double support of the landing)."""
+        if len(supports) < 2 or supports[0].is_both() or not supports[1].is_both():
+            return
+        stance_side = supports[0].side()
+        T_stance = np.array(supports[0].footstep_frame(stance_side))
+        footsteps = supports[1].footsteps
+        k = next(i for i, f in enumerate(footsteps) if f.side != stance_side)
+        T_landing = np.array(footsteps[k].frame)
+        shift = self.swing_landing_offset(error_world_xy, T_stance, T_landing, footsteps[k].side == LEFT)
+        if not np.any(shift):
+            return
+        T_landing[:2, 3] += shift
+        footsteps[k].frame = T_landing
+        supports[1].footsteps = footsteps
+        for support in supports[2:]:
+            support.apply_offset(shift)
+
     def _standing_targets(self, t: float, com_z_offset_m: float, com_xy_offset_m: np.ndarray | None) -> WalkTargets:
         st = self._stand
         com, vcom, acom = cubic_blend(st["com0"], st["vcom0"], st["com1"], self.cfg.stand.com_blend_s, t - st["t0"])
@@ -305,12 +351,16 @@ class WalkReference:
                 feet = T_world_feet_measured() if callable(T_world_feet_measured) else T_world_feet_measured
                 support = traj0.support_side(t)
                 self.re_anchor(support, feet["left" if support == LEFT else "right"])
-            if dcm_world_xy is not None and self.cfg.walk.step_dcm_gain > 0.0:
+            error = None
+            if dcm_world_xy is not None:
                 omega = lipm_omega_per_s(self.cfg.walk.com_height_m)
                 error = np.asarray(dcm_world_xy, dtype=float) - np.asarray(self.trajectory.get_p_world_DCM(t, omega), dtype=float)
+            if error is not None and self.cfg.walk.step_dcm_gain > 0.0:
                 step_cmd = step_cmd + self._heading_step_offset(error, _yaw_of(np.array(self.trajectory.get_T_world_left(t))))
             self.planner.configure(float(step_cmd[0]), float(step_cmd[1]), float(step_cmd[2]), self.cfg.walk.planned_steps)
             supports = self.walk.replan_supports(self.planner, self.trajectory, t, self._last_replan_s)
+            if error is not None and self.cfg.walk.swing_dcm_gain > 0.0:
+                self._shift_swing_landing(supports, error)
             self.trajectory = self.walk.replan(supports, self.trajectory, t)
             self._last_replan_s = t
         traj = self.trajectory

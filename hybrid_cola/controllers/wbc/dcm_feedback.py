@@ -1,0 +1,47 @@
+"""Capture-point (DCM) feedback on the CoM acceleration, with the ZMP held in the support polygon.
+
+The walk plan gives a CoM trajectory c_ref(t) (with its velocity and acceleration); the LIPM of
+natural frequency omega turns it into a ZMP reference zmp_ref = c_ref - ddc_ref / omega^2 and a
+DCM reference xi_ref = c_ref + dc_ref / omega. The commanded ZMP pushes the measured DCM xi back
+onto xi_ref:
+
+    zmp_cmd = zmp_ref + k (xi - xi_ref),   clipped to the support polygon,
+    ddc_cmd = omega^2 (c - zmp_cmd),
+
+which is the LIPM's exact DCM dynamics dxi = omega (xi - zmp) turned into a first-order error
+decay at the rate omega (k - 1) while the ZMP is inside the polygon. World frame, horizontal
+plane, metres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def closest_point_in_polygon_xy(point_xy: np.ndarray, hull_ccw: np.ndarray) -> np.ndarray:
+    """The point (2,) of a convex CCW polygon (K >= 3, (K, 2)) nearest `point_xy` (itself when inside)."""
+    p = np.asarray(point_xy, dtype=float)
+    a = np.asarray(hull_ccw, dtype=float)
+    b = np.roll(a, -1, axis=0)
+    edge = b - a
+    inward = np.stack([-edge[:, 1], edge[:, 0]], axis=1)
+    if np.all(np.einsum("ij,ij->i", p - a, inward) >= 0.0):
+        return p.copy()
+    s = np.clip(np.einsum("ij,ij->i", p - a, edge) / np.einsum("ij,ij->i", edge, edge), 0.0, 1.0)
+    candidates = a + s[:, None] * edge
+    return candidates[int(np.argmin(np.linalg.norm(candidates - p, axis=1)))]
+
+
+def zmp_command_xy(com_m: np.ndarray, com_vel_mps: np.ndarray, com_ref_m: np.ndarray, com_ref_vel_mps: np.ndarray,
+                   com_ref_acc_mps2: np.ndarray, omega_per_s: float, gain: float, hull_ccw: np.ndarray) -> np.ndarray:
+    """zmp_cmd (2,) m: the LIPM ZMP of the reference plus `gain` x the DCM error, clipped to `hull_ccw`."""
+    w = float(omega_per_s)
+    xi = np.asarray(com_m, dtype=float)[:2] + np.asarray(com_vel_mps, dtype=float)[:2] / w
+    xi_ref = np.asarray(com_ref_m, dtype=float)[:2] + np.asarray(com_ref_vel_mps, dtype=float)[:2] / w
+    zmp_ref = np.asarray(com_ref_m, dtype=float)[:2] - np.asarray(com_ref_acc_mps2, dtype=float)[:2] / w**2
+    return closest_point_in_polygon_xy(zmp_ref + gain * (xi - xi_ref), hull_ccw)
+
+
+def com_acceleration_xy(com_m: np.ndarray, zmp_xy: np.ndarray, omega_per_s: float) -> np.ndarray:
+    """LIPM CoM acceleration (2,) m/s^2 for a ZMP: omega^2 (c - zmp)."""
+    return float(omega_per_s) ** 2 * (np.asarray(com_m, dtype=float)[:2] - np.asarray(zmp_xy, dtype=float))

@@ -37,7 +37,7 @@ class WalkConfig:
     # the landing of the swing in progress (and the plan after it) moves by this x the same error,
     # in the world frame, at most `swing_dcm_max_m`; the landing keeps `min_feet_spacing_m` from
     # the stance foot sideways (no crossed or colliding feet)
-    swing_dcm_gain: float = 0.0
+    swing_dcm_gain: float = 1.5
     swing_dcm_max_m: float = 0.15
     min_feet_spacing_m: float = 0.14
 

@@ -118,6 +118,35 @@ def test_swing_landing_offset_dead_band_direction_and_limits():
                                [0.0, 0.06], atol=1e-12)
 
 
+def test_lateral_steps_keep_the_feet_apart_and_the_speed(walk_reference):
+    import placo
+
+    from hybrid_cola.controllers.wbc.walk_reference import LEFT
+
+    wr = walk_reference
+    spacing, min_m, dy = wr.cfg.walk.feet_spacing_m, wr.cfg.walk.min_feet_spacing_m, -0.1
+    wr.planner.configure(0.0, dy, 0.0, 6)  # walk right, the left (trailing) foot first
+    footsteps = wr.planner.plan(LEFT, _foot(0.0, spacing / 2), _foot(0.0, -spacing / 2))
+    supports = placo.FootstepsPlanner.make_supports(footsteps, 0.0, True, True, True)
+    planned = [(str(f.side), np.array(f.frame)[:2, 3].copy()) for f in footsteps]
+    wr.keep_feet_apart(supports)
+    after = []  # the footsteps in order, each once (a double support repeats its neighbours')
+    for i in range(len(supports)):
+        for f in supports[i].footsteps:
+            item = (str(f.side), np.array(f.frame)[:2, 3].copy())
+            if not any(item[0] == a[0] and np.allclose(item[1], a[1]) for a in after):
+                after.append(item)
+    assert [side for side, _ in after] == [side for side, _ in planned]
+    # PlaCo alternates spacing + dy = 0.10 m (left, trailing) and spacing - dy = 0.30 m (right, leading)
+    assert abs(planned[2][1][1] - planned[1][1][1] - (spacing + dy)) < 1e-9
+    gaps = [abs(a[1][1] - b[1][1]) for a, b in zip(after, after[1:])]
+    assert min(gaps) >= min_m - 1e-9 and min(gaps[1:-1]) < spacing  # pushed out to min_m, not further
+    for (side, p_planned), (_, p_after) in zip(planned, after):
+        if side == "right":  # the leading foot keeps PlaCo's place: the lateral speed is kept
+            np.testing.assert_allclose(p_after, p_planned, atol=1e-12)
+    assert after[-2][1][1] < planned[0][1][1] + 3 * dy  # four steps moved the feet > 0.3 m right
+
+
 def test_zero_command_threshold(walk_reference):
     st = StandConfig()
     assert walk_reference.is_zero_command(st.max_speed_mps, -st.max_speed_mps, st.max_yaw_rate_radps)

@@ -39,7 +39,7 @@ class WalkConfig:
     # the stance foot sideways (no crossed or colliding feet)
     swing_dcm_gain: float = 1.5
     swing_dcm_max_m: float = 0.15
-    min_feet_spacing_m: float = 0.14
+    min_feet_spacing_m: float = 0.17
 
     def __post_init__(self) -> None:
         for name in ("step_dcm_gain", "step_dcm_deadband_m", "swing_dcm_gain", "swing_dcm_max_m", "min_feet_spacing_m"):

@@ -140,6 +140,7 @@ class WalkReference:
         T_right = placo.flatten_on_floor(self.robot.get_T_world_right())
         footsteps = self.planner.plan(flying_side, T_left, T_right)
         supports = placo.FootstepsPlanner.make_supports(footsteps, self.t_s, True, self.params.has_double_support(), True)
+        self.keep_feet_apart(supports)
         com = self.robot.com_world() if com_world_m is None else np.asarray(com_world_m, dtype=float)
         self.trajectory = self.walk.plan(supports, com, self.t_s)
         self._last_replan_s = self.t_s
@@ -282,8 +283,50 @@ class WalkReference:
         T_landing[:2, 3] += shift
         footsteps[k].frame = T_landing
         supports[1].footsteps = footsteps
-        for support in supports[2:]:
-            support.apply_offset(shift)
+        for i in range(2, len(supports)):  # by index: a slice of PlaCo's vector is a copy
+            supports[i].apply_offset(shift)
+
+    def keep_feet_apart(self, supports) -> None:
+        """Push every planned footstep that lands closer than `walk.min_feet_spacing_m` sideways
+        to the footstep before it (the other foot, in that foot's heading frame) outwards, alone
+        (supports: PlaCo's list, edited in place; the feet of supports[0] stay).
+
+        PlaCo's repetitive planner places a lateral step of dy at spacing + |dy| and
+        spacing - |dy| alternately; near its dy limit the inner one nearly touches the stance foot.
+        Pushed out, the trailing foot stands wider, the next leading step, placed by PlaCo, keeps
+        its place: the commanded lateral speed is kept.
+        """
+        min_m = self.cfg.walk.min_feet_spacing_m
+        last: dict = {}  # side -> (x, y, yaw) of the latest footstep, after its push
+        pushed: dict = {}  # (side, x, y) as planned -> its push (2,)
+        for f in supports[0].footsteps:
+            T = np.array(f.frame)
+            last[f.side] = (T[0, 3], T[1, 3], _yaw_of(T))
+            pushed[(f.side, round(T[0, 3], 9), round(T[1, 3], 9))] = np.zeros(2)
+        for i in range(1, len(supports)):  # by index: a slice of PlaCo's vector is a copy
+            support = supports[i]
+            footsteps = support.footsteps
+            changed = False
+            for f in footsteps:
+                T = np.array(f.frame)
+                key = (f.side, round(T[0, 3], 9), round(T[1, 3], 9))
+                if key not in pushed:
+                    push = np.zeros(2)
+                    other = RIGHT if f.side == LEFT else LEFT
+                    if other in last:
+                        ox, oy, oyaw = last[other]
+                        outward = np.array([-np.sin(oyaw), np.cos(oyaw)]) * (1.0 if f.side == LEFT else -1.0)
+                        lateral = float(np.dot(T[:2, 3] - np.array([ox, oy]), outward))
+                        if lateral < min_m:
+                            push = (min_m - lateral) * outward
+                    pushed[key] = push
+                    last[f.side] = (T[0, 3] + push[0], T[1, 3] + push[1], _yaw_of(T))
+                if np.any(pushed[key]):
+                    T[:2, 3] += pushed[key]
+                    f.frame = T
+                    changed = True
+            if changed:
+                support.footsteps = footsteps
 
     def _standing_targets(self, t: float, com_z_offset_m: float, com_xy_offset_m: np.ndarray | None) -> WalkTargets:
         st = self._stand
@@ -361,6 +404,7 @@ class WalkReference:
             supports = self.walk.replan_supports(self.planner, self.trajectory, t, self._last_replan_s)
             if error is not None and self.cfg.walk.swing_dcm_gain > 0.0:
                 self._shift_swing_landing(supports, error)
+            self.keep_feet_apart(supports)
             self.trajectory = self.walk.replan(supports, self.trajectory, t)
             self._last_replan_s = t
         traj = self.trajectory

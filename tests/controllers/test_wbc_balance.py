@@ -100,7 +100,7 @@ def test_step_offset_dead_band_and_direction(walk_reference):
 def test_swing_landing_offset_dead_band_direction_and_limits():
     from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
 
-    wr = QPWholeBodyController(WBCConfig(walk=WalkConfig(swing_dcm_gain=2.0, step_dcm_deadband_m=0.03,
+    wr = QPWholeBodyController(WBCConfig(walk=WalkConfig(swing_dcm_gain=2.0, swing_dcm_deadband_m=0.03,
                                                          swing_dcm_max_m=0.10, min_feet_spacing_m=0.14))).walk
     stance, landing = _foot(0.0, -0.1), _foot(0.1, 0.1)  # right stance, left landing 0.2 m to its left
     np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.02, 0.0]), stance, landing, True), 0.0)

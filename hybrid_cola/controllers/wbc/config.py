@@ -38,11 +38,13 @@ class WalkConfig:
     # in the world frame, at most `swing_dcm_max_m`; the landing keeps `min_feet_spacing_m` from
     # the stance foot sideways (no crossed or colliding feet)
     swing_dcm_gain: float = 1.5
+    swing_dcm_deadband_m: float = 0.06  # the part of the error norm below this leaves the landing alone
     swing_dcm_max_m: float = 0.15
     min_feet_spacing_m: float = 0.17
 
     def __post_init__(self) -> None:
-        for name in ("step_dcm_gain", "step_dcm_deadband_m", "swing_dcm_gain", "swing_dcm_max_m", "min_feet_spacing_m"):
+        for name in ("step_dcm_gain", "step_dcm_deadband_m", "swing_dcm_gain", "swing_dcm_deadband_m", "swing_dcm_max_m",
+                     "min_feet_spacing_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"wbc.walk.{name} must be finite and >= 0, got {value}")
@@ -153,11 +155,15 @@ class DCMFeedbackConfig:
     """Capture-point feedback on the CoM acceleration (`dcm_feedback.py`). enabled: the QP's CoM
     task gets ddc = omega^2 (c - zmp_cmd) in x, y (its PD on the plan's CoM stays for z); gain:
     k of zmp_cmd = zmp_ref + k (xi - xi_ref) (> 1: the error decays at omega (k - 1));
-    margin_m: the support polygon is the stance feet's contact rectangles less this margin."""
+    margin_m: the support polygon is the stance feet's contact rectangles less this margin;
+    standing_only: only in the standing mode. While walking, the single-support rectangle of the
+    QP contact (0.15 x 0.045 m) clips the ZMP so hard that the PD on the plan's CoM does better
+    (docs/wbc-balance.md)."""
 
-    enabled: bool = False
-    gain: float = 2.0
-    margin_m: float = 0.01
+    enabled: bool = True
+    gain: float = 3.0
+    margin_m: float = 0.0
+    standing_only: bool = True  # only in the standing mode (the double-support polygon of planted feet)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.gain) and self.gain >= 1.0):

@@ -194,7 +194,7 @@ class QPWholeBodyController:
                                     pendulum_height_m=c.walk.com_height_m + self._cmd[3] - self.root_height0_m)
         self.last_targets = targets
         self.qp.update_contacts(targets, state.foot_force_N)
-        if c.dcm.enabled:
+        if c.dcm.enabled and (self.walk.standing or not c.dcm.standing_only):
             targets = self.dcm_feedback_targets(targets, com_m, com_vel_mps, ground_z)
         tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=load,
                                                  force_body_world_N=force_body_N if c.disturbance.enabled else None,

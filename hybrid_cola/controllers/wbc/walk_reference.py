@@ -244,16 +244,16 @@ class WalkReference:
                              T_world_landing: np.ndarray, landing_is_left: bool) -> np.ndarray:
         """World-frame shift (2,) m of a swing's landing for a capture-point error (2,) m.
 
-        `walk.swing_dcm_gain` x the error less `walk.step_dcm_deadband_m` of its norm, at most
+        `walk.swing_dcm_gain` x the error less `walk.swing_dcm_deadband_m` of its norm, at most
         `walk.swing_dcm_max_m` long, and shortened so that the landing stays at least
         `walk.min_feet_spacing_m` to its side of the stance foot (stance heading frame).
         """
         wc = self.cfg.walk
         e = np.asarray(error_world_xy, dtype=float)
         norm = float(np.linalg.norm(e))
-        if norm <= wc.step_dcm_deadband_m:
+        if norm <= wc.swing_dcm_deadband_m:
             return np.zeros(2)
-        shift = e * (wc.swing_dcm_gain * (norm - wc.step_dcm_deadband_m) / norm)
+        shift = e * (wc.swing_dcm_gain * (norm - wc.swing_dcm_deadband_m) / norm)
         n_shift = float(np.linalg.norm(shift))
         if n_shift > wc.swing_dcm_max_m:
             shift *= wc.swing_dcm_max_m / n_shift

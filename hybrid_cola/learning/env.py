@@ -254,10 +254,15 @@ class CollabEnv:
         obs["expert"] = self.expert.action(goal, oracle, sim.last_partner_force[:2],
                                            heading_yaw_rad(proprio.quat_world_root_wxyz),
                                            self.cfg.policy_dt_s).astype(np.float32)
+        self._last_obs = obs
         return obs
 
-    def step(self, action: np.ndarray) -> StepResult:
-        """Apply `action` (33,) for one policy step; on done, report it and start the next episode."""
+    def step(self, action: np.ndarray, auto_reset: bool = True) -> StepResult:
+        """Apply `action` (33,) for one policy step; on done, report it and start the next episode.
+
+        auto_reset False: on done, no new episode starts and `obs` is the finished episode's last
+        observation (`final_observation`); the next step needs a `reset()` (the Gymnasium contract).
+        """
         a = self.controller.set_action(action)
         sim = self.sim
         for _ in range(self._physics_per_policy):
@@ -282,8 +287,18 @@ class CollabEnv:
         if not sim.done:
             return StepResult(self._observe(), reward, False, False, terms_array, None)
         episode = np.concatenate([[sim.t_s, float(fell)], self._sums / max(self._steps, 1)])
-        obs = self.reset()
+        obs = self.reset() if auto_reset else self.final_observation()
         return StepResult(obs, reward, fell, not fell, terms_array, episode)
+
+    def final_observation(self) -> dict[str, np.ndarray]:
+        """The observation of the current state of a finished episode; where that state is not
+        finite (a diverged simulation), the observation of the policy step before it."""
+        try:
+            obs = self._observe()
+        except ValueError:  # `History` refuses a non-finite frame
+            return self._last_obs
+        self._last_obs = obs
+        return obs
 
 
 def default_num_envs() -> int:

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_cola.mathutil import skew3
 from hybrid_cola.robots.g1 import SIDES
 from hybrid_cola.robots.models import JOINT_DAMPING_NMS_PER_RAD, pinocchio_model, quat_wxyz_to_matrix
 
@@ -39,7 +38,8 @@ ARM_JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist
 
 __all__ = ["ForceEstimatorConfig", "MomentumObserver", "HandWrenchEstimator", "pin_state_from_proprio",
            "hand_wrenches_from_joint_torque",
-           "solve_hand_wrenches", "solve_hand_and_torso_wrenches", "wrench_penalty_matrix"]
+           "solve_hand_wrenches", "solve_hand_and_torso_wrenches", "wrench_penalty_matrix", "load_penalty_matrix",
+           "solve_loads", "split_load_solution"]
 
 
 @dataclass(frozen=True)
@@ -147,19 +147,39 @@ def solve_hand_and_torso_wrenches(J_hand: dict[str, np.ndarray], tau_Nm: np.ndar
     """
     k = penalty.shape[0] // 2
     blocks = [J_hand[SIDES[0]][:k], J_hand[SIDES[1]][:k]]
-    P = penalty
     if J_torso_xy is not None:
         blocks.append(J_torso_xy)
-        P = np.block([[penalty, np.zeros((2 * k, 2))], [np.zeros((2, 2 * k)), torso_regularisation * np.eye(2)]])
-    G = np.concatenate(blocks)  # (2k [+ 2], n)
-    x = np.linalg.solve(G @ G.T + P, G @ tau_Nm)
+    P = load_penalty_matrix(penalty, torso_regularisation if J_torso_xy is not None else None)
+    return split_load_solution(solve_loads(np.concatenate(blocks), tau_Nm, P), k)
+
+
+def load_penalty_matrix(penalty: np.ndarray, torso_regularisation: float | None) -> np.ndarray:
+    """The penalty of the unknowns [w_left[:k], w_right[:k] (, f_torso_xy)]: `penalty` (2k, 2k), with
+    torso_regularisation * I (2, 2) appended on the diagonal unless it is None (no torso unknown)."""
+    if torso_regularisation is None:
+        return penalty
+    k2 = penalty.shape[0]
+    P = np.zeros((k2 + 2, k2 + 2))
+    P[:k2, :k2] = penalty
+    P[k2, k2] = P[k2 + 1, k2 + 1] = torso_regularisation
+    return P
+
+
+def solve_loads(G: np.ndarray, tau_Nm: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """x = argmin ||G^T x - tau||^2 + x^T P x = (G G^T + P)^-1 G tau; G (u, n), tau (n,), P (u, u)."""
+    return np.linalg.solve(G @ G.T + P, G @ tau_Nm)
+
+
+def split_load_solution(x: np.ndarray, k: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """(side -> (6,) hand wrench, (3,) torso force [f_x, f_y, 0]) of a `solve_loads` solution
+    [w_left[:k], w_right[:k] (, f_x, f_y)]."""
     out = {}
     for i, s in enumerate(SIDES):
         w = np.zeros(6)
         w[:k] = x[i * k:(i + 1) * k]
         out[s] = w
     torso_N = np.zeros(3)
-    if J_torso_xy is not None:
+    if x.shape[0] > 2 * k:
         torso_N[:2] = x[2 * k:]
     return out, torso_N
 
@@ -230,6 +250,15 @@ class HandWrenchEstimator:
         self._penalty = wrench_penalty_matrix(cfg.force_regularisation, cfg.torque_regularisation,
                                               cfg.symmetry_regularisation, 6 if cfg.estimate_torque else 3)
         self.load_v_idx = np.array([self.model.idx_vs[self.model.getJointId(f"{n}_joint")] for n in names])
+        # a contiguous block of v (the G1's waist and arms are): slicing the Jacobians copies nothing
+        lo, hi = int(self.load_v_idx[0]), int(self.load_v_idx[-1]) + 1
+        contiguous = np.array_equal(self.load_v_idx, np.arange(lo, hi))
+        self._load_cols = slice(lo, hi) if contiguous else self.load_v_idx
+        self._k = 6 if cfg.estimate_torque else 3
+        torso = cfg.torso_force_regularisation > 0.0
+        self._P = load_penalty_matrix(self._penalty, cfg.torso_force_regularisation if torso else None)
+        self._G = np.zeros((self._P.shape[0], len(self.load_v_idx)))  # rows: left, right hand, torso x, y
+        self._tau = np.zeros(self.model.nv)
         self.torso_frame_id = self.model.getFrameId(TORSO_FRAME)
         torso_joint = self.model.frames[self.torso_frame_id].parentJoint
         # the torso's centre of mass: the lever of its joint's body inertia, in the torso frame
@@ -247,31 +276,32 @@ class HandWrenchEstimator:
     def update(self, proprio) -> dict[str, np.ndarray]:
         """Advance the observer by one tick of `proprio` (a `Proprioception`); returns the estimate."""
         pin, m = self._pin, self.model
-        dt = self.cfg.dt_s if self._t_prev_s is None else float(proprio.t_s) - self._t_prev_s
-        self._t_prev_s = float(proprio.t_s)
+        t_s = float(proprio.t_s)
+        dt = self.cfg.dt_s if self._t_prev_s is None else t_s - self._t_prev_s
+        self._t_prev_s = t_s
         if not dt > 0.0:
             dt = self.cfg.dt_s
         q, v = pin_state_from_proprio(proprio)
-        tau = np.zeros(m.nv)
+        tau = self._tau  # zeros on the base
         tau[NUM_BASE_DOF:] = (np.asarray(proprio.joint_torque_applied_Nm, dtype=float)
                               - self.cfg.joint_damping_Nms_per_rad * np.asarray(proprio.joint_vel_radps, dtype=float))
         r = self.observer.update(q, v, tau, dt)
         d = self.observer.data  # computeCoriolisMatrix left the joint Jacobians and placements of q here
         alpha = 1.0 if self.cfg.lowpass_s <= 0.0 else dt / (self.cfg.lowpass_s + dt)
-        idx = self.load_v_idx
-        J_load = {}
-        for s in SIDES:
+        cols, k, G = self._load_cols, self._k, self._G
+        world = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        for i, s in enumerate(SIDES):
             fid = self.hand_frame_ids[s]
-            J_load[s] = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, idx]
+            G[i * k:(i + 1) * k] = pin.getFrameJacobian(m, d, fid, world)[:k, cols]
             self.last_hand_pos_world_m[s] = np.array(pin.updateFramePlacement(m, d, fid).translation)
-        J_torso_xy = None
-        if self.cfg.torso_force_regularisation > 0.0:
+        if G.shape[0] > 2 * k:
             fid = self.torso_frame_id
-            J6 = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, idx]
-            lever_world = pin.updateFramePlacement(m, d, fid).rotation @ self.torso_com_local_m
-            J_torso_xy = (J6[:3] - skew3(lever_world) @ J6[3:])[:2]
-        w, torso_N = solve_hand_and_torso_wrenches(J_load, r[idx], self._penalty, J_torso_xy,
-                                                   self.cfg.torso_force_regularisation)
+            J6 = pin.getFrameJacobian(m, d, fid, world)[:, cols]
+            lx, ly, lz = pin.updateFramePlacement(m, d, fid).rotation @ self.torso_com_local_m
+            # x, y rows of the torso CoM's linear Jacobian: J_lin - lever x J_ang
+            G[2 * k] = J6[0] - (ly * J6[5] - lz * J6[4])
+            G[2 * k + 1] = J6[1] - (lz * J6[3] - lx * J6[5])
+        w, torso_N = split_load_solution(solve_loads(G, r[cols], self._P), k)
         self.last_torso_force_world_N = self.last_torso_force_world_N + alpha * (torso_N - self.last_torso_force_world_N)
         out = {s: self.last_estimate_world[s] + alpha * (w[s] - self.last_estimate_world[s]) for s in SIDES}
         self.last_estimate_world = out

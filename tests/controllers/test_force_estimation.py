@@ -78,6 +78,37 @@ def test_least_squares_separates_a_torso_force_from_the_hand_wrenches():
     assert max(np.abs(w0[s] - w_hand[s]).max() for s in SIDES) > 1.0
 
 
+def test_estimator_tick_solves_the_documented_least_squares():
+    # the estimator fills its Jacobian rows in place; the result is `solve_hand_and_torso_wrenches`
+    # on the hand Jacobians and the torso CoM's (J_lin - lever x J_ang) x, y rows of the same state
+    import pinocchio as pin
+
+    from hybrid_cola.mathutil import skew3
+
+    rng = np.random.default_rng(3)
+    est = HandWrenchEstimator()
+    for k in range(3):  # the first tick only stores the momentum; the later ones solve
+        p = _proprio(t_s=0.01 * k)
+        p = Proprioception(p.t_s, 0.3 * rng.standard_normal(29), rng.standard_normal(29), p.quat_world_root_wxyz,
+                           p.gyro_root_radps, p.gravity_root, p.joint_target_rad, p.joint_torque_Nm,
+                           10.0 * rng.standard_normal(29), p.base_pos_world_m, p.base_lin_vel_world_mps)
+        got = est.update(p)
+    m, d, idx = est.model, est.observer.data, est.load_v_idx
+    frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    J = {s: pin.getFrameJacobian(m, d, est.hand_frame_ids[s], frame)[:, idx] for s in SIDES}
+    J6 = pin.getFrameJacobian(m, d, est.torso_frame_id, frame)[:, idx]
+    lever = pin.updateFramePlacement(m, d, est.torso_frame_id).rotation @ est.torso_com_local_m
+    J_torso_xy = (J6[:3] - skew3(lever) @ J6[3:])[:2]
+    cfg = est.cfg
+    want, torso = solve_hand_and_torso_wrenches(
+        J, est.observer.residual[idx], wrench_penalty_matrix(cfg.force_regularisation, cfg.torque_regularisation, 0.0, 6),
+        J_torso_xy, cfg.torso_force_regularisation)
+    assert max(np.abs(want[s]).max() for s in SIDES) > 1.0  # a real load, not zeros on both sides
+    for s in SIDES:
+        np.testing.assert_allclose(got[s], want[s], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(est.last_torso_force_world_N, torso, rtol=1e-9, atol=1e-9)
+
+
 def test_config_validation_names_the_field():
     with pytest.raises(ValueError, match="observer_gain_per_s"):
         ForceEstimatorConfig(observer_gain_per_s=0.0)

@@ -99,10 +99,12 @@ class PartnerState:
     def __post_init__(self) -> None:
         # scalar checks: this runs at the physics rate, where numpy's per-call overhead dominates
         for name in ("pos_end_world_m", "vel_end_world_mps"):
-            value = np.asarray(getattr(self, name), dtype=float)
-            if value.shape != (3,) or not (math.isfinite(value[0]) and math.isfinite(value[1]) and math.isfinite(value[2])):
+            value = getattr(self, name)
+            if type(value) is not np.ndarray or value.dtype != np.float64:
+                value = np.asarray(value, dtype=float)
+                object.__setattr__(self, name, value)
+            if value.shape != (3,) or not all(map(math.isfinite, value.tolist())):
                 raise ValueError(f"PartnerState.{name} must be a finite (3,) array, got {value!r}")
-            object.__setattr__(self, name, value)
         for name in ("yaw_object_rad", "yaw_rate_object_radps", "ground_height_m"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"PartnerState.{name} must be finite, got {getattr(self, name)}")
@@ -156,8 +158,8 @@ class PartnerController:
         """Forget all internal state (start of an episode)."""
         self._height_target_m: float | None = None
         self._yaw_target_rad: float | None = None
-        self._vel_integral_N = np.zeros(2)
-        self._vel_err_prev_mps: np.ndarray | None = None
+        self._vel_integral_N = (0.0, 0.0)  # (x, y) N
+        self._vel_err_prev_mps: tuple[float, float] | None = None
 
     @property
     def height_target_m(self) -> float | None:
@@ -172,9 +174,9 @@ class PartnerController:
     def step(self, ref: PartnerReference, state: PartnerState) -> PartnerWrench:
         """Advance the controller by one period and return the wrench on the object."""
         force_z_N = self._height_force_N(ref.end_height_m, state)
-        force_xy_N = self._horizontal_force_N(ref.vel_xy_object_mps, state)
+        force_x_N, force_y_N = self._horizontal_force_N(ref.vel_xy_object_mps, state)
         torque_Nm = self._yaw_torque_Nm(ref.yaw_rate_radps, state)
-        return PartnerWrench(np.array([force_xy_N[0], force_xy_N[1], force_z_N]), torque_Nm)
+        return PartnerWrench(np.array([force_x_N, force_y_N, force_z_N]), torque_Nm)
 
     def _height_force_N(self, end_height_ref_m: float, state: PartnerState) -> float:
         g = self.gains
@@ -189,29 +191,30 @@ class PartnerController:
                    + self.supported_mass_kg * GRAVITY_MPS2)
         return clamp(force_N, -g.height_force_max_N, g.height_force_max_N)
 
-    def _horizontal_force_N(self, vel_xy_object_mps: np.ndarray, state: PartnerState) -> np.ndarray:
+    def _horizontal_force_N(self, vel_xy_object_mps: np.ndarray, state: PartnerState) -> tuple[float, float]:
         # scalar arithmetic: this runs at the physics rate and numpy's overhead on 2-vectors dominates it
         g, dt = self.gains, self.dt_s
         c, s = math.cos(state.yaw_object_rad), math.sin(state.yaw_object_rad)
-        vx, vy = float(vel_xy_object_mps[0]), float(vel_xy_object_mps[1])
-        ex = c * vx - s * vy - float(state.vel_end_world_mps[0])
-        ey = s * vx + c * vy - float(state.vel_end_world_mps[1])
+        vx, vy = (float(v) for v in vel_xy_object_mps[:2])
+        vex, vey = state.vel_end_world_mps[:2].tolist()
+        ex = c * vx - s * vy - vex
+        ey = s * vx + c * vy - vey
         lim = g.vel_integral_max_N
-        ix = clamp(float(self._vel_integral_N[0]) + g.vel_ki_Npm * ex * dt, -lim, lim)
-        iy = clamp(float(self._vel_integral_N[1]) + g.vel_ki_Npm * ey * dt, -lim, lim)
-        self._vel_integral_N = np.array([ix, iy])
+        ix = clamp(self._vel_integral_N[0] + g.vel_ki_Npm * ex * dt, -lim, lim)
+        iy = clamp(self._vel_integral_N[1] + g.vel_ki_Npm * ey * dt, -lim, lim)
+        self._vel_integral_N = (ix, iy)
         if self._vel_err_prev_mps is None:
             rx = ry = 0.0
         else:
-            rx = (ex - float(self._vel_err_prev_mps[0])) / dt
-            ry = (ey - float(self._vel_err_prev_mps[1])) / dt
-        self._vel_err_prev_mps = np.array([ex, ey])
+            rx = (ex - self._vel_err_prev_mps[0]) / dt
+            ry = (ey - self._vel_err_prev_mps[1]) / dt
+        self._vel_err_prev_mps = (ex, ey)
         fx = g.vel_kp_Nspm * ex + ix + g.vel_kd_Ns2pm * rx
         fy = g.vel_kp_Nspm * ey + iy + g.vel_kd_Ns2pm * ry
         norm = math.hypot(fx, fy)
         if norm > g.vel_force_max_N:
             fx, fy = fx * g.vel_force_max_N / norm, fy * g.vel_force_max_N / norm
-        return np.array([fx, fy])
+        return fx, fy
 
     def _yaw_torque_Nm(self, yaw_rate_ref_radps: float, state: PartnerState) -> float:
         g = self.gains

@@ -11,12 +11,13 @@ partner's end, see `hybrid_cola.types`); robot commands in the robot's heading f
 
 from __future__ import annotations
 
+import bisect
 import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_cola.mathutil import clip_array
+from hybrid_cola.mathutil import clamp, clip_array
 from hybrid_cola.types import NOMINAL_ROOT_HEIGHT_M, PartnerReference, RobotCommand
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
@@ -73,14 +74,23 @@ class RampSchedule:
             values[k] = _ramp_towards(values[k - 1], targets[k - 1], rates * span_s)
         return values
 
+    @functools.cached_property
+    def _target_values(self) -> np.ndarray:
+        """(K, D) targets as an array (read at every control tick)."""
+        return np.asarray(self.targets, dtype=float)
+
+    @functools.cached_property
+    def _rates(self) -> np.ndarray:
+        """(D,) rate limits as an array."""
+        return np.asarray(self.rate_limits, dtype=float)
+
     def value(self, t_s: float) -> np.ndarray:
         """(D,) rate-limited output at time t_s >= 0 (the last target holds forever)."""
         if not is_finite_nonnegative(t_s):
             raise ValueError(f"time must be finite and >= 0, got {t_s}")
-        k = int(np.searchsorted(self.knot_times_s, t_s, side="right")) - 1
+        k = bisect.bisect_right(self.knot_times_s, t_s) - 1  # knot_times_s is sorted: np.searchsorted's "right"
         elapsed_s = t_s - self.knot_times_s[k]
-        return _ramp_towards(self._knot_values[k], np.asarray(self.targets[k], dtype=float),
-                             np.asarray(self.rate_limits) * elapsed_s)
+        return _ramp_towards(self._knot_values[k], self._target_values[k], self._rates * elapsed_s)
 
 
 def _ramp_towards(start: np.ndarray, target: np.ndarray, max_step: np.ndarray) -> np.ndarray:
@@ -316,7 +326,7 @@ def oracle_command(
     height: root_height_m + (ref.end_height_m - nominal_end_height_m), clipped to
     root_height_range_m (so non-squat references give root_height_m itself).
     """
-    vel_xy = np.asarray(ref.vel_xy_object_mps, dtype=float)
-    root_m = float(np.clip(root_height_m + ref.end_height_m - nominal_end_height_m, *root_height_range_m))
-    return RobotCommand(vx_mps=float(vel_xy[0]), vy_mps=float(vel_xy[1] - ref.yaw_rate_radps * lever_arm_m),
+    vx, vy = (float(v) for v in ref.vel_xy_object_mps)
+    root_m = clamp(root_height_m + ref.end_height_m - nominal_end_height_m, *root_height_range_m)
+    return RobotCommand(vx_mps=vx, vy_mps=vy - float(ref.yaw_rate_radps) * lever_arm_m,
                         wz_radps=float(ref.yaw_rate_radps), root_height_m=root_m)

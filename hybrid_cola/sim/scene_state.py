@@ -8,7 +8,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_cola.mathutil import cross3
 from hybrid_cola.sim.partner import PartnerState
 from hybrid_cola.sim.scene import Scene, terrain_height_m
 
@@ -38,20 +37,23 @@ class ObjectState:
     roll_rad: float
 
 
-def _object_kinematics(scene: Scene):
-    """(rot_world_object (3,3), angvel_world_radps (3,), yaw, pitch, roll) from the joint state."""
+def _object_kinematics(scene: Scene) -> tuple[list[list[float]], list[float], float, float, float]:
+    """(rot_world_object rows [3][3], angvel_world_radps [3], yaw, pitch, roll) from the joint state,
+    as Python floats (this runs several times per control tick: numpy's per-call cost on 3-vectors
+    is most of the work)."""
     partner, ids, _ = scene.require_object()
     d = scene.data
-    yaw, pitch, roll = float(d.qpos[partner.qpos_adr[3]]), *(float(x) for x in d.qpos[ids.hinge_qpos_adr])
-    yaw_rate, pitch_rate, roll_rate = float(d.qvel[partner.qvel_adr[3]]), *(float(x) for x in d.qvel[ids.hinge_qvel_adr])
+    yaw = float(d.qpos[partner.qpos_adr[3]])
+    pitch, roll = d.qpos[ids.hinge_qpos_adr].tolist()
+    yaw_rate = float(d.qvel[partner.qvel_adr[3]])
+    pitch_rate, roll_rate = d.qvel[ids.hinge_qvel_adr].tolist()
     cy, sy, cp, sp, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
-    # R = Rz(yaw) Ry(pitch) Rx(roll), written out (this runs several times per control tick)
-    rot = np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                    [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                    [-sp, cp * sr, cp * cr]])
+    # R = Rz(yaw) Ry(pitch) Rx(roll), written out
+    rot = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+           [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+           [-sp, cp * sr, cp * cr]]
     # world angular velocity: yaw about z, pitch about Rz's y axis, roll about (Rz Ry)'s x axis
-    angvel = np.array([-sy * pitch_rate + cy * cp * roll_rate, cy * pitch_rate + sy * cp * roll_rate,
-                       yaw_rate - sp * roll_rate])
+    angvel = [-sy * pitch_rate + cy * cp * roll_rate, cy * pitch_rate + sy * cp * roll_rate, yaw_rate - sp * roll_rate]
     return rot, angvel, yaw, pitch, roll
 
 
@@ -59,30 +61,36 @@ def object_state(scene: Scene) -> ObjectState:
     """Object state from the current qpos/qvel (exact after `mj_step`, unlike `xpos`, which lags)."""
     partner, ids, obj = scene.require_object()
     d = scene.data
-    end_pos_m = d.qpos[partner.qpos_adr[:3]].copy()
-    end_vel_mps = d.qvel[partner.qvel_adr[:3]].copy()
-    rot, angvel, yaw, pitch, roll = _object_kinematics(scene)
+    end_pos_m = d.qpos[partner.qpos_adr[:3]].tolist()
+    end_vel_mps = d.qvel[partner.qvel_adr[:3]].tolist()
+    rot, (wx, wy, wz), yaw, pitch, roll = _object_kinematics(scene)
 
-    def point(offset_object_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r = rot @ offset_object_m
-        return end_pos_m + r, end_vel_mps + cross3(angvel, r)
+    def point(offset_object_m: list[float]) -> tuple[np.ndarray, np.ndarray]:
+        """Position and velocity (3,) of a point fixed in the object: p_end + r, v_end + w x r."""
+        ox, oy, oz = offset_object_m
+        rx, ry, rz = (row[0] * ox + row[1] * oy + row[2] * oz for row in rot)
+        return (np.array([end_pos_m[0] + rx, end_pos_m[1] + ry, end_pos_m[2] + rz]),
+                np.array([end_vel_mps[0] + (wy * rz - wz * ry), end_vel_mps[1] + (wz * rx - wx * rz),
+                          end_vel_mps[2] + (wx * ry - wy * rx)]))
 
-    com_pos, com_vel = point(np.array([-0.5 * obj.length_m, 0.0, 0.0]))
-    robot_pos, robot_vel = point(scene.model.site_pos[ids.robot_end_site_id])
-    return ObjectState(com_pos, com_vel, rot, angvel, robot_pos, robot_vel, end_pos_m, end_vel_mps, yaw, pitch, roll)
+    com_pos, com_vel = point([-0.5 * obj.length_m, 0.0, 0.0])
+    robot_pos, robot_vel = point(scene.model.site_pos[ids.robot_end_site_id].tolist())
+    return ObjectState(com_pos, com_vel, np.array(rot), np.array([wx, wy, wz]), robot_pos, robot_vel,
+                       np.array(end_pos_m), np.array(end_vel_mps), yaw, pitch, roll)
 
 
 def partner_state(scene: Scene) -> PartnerState:
     """The partner end's state (world frame) and the ground height below it, from qpos/qvel."""
     partner, _, _ = scene.require_object()
     d = scene.data
-    pos_m = d.qpos[partner.qpos_adr[:3]].copy()
+    q = d.qpos[partner.qpos_adr]  # x, y, z, yaw (a copy: fancy indexing)
+    v = d.qvel[partner.qvel_adr]
     return PartnerState(
-        pos_end_world_m=pos_m,
-        vel_end_world_mps=d.qvel[partner.qvel_adr[:3]].copy(),
-        yaw_object_rad=float(d.qpos[partner.qpos_adr[3]]),
-        yaw_rate_object_radps=float(d.qvel[partner.qvel_adr[3]]),
-        ground_height_m=terrain_height_m(scene.config, float(pos_m[0])),
+        pos_end_world_m=q[:3],
+        vel_end_world_mps=v[:3],
+        yaw_object_rad=float(q[3]),
+        yaw_rate_object_radps=float(v[3]),
+        ground_height_m=terrain_height_m(scene.config, float(q[0])),
     )
 
 
@@ -92,7 +100,8 @@ def set_partner_wrench(scene: Scene, force_world_N: np.ndarray, yaw_torque_Nm: f
     MuJoCo clamps them to the actuator ctrl ranges (+-300 N, +-10 N m by default).
     """
     partner, _, _ = scene.require_object()
-    scene.data.ctrl[partner.actuator_ids] = [*np.asarray(force_world_N, float), float(yaw_torque_Nm)]
+    fx, fy, fz = (float(f) for f in force_world_N)
+    scene.data.ctrl[partner.actuator_ids] = (fx, fy, fz, float(yaw_torque_Nm))
 
 
 def partner_actuator_force(scene: Scene) -> tuple[np.ndarray, float]:
@@ -110,4 +119,5 @@ def grasp_error_m(scene: Scene) -> np.ndarray:
     from the current `site_xpos` (valid after `mj_forward` / `mj_kinematics`)."""
     _, ids, _ = scene.require_object()
     d = scene.data
-    return np.array([np.linalg.norm(d.site_xpos[h] - d.site_xpos[g]) for h, g in zip(scene.hand_site_ids, ids.grasp_site_ids)])
+    diff = d.site_xpos[list(scene.hand_site_ids)] - d.site_xpos[list(ids.grasp_site_ids)]  # (2, 3)
+    return np.sqrt(np.einsum("ij,ij->i", diff, diff))

@@ -147,6 +147,8 @@ class EpisodeSim:
         if abs(m.opt.timestep * round(cfg.wbc.control_dt_s / m.opt.timestep) - cfg.wbc.control_dt_s) > 1e-9:
             raise ValueError("wbc.control_dt_s must be a multiple of the physics timestep")
         self.decimation = int(round(cfg.wbc.control_dt_s / m.opt.timestep))
+        self._dt_s = float(m.opt.timestep)
+        self._inter_tick_feedback = cfg.wbc.inter_tick_kd_per_effort_s > 0.0
         self.log_every = max(1, int(round(cfg.log_dt_s / m.opt.timestep)))
         self.controller = controller if controller is not None else _default_controller(cfg)
         self.has_object = cfg.object is not None
@@ -251,7 +253,7 @@ class EpisodeSim:
 
     @property
     def t_s(self) -> float:
-        return self.step_index * self.scene.model.opt.timestep
+        return self.step_index * self._dt_s
 
     def control_tick(self, t: float) -> None:
         """Controller + WBC at a control tick: sets the motor torques. Raises QPFailure."""
@@ -293,7 +295,7 @@ class EpisodeSim:
                 scene_state.set_partner_wrench(self.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
             if step % self.decimation == 0:
                 self.control_tick(t)
-            elif self.cfg.wbc.inter_tick_kd_per_effort_s > 0.0:  # held torques need no rewrite
+            elif self._inter_tick_feedback:  # held torques need no rewrite
                 self._set_motor_torques(self.wbc.torque_between_ticks(d.qvel[JOINT_QVEL], t - self._t_tick_s),
                                         "non-finite torques between QP ticks")
             if self.disturbance is not None:

@@ -14,7 +14,6 @@ import mujoco
 import numpy as np
 
 from hybrid_cola.mathutil import clamp
-from hybrid_cola.robots.models import quat_wxyz_to_matrix
 from hybrid_cola.sim import scene as scene_mod
 from hybrid_cola.sim import scene_state
 
@@ -34,20 +33,22 @@ def fall_reason(scene: scene_mod.Scene, falls: FallCriteria, has_object: bool,
     """Why the episode ends at the current state ("fell: ...", "object dropped: ...", "diverged: ..."),
     or None. object_state: the object's state of the current physics step (read only with an object)."""
     d, f = scene.data, falls
-    if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+    # a sum is finite exactly when every entry is (a MuJoCo state stays far below the float range)
+    if not (math.isfinite(d.qpos.sum()) and math.isfinite(d.qvel.sum())):
         return "diverged: NaN/inf in the state"
-    ground = scene_mod.terrain_height_m(scene.config, float(d.qpos[0]))
-    if d.qpos[2] - ground < f.min_pelvis_height_m:
+    x, _, z, qw, qx, qy, qz = d.qpos[:7].tolist()
+    ground = scene_mod.terrain_height_m(scene.config, x)
+    if z - ground < f.min_pelvis_height_m:
         return f"fell: pelvis below {f.min_pelvis_height_m} m"
-    R = quat_wxyz_to_matrix(d.qpos[3:7])
-    tilt = math.degrees(math.acos(clamp(float(R[2, 2]), -1.0, 1.0)))
+    R22 = qw * qw - qx * qx - qy * qy + qz * qz  # R[2, 2] of the (unit) root quaternion
+    tilt = math.degrees(math.acos(clamp(R22, -1.0, 1.0)))
     if tilt > f.max_tilt_deg:
         return f"fell: torso tilt {tilt:.0f} deg above {f.max_tilt_deg:.0f} deg"
     if has_object:
         mujoco.mj_kinematics(scene.model, d)
-        err = scene_state.grasp_error_m(scene)
-        if np.max(err) > f.max_grasp_error_m:
-            return f"object dropped: grasp error {np.max(err):.2f} m"
+        err_m = float(scene_state.grasp_error_m(scene).max())
+        if err_m > f.max_grasp_error_m:
+            return f"object dropped: grasp error {err_m:.2f} m"
         ends = object_state()
         low = min(ends.pos_robot_end_world_m[2], ends.pos_partner_end_world_m[2]) - ground
         if low < f.min_object_end_height_m:

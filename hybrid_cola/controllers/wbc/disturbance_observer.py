@@ -30,7 +30,7 @@ class DisturbanceObserver:
             raise ValueError(f"DisturbanceObserver: mass_kg and dt_s must be > 0, got {mass_kg}, {dt_s}")
         self.cfg, self.mass_kg, self.dt_s = cfg, float(mass_kg), float(dt_s)
         self.force_N = np.zeros(3)
-        self._com_vel_prev_mps: np.ndarray | None = None
+        self._com_vel_prev_mps: tuple[float, float, float] | None = None
         self._com_acc_pred_mps2: np.ndarray | None = None
 
     def update(self, com_vel_mps: np.ndarray) -> np.ndarray:
@@ -38,17 +38,23 @@ class DisturbanceObserver:
 
         Needs the prediction of the previous tick (`set_prediction`); before one, F_hat stays.
         """
-        v = np.asarray(com_vel_mps, dtype=float)
-        if self.cfg.enabled and self._com_vel_prev_mps is not None and self._com_acc_pred_mps2 is not None:
-            acc_meas_mps2 = (v - self._com_vel_prev_mps) / self.dt_s
-            innovation_N = self.mass_kg * (acc_meas_mps2 - self._com_acc_pred_mps2)
-            if self.cfg.horizontal_only:
+        # scalar arithmetic on the 3-vectors (the same IEEE operations as numpy's, without its per-call cost)
+        vx, vy, vz = (float(c) for c in com_vel_mps)
+        cfg = self.cfg
+        if cfg.enabled and self._com_vel_prev_mps is not None and self._com_acc_pred_mps2 is not None:
+            (px, py, pz), (ax, ay, az) = self._com_vel_prev_mps, self._com_acc_pred_mps2.tolist()
+            m, dt = self.mass_kg, self.dt_s
+            innovation_N = [m * ((vx - px) / dt - ax), m * ((vy - py) / dt - ay), m * ((vz - pz) / dt - az)]
+            if cfg.horizontal_only:
                 innovation_N[2] = 0.0
-            self.force_N = self.force_N + (self.dt_s / self.cfg.time_constant_s) * innovation_N
-            norm = float(np.linalg.norm(self.force_N))
-            if norm > self.cfg.max_force_N:
-                self.force_N *= self.cfg.max_force_N / norm
-        self._com_vel_prev_mps = v.copy()
+            gain = dt / cfg.time_constant_s
+            fx, fy, fz = (f + gain * i for f, i in zip(self.force_N.tolist(), innovation_N))
+            norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+            if norm > cfg.max_force_N:
+                scale = cfg.max_force_N / norm
+                fx, fy, fz = fx * scale, fy * scale, fz * scale
+            self.force_N = np.array([fx, fy, fz])
+        self._com_vel_prev_mps = (vx, vy, vz)
         return self.force_N
 
     def set_prediction(self, com_acc_pred_mps2: np.ndarray | None) -> None:

@@ -9,6 +9,7 @@ equation of motion as a known generalised force, so the QP balances it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,7 @@ class QPFailure(RuntimeError):
 
 
 # The levels `DynamicsQP.solve` goes through, in order, until one gives finite torques.
+_ZERO3 = np.zeros(3)  # a zero velocity target (never written to)
 SOLVE_LEVELS = (
     "nominal",        # stance feet as hard tasks, torque limits on
     "soft_stance",    # stance feet as soft tasks of weight gains.fallback_stance_weight
@@ -171,10 +173,10 @@ class DynamicsQP:
         support = [s for s in SIDES if self.stance[s]]
         if not support:
             return 0.0
-        R = np.array(self.robot.get_T_world_frame(f"{support[0]}_foot"))[:3, :3]
-        rise = R[2, 0] / max(np.hypot(R[0, 0], R[1, 0]), 1e-6)
+        x_axis = np.asarray(self.robot.get_T_world_frame(f"{support[0]}_foot"))[:3, 0].tolist()  # the foot's x axis, world
+        rise = x_axis[2] / max(math.hypot(x_axis[0], x_axis[1]), 1e-6)
         dead, limit = self._terrain_rise_deadband_limit
-        rise = np.sign(rise) * max(abs(rise) - dead, 0.0)
+        rise = math.copysign(max(abs(rise) - dead, 0.0), rise)  # np.sign(rise) * ... (0 stays 0)
         return clamp(rise, -limit, limit)
 
     def posture_weight_for(self, slope_sensed_s: float) -> float:
@@ -247,7 +249,7 @@ class DynamicsQP:
             if self.stance[side]:
                 self._late_s[side] = 0.0
                 task.T_world_frame = self.T_world_stance[side]
-                task.position().dtarget_world = np.zeros(3)
+                task.position().dtarget_world = _ZERO3  # PlaCo copies it
             else:
                 T = self.terrain_adapted_swing_target(side, planned_T[side], rise)
                 if planned_support[side]:
@@ -260,7 +262,7 @@ class DynamicsQP:
         for side in SIDES:
             self.hand_tasks[side].T_a_b = hands.T_trunk_hand[side]
         extra = self.hand_load_generalized_force(hands.wrench_ext_world)
-        if hands.force_body_world_N is not None and np.any(hands.force_body_world_N):
+        if hands.force_body_world_N is not None and np.asarray(hands.force_body_world_N).any():
             J = np.asarray(self.robot.frame_jacobian(hands.force_body_frame, "local_world_aligned"))[:3]
             extra = extra - J.T @ np.asarray(hands.force_body_world_N, dtype=float)
         self.solver.extra_force = extra

@@ -25,6 +25,7 @@ from hybrid_cola.controllers.admittance import heading_yaw_rad
 
 PROPRIO_FRAME_DIM = 29 + 29 + 3 + 3 + 33 + 4 + 6
 PRIVILEGED_FRAME_DIM = 3 + 3 + 6 + 3 + 1 + 4 + 2
+_PROPRIO_PART_SIZES = (29, 29, 3, 3, 33, 4, 6)
 
 
 def heading_rotation(yaw_rad: float) -> np.ndarray:
@@ -39,11 +40,11 @@ def proprio_frame(joint_pos_rel_rad: np.ndarray, joint_vel_radps: np.ndarray, gr
     """One proprioceptive frame, shape (PROPRIO_FRAME_DIM,) = (107,); hand_force_heading_N (6,) [left, right]."""
     parts = (joint_pos_rel_rad, joint_vel_radps, gravity_root, gyro_root_radps, previous_action, goal_command,
              hand_force_heading_N)
-    sizes = (29, 29, 3, 3, 33, 4, 6)
-    for part, size in zip(parts, sizes):
-        if np.shape(part) != (size,):
-            raise ValueError(f"proprio_frame: expected a ({size},) part, got shape {np.shape(part)}")
-    return np.concatenate([np.asarray(p, dtype=np.float32) for p in parts])
+    for part, size in zip(parts, _PROPRIO_PART_SIZES):
+        shape = part.shape if isinstance(part, np.ndarray) else np.shape(part)
+        if shape != (size,):
+            raise ValueError(f"proprio_frame: expected a ({size},) part, got shape {shape}")
+    return np.concatenate(parts, dtype=np.float32, casting="unsafe")  # each value rounded to float32
 
 
 def privileged_frame(object_pos_world_m: np.ndarray, object_vel_world_mps: np.ndarray, R_world_object: np.ndarray,
@@ -52,13 +53,21 @@ def privileged_frame(object_pos_world_m: np.ndarray, object_vel_world_mps: np.nd
                      partner_force_world_N: np.ndarray = np.zeros(3)) -> np.ndarray:
     """One privileged frame, shape (PRIVILEGED_FRAME_DIM,) = (22,), expressed in the robot's heading frame."""
     R_hw = heading_rotation(root_yaw_rad).T  # world -> heading
-    pos = R_hw @ (np.asarray(object_pos_world_m, float) - np.asarray(root_pos_world_m, float))
-    vel = R_hw @ np.asarray(object_vel_world_mps, float)
-    R_ho = R_hw @ np.asarray(R_world_object, float)
-    angvel = R_hw @ np.asarray(object_angvel_world_radps, float)
-    force = (R_hw @ np.asarray(partner_force_world_N, float))[:2]
-    return np.concatenate([pos, vel, R_ho[:, 0], R_ho[:, 1], angvel, [object_mass_kg],
-                           np.asarray(partner_command, float), force]).astype(np.float32)
+    R_wo = np.asarray(R_world_object, float)
+    # the world vectors as the columns of one (3, 6) matrix: one rotation into the heading frame
+    world = np.empty((3, 6))
+    world[:, 0] = np.asarray(object_pos_world_m, float) - np.asarray(root_pos_world_m, float)
+    world[:, 1] = object_vel_world_mps
+    world[:, 2:4] = R_wo[:, :2]
+    world[:, 4] = object_angvel_world_radps
+    world[:, 5] = partner_force_world_N
+    h = R_hw @ world
+    out = np.empty(PRIVILEGED_FRAME_DIM, dtype=np.float32)
+    out[0:3], out[3:6], out[6:9], out[9:12], out[12:15] = h[:, 0], h[:, 1], h[:, 2], h[:, 3], h[:, 4]
+    out[15] = object_mass_kg
+    out[16:20] = partner_command
+    out[20:22] = h[:2, 5]
+    return out
 
 
 class History:
@@ -100,8 +109,10 @@ def hand_force_heading(hand_wrench_world: dict[str, np.ndarray] | None, root_yaw
     """[left force, right force] (6,) in the heading frame from side -> (6,) world wrenches (None: zeros)."""
     if hand_wrench_world is None:
         return np.zeros(6)
-    R_hw = heading_rotation(root_yaw_rad).T
-    return np.concatenate([R_hw @ np.asarray(hand_wrench_world[s], float)[:3] for s in ("left", "right")])
+    forces = np.empty((3, 2))  # columns: left, right force (world)
+    forces[:, 0] = hand_wrench_world["left"][:3]
+    forces[:, 1] = hand_wrench_world["right"][:3]
+    return (heading_rotation(root_yaw_rad).T @ forces).T.reshape(6)
 
 
 def proprio_frame_from(proprio, nominal_joint_pos_rad: np.ndarray, previous_action: np.ndarray,

@@ -77,7 +77,10 @@ def policy_goal(role: str, goal: RobotCommand) -> RobotCommand:
 
 def residual_command(goal: RobotCommand, action: np.ndarray, cfg: ResidualActionConfig) -> RobotCommand:
     """goal + cmd_scale * action[29:33] as a RobotCommand; action (33,) already clipped."""
-    return RobotCommand.from_array(goal.as_array() + np.asarray(cfg.cmd_scale) * action[NUM_JOINTS:])
+    a = action[NUM_JOINTS:].tolist()
+    s = cfg.cmd_scale
+    return RobotCommand(float(goal.vx_mps + s[0] * a[0]), float(goal.vy_mps + s[1] * a[1]),
+                        float(goal.wz_radps + s[2] * a[2]), float(goal.root_height_m + s[3] * a[3]))
 
 
 def residual_joint_targets_rad(action: np.ndarray, cfg: ResidualActionConfig) -> np.ndarray:

@@ -19,6 +19,7 @@ ROOT = Path(__file__).resolve().parents[1] / PACKAGE
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("base", ("hybrid_cola", "hybrid_cola.types", "hybrid_cola.mathutil", "hybrid_cola.atomic_io",
               "hybrid_cola.procenv", "hybrid_cola.validation")),
+    ("parallel", ("hybrid_cola.parallel",)),
     ("robots", ("hybrid_cola.robots",)),
     ("controllers", ("hybrid_cola.controllers",)),
     ("sim", ("hybrid_cola.sim",)),

@@ -1,11 +1,13 @@
 """Benchmark suites and their runner (orchestration only).
 
 `bench.suites.make_suite` expands a suite name into `EpisodeConfig`s; `run_suite` runs them in worker
-processes and keeps `out_dir` up to date after EVERY finished episode, so that a killed run
-keeps what finished:
+processes (backend "local": a multiprocessing pool on this machine) or as Ray tasks (backend
+"ray": a local Ray instance or a cluster, `hybrid_cola.parallel.ray_backend`) and keeps `out_dir`
+up to date after EVERY finished episode, so that a killed run keeps what finished:
 
-- `config.json`    written at the start: resolved suite config, every episode config, versions
-                   (and, after a resume, "resumes": when, at which commit, how many were done).
+- `config.json`    written at the start: resolved suite config, every episode config, versions,
+                   the backend and its workers (and, after a resume, "resumes": when, at which
+                   commit, how many were done, on which backend).
 - `episodes.jsonl` one record per finished episode (appended, flushed and fsync'ed).
 - `metrics.json`   rows + per-controller summary (`hybrid_cola.bench.report.build_metrics`).
 - `plot_logs/<index>.npz` the part of the first episode of each cell's log that a plot draws
@@ -16,13 +18,15 @@ Every file but episodes.jsonl is written atomically (`hybrid_cola.atomic_io`: tm
 os.replace). `run_suite(..., resume=True)` continues a killed run: it keeps the finished records
 (a truncated last line is dropped), runs the rest and rebuilds metrics.json, table.md and the
 plots from all records and the stored plot logs; the result equals an uninterrupted run's but
-for the timing fields (wall_time_s, realtime_factor, started_utc, resumes).
+for the timing fields (wall_time_s, realtime_factor, started_utc, resumes). Both backends give
+the same records but for the timing fields: an episode is a function of its config alone.
 
 The episode loop (`hybrid_cola.sim.episode`) is imported by the workers, when they run an episode.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import multiprocessing
@@ -57,6 +61,7 @@ from hybrid_cola.bench.records import (
     write_plot_log,
 )
 from hybrid_cola.bench.suites import SuiteSpec
+from hybrid_cola.parallel import ray_backend
 from hybrid_cola.procenv import THREAD_ENV_VARS, single_threaded_env
 from hybrid_cola.robots.g1 import RobotDescriptionError
 from hybrid_cola.validation import is_int
@@ -140,18 +145,47 @@ def spec_dict(spec: SuiteSpec) -> dict[str, Any]:
     return jsonable(dataclasses.asdict(spec))
 
 
-def resolved_config(configs: Sequence[Any], workers: int, spec: SuiteSpec | None = None) -> dict[str, Any]:
-    """What `config.json` holds (without the episode list, this is metrics.json's "config")."""
+def resolved_config(configs: Sequence[Any], workers: int, spec: SuiteSpec | None = None,
+                    backend: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What `config.json` holds (without the episode list, this is metrics.json's "config").
+
+    backend: {"backend": name, "workers": n, ["ray": RayInfo.as_dict()]} (`_open_backend`); default local.
+    """
     return {
         "suite": spec.name if spec else configs[0].suite,
         "spec": spec_dict(spec) if spec else None,
         "seed": spec.seed if spec else min(int(c.seed) for c in configs),
         "episodes_total": len(configs),
         "workers": workers,
+        **(backend or {"backend": "local"}),
         "versions": _package_versions(),
         "git_commit": _git_commit(),
         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+
+
+ResultIter = Iterator[tuple[int, dict[str, Any], dict | None]]
+
+
+@contextlib.contextmanager
+def _open_backend(backend: str, address: str | None, workers: int | None,
+                  n_tasks: int) -> Iterator[tuple[dict[str, Any], Callable[[list[tuple]], ResultIter]]]:
+    """(what config.json records of the backend, tasks -> results in completion order).
+
+    local: `resolve_workers` processes (`_iter_results`). ray: a Ray session (`ray_session`: the
+    cluster at `address`, or a local instance of `resolve_workers(workers)` CPUs), open for the
+    block; `workers` episodes at most in flight (default: the cluster's CPUs), each a Ray task of
+    one CPU running `_run_task`. With no task to run no Ray session is opened.
+    """
+    if backend == "local" or n_tasks == 0:
+        n = resolve_workers(workers, n_tasks)
+        yield {"backend": backend, "workers": n}, lambda tasks: _iter_results(tasks, n)
+        return
+    local_cpus = None if address is not None else resolve_workers(workers, n_tasks)
+    with ray_backend.ray_session(address, local_cpus) as info:
+        n = resolve_workers(workers if workers is not None else max(1, info.cluster_cpus), n_tasks)
+        yield ({"backend": backend, "workers": n, "ray": info.as_dict()},
+               lambda tasks: ray_backend.imap_unordered(_run_task, tasks, max_in_flight=n))
 
 
 def resolve_workers(workers: int | None, n_episodes: int) -> int:
@@ -257,6 +291,8 @@ def run_suite(
     write_report: bool = True,
     resume: bool = False,
     force: bool = False,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Run every episode config and write the results to `out_dir` (see the module docstring).
 
@@ -264,9 +300,11 @@ def run_suite(
         configs: episode configs (`make_suite`); dataclasses with controller, scenario, object,
             seed, suite fields.
         out_dir: output folder (created).
-        workers: processes (default os.cpu_count()); 1 runs in this process, more use a
-            `spawn` multiprocessing pool with single-threaded BLAS/OpenMP and imap_unordered.
-        episode_fn: cfg -> EpisodeResult, picklable (module level) when workers > 1; default
+        workers: episodes run at once. local: processes (default os.cpu_count()); 1 runs in
+            this process, more use a `spawn` multiprocessing pool with single-threaded BLAS/OpenMP
+            and imap_unordered. ray: Ray tasks in flight (default: the cluster's CPUs; a local
+            instance gets this many CPUs, default os.cpu_count()).
+        episode_fn: cfg -> EpisodeResult, picklable (module level) when workers > 1 or ray; default
             `run_configured_episode`. An episode that raises is recorded as a
             failure with its exception text and the suite goes on, except for
             `FATAL_EXCEPTIONS` (missing robot description), which abort it.
@@ -279,6 +317,9 @@ def run_suite(
             Without config.json and records it starts afresh.
         force: remove the results in out_dir (RESULT_FILES, plot_logs/) first. Without resume
             or force, an episodes.jsonl with a finished episode is a BenchOutputError.
+        backend: "local" (multiprocessing on this machine) or "ray" (Ray tasks; BackendError if
+            ray is not installed or the cluster cannot be reached). Same records either way.
+        address: the Ray cluster to run on (backend "ray"; None: a local Ray instance).
 
     Returns:
         The metrics.json document ({"suite", "rows", "summary", "config", "progress"}), over all
@@ -289,21 +330,31 @@ def run_suite(
         raise ValueError("configs: no episodes to run")
     if resume and force:
         raise ValueError("resume and force exclude each other (--resume continues a run, --force overwrites it)")
+    ray_backend.check_backend(backend, address)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     episodes = json.loads(json.dumps([config_dict(c) for c in configs], allow_nan=False))
     saved, done = _finished_records(out_dir, episodes, resume, force)
     episode_fn = episode_fn or run_configured_episode
     remaining = [i for i in range(len(configs)) if i not in done]
-    workers = resolve_workers(workers, len(remaining))
-    if saved is None:
-        config = resolved_config(configs, workers, spec)
-    else:
-        config = {k: v for k, v in saved.items() if k != "episodes"}
-        config["resumes"] = list(config.get("resumes") or []) + [{
-            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "episodes_done": len(done),
-            "workers": workers, "git_commit": _git_commit()}]
-    write_json_atomic(out_dir / "config.json", {**config, "episodes": episodes})
+    with _open_backend(backend, address, workers, len(remaining)) as (backend_info, iter_results):
+        if saved is None:
+            config = resolved_config(configs, backend_info["workers"], spec, backend_info)
+        else:
+            config = {k: v for k, v in saved.items() if k != "episodes"}
+            config["resumes"] = list(config.get("resumes") or []) + [{
+                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "episodes_done": len(done),
+                **backend_info, "git_commit": _git_commit()}]
+        write_json_atomic(out_dir / "config.json", {**config, "episodes": episodes})
+        return _run_remaining(configs, out_dir, config, done, remaining, episode_fn, iter_results,
+                              progress=progress, write_report=write_report)
+
+
+def _run_remaining(configs: list[Any], out_dir: Path, config: dict[str, Any], done: dict[int, dict[str, Any]],
+                   remaining: list[int], episode_fn: EpisodeFn, iter_results: Callable[[list[tuple]], ResultIter],
+                   *, progress: bool, write_report: bool) -> dict[str, Any]:
+    """`run_suite` after config.json: run the `remaining` episodes (`iter_results`), append each
+    record, keep metrics.json and the plot logs up to date, write the report; the metrics."""
     suite = config["suite"]
 
     first_of_cell: dict[report.RowKey, int] = {}
@@ -329,7 +380,7 @@ def run_suite(
     except OSError as exc:
         raise OSError(exc.errno, exc.strerror or str(exc), str(jsonl_path)) from exc
     with jsonl, bar:
-        for index, record, log in _iter_results(tasks, workers):
+        for index, record, log in iter_results(tasks):
             key = report.row_key(record)
             plotted = None if log is None else plots.plot_log(suite, key, log)
             if plotted is not None:  # before the record: a recorded episode has its plot log

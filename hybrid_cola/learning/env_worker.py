@@ -1,10 +1,13 @@
-"""The training env's worker process: `CollabEnv`s served over a pipe, their steps written into
-rows of a shared float32 buffer (`wire_layout`), for `learning.vec_env.CollabVecEnv`."""
+"""The training env's workers, for `learning.vec_env.CollabVecEnv`: an `EnvBlock` (the `CollabEnv`s
+of one worker, their steps written into float32 rows laid out by `wire_layout`), served over a pipe
+with the rows in shared memory (`worker_main`, the local backend) or as a Ray actor that returns
+its rows (`EnvBlockActor`, the ray backend)."""
 
 from __future__ import annotations
 
 import os
 import signal
+import sys
 import traceback
 
 import numpy as np
@@ -53,10 +56,7 @@ def worker_main(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_b
     the rows `env_indices`. actions_buffer: a shared float64 array of (num_envs, ACTION_DIM) floats;
     it reads the same rows. The pipe carries only the commands, so that a step costs no pickling of
     observations. cpu: pin the process to this core (None: no pinning).
-    Requests (cmd, arg): ("reset", epoch) -> writes the observations, ("ok",); ("step", None) ->
-    reads the actions, writes observations and scalars, ("ok",); ("get_counters", None) -> ("ok",
-    counters (k, 3)); ("set_counters", counters (k, 3)) -> ("ok",); ("close", None) -> exits. Any
-    exception is sent back as ("error", env_index, "Type: message", traceback).
+    Requests (cmd, arg): those of `EnvBlock`, and ("close", None) -> ("ok",), exits.
     The worker returns quietly (no traceback) when the pipe ends (EOF, broken pipe, connection
     reset: the parent died or closed it), on KeyboardInterrupt, and when its parent process is gone
     (checked every PARENT_CHECK_S while it waits: os.getppid() changes when the parent dies).
@@ -71,54 +71,107 @@ def worker_main(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_b
         return
 
 
+class EnvBlock:
+    """The `CollabEnv`s `env_indices` (consecutive) of one worker, stepped one after the other.
+
+    rows: (len(env_indices), `wire_width`) float32, the block's rows (row j: env env_indices[j]);
+    actions: (len(env_indices), ACTION_DIM) float64, read at "step". The envs are built at the
+    first request, so that a failure to build one is that request's error reply.
+    Requests (cmd, arg) -> reply: ("reset", epoch) -> writes the observations, ("ok",);
+    ("step", None) -> reads the actions, writes observations and scalars, ("ok",);
+    ("get_counters", None) -> ("ok", counters (k, 3)); ("set_counters", counters (k, 3)) -> ("ok",).
+    Any exception is the reply ("error", env_index, "Type: message", traceback).
+    """
+
+    def __init__(self, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows: np.ndarray, actions: np.ndarray):
+        self.cfg, self.env_indices = cfg, tuple(env_indices)
+        self.dims = wire_dims(cfg)
+        self.layout = wire_layout(self.dims)
+        if rows.shape != (len(self.env_indices), wire_width(self.dims)) or actions.shape != (len(self.env_indices), ACTION_DIM):
+            raise ValueError(f"EnvBlock of {len(self.env_indices)} envs: rows {rows.shape} / actions {actions.shape} "
+                             f"must be ({len(self.env_indices)}, {wire_width(self.dims)}) / ({len(self.env_indices)}, {ACTION_DIM})")
+        self.rows, self.actions = rows, actions
+        self.envs: list[CollabEnv] = []
+
+    def handle(self, cmd: str, arg) -> tuple:
+        """Serve one request (see the class docstring); never raises an Exception."""
+        i = self.env_indices[0]
+        try:
+            if not self.envs:
+                for i in self.env_indices:
+                    env = CollabEnv(self.cfg, i)
+                    if env.dims != self.dims:
+                        raise ValueError(f"env {i} has observation sizes {env.dims}, the shared rows {self.dims}")
+                    self.envs.append(env)
+            rows, layout = self.rows, self.layout
+            if cmd == "reset":
+                for j, env in enumerate(self.envs):
+                    i = self.env_indices[j]  # the env an error reply names
+                    obs = env.reset(int(arg))
+                    for g in WIRE_GROUPS:
+                        rows[j, layout[g]] = obs[g]
+                return ("ok",)
+            if cmd == "step":
+                for j, env in enumerate(self.envs):
+                    i = self.env_indices[j]
+                    result = env.step(self.actions[j].copy())
+                    for g in WIRE_GROUPS:
+                        rows[j, layout[g]] = result.obs[g]
+                    rows[j, layout["scalars"]] = result.scalars()
+                return ("ok",)
+            if cmd == "get_counters":
+                return ("ok", np.stack([env.counters() for env in self.envs]))
+            if cmd == "set_counters":
+                for j, (env, c) in enumerate(zip(self.envs, arg)):
+                    i = self.env_indices[j]
+                    env.set_counters(c)
+                return ("ok",)
+            raise ValueError(f"unknown worker command {cmd!r}")
+        except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises
+            return ("error", i, f"{type(exc).__name__}: {exc}", traceback.format_exc())
+
+
 def _serve(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_buffer, actions_buffer,
            parent_pid: int) -> None:
     """`worker_main`'s loop; returns on "close" or when the parent is gone, raises _PIPE_GONE when the pipe ends."""
     dims = wire_dims(cfg)
     rows = np.frombuffer(rows_buffer, dtype=np.float32).reshape(-1, wire_width(dims))
     actions = np.frombuffer(actions_buffer, dtype=np.float64).reshape(-1, ACTION_DIM)
-    layout = wire_layout(dims)
-    envs: dict[int, CollabEnv] = {}
+    block = slice(env_indices[0], env_indices[-1] + 1)  # split_envs: consecutive indices
+    server = EnvBlock(cfg, env_indices, rows[block], actions[block])
     while True:
         while not conn.poll(PARENT_CHECK_S):
             if os.getppid() != parent_pid:
                 return
         cmd, arg = conn.recv()
-        i = env_indices[0]
-        try:
-            if cmd == "close":
-                conn.send(("ok",))
-                return
-            if not envs:
-                for i in env_indices:
-                    envs[i] = CollabEnv(cfg, i)
-                    if envs[i].dims != dims:
-                        raise ValueError(f"env {i} has observation sizes {envs[i].dims}, the shared rows {dims}")
-            if cmd == "reset":
-                for i in env_indices:
-                    obs = envs[i].reset(int(arg))
-                    for g in WIRE_GROUPS:
-                        rows[i, layout[g]] = obs[g]
-                conn.send(("ok",))
-            elif cmd == "step":
-                for i in env_indices:
-                    result = envs[i].step(actions[i].copy())
-                    for g in WIRE_GROUPS:
-                        rows[i, layout[g]] = result.obs[g]
-                    rows[i, layout["scalars"]] = result.scalars()
-                conn.send(("ok",))
-            elif cmd == "get_counters":
-                conn.send(("ok", np.stack([envs[i].counters() for i in env_indices])))
-            elif cmd == "set_counters":
-                for i, c in zip(env_indices, arg):
-                    envs[i].set_counters(c)
-                conn.send(("ok",))
-            else:
-                raise ValueError(f"unknown worker command {cmd!r}")
-        except _PIPE_GONE:
-            raise
-        except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises
-            conn.send(("error", i, f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+        if cmd == "close":
+            conn.send(("ok",))
+            return
+        conn.send(server.handle(cmd, arg))
+
+
+class EnvBlockActor:
+    """The ray backend's worker (a Ray actor of this class, `ray_backend.remote_class`): an `EnvBlock`
+    with rows of its own, returned with each reset and step (no shared memory across machines)."""
+
+    def __init__(self, cfg: CollabEnvConfig, env_indices: tuple[int, ...]):
+        if "torch" in sys.modules:
+            sys.modules["torch"].set_num_threads(1)
+        dims = wire_dims(cfg)
+        rows = np.zeros((len(env_indices), wire_width(dims)), dtype=np.float32)
+        self.block = EnvBlock(cfg, env_indices, rows, np.zeros((len(env_indices), ACTION_DIM)))
+
+    def request(self, cmd: str, arg, actions: np.ndarray | None = None) -> tuple[tuple, np.ndarray | None]:
+        """(`EnvBlock.handle`'s reply, the block's rows after a successful reset or step, else None).
+        actions: (k, ACTION_DIM) of a "step"."""
+        if actions is not None:
+            self.block.actions[:] = actions
+        reply = self.block.handle(cmd, arg)
+        return reply, (self.block.rows if cmd in ("reset", "step") and reply[0] == "ok" else None)
+
+    def pid(self) -> int:
+        """The actor's process id."""
+        return os.getpid()
 
 
 def split_envs(num_envs: int, num_workers: int) -> list[tuple[int, ...]]:

@@ -30,6 +30,11 @@ stderr); resuming a run from its last checkpoint when that is not a boundary (a 
 extended with a larger `iterations`) restarts the envs there, so it differs from a run trained to
 the larger total in one go (a warning says so).
 
+The env workers run on this machine (backend "local") or as Ray actors (backend "ray", on a local
+Ray instance or the cluster at `address`): the same envs, so the same training, bit for bit; a run
+may be resumed on the other backend. config.json and each checkpoint record the backend
+("backend": `CollabVecEnv.backend_info()`).
+
 `run_dir` also gets `config.json` (the resolved config and the rsl_rl dicts), TensorBoard event
 files (rsl_rl's logger), `train_log.txt` (rsl_rl's per-iteration printout) and, on the terminal,
 a progress bar with ETA. `iterations` is the TOTAL: resuming with the same command finishes the run
@@ -223,7 +228,7 @@ class _Run(UpdateRules):
 
         ckpt = {"format": TRAIN_FORMAT, "kind": self.kind, "iteration": int(iteration), "runner": self.alg.save(),
                 "rng": rng_state(), "env_counters": torch.from_numpy(np.asarray(self.env.counters(), dtype=np.int64)),
-                "config": config_to_dict(self.cfg),
+                "config": config_to_dict(self.cfg), "backend": self.env.backend_info(),
                 "logger": {"tot_timesteps": int(self.runner.logger.tot_timesteps),
                            "tot_time": float(self.runner.logger.tot_time)}}
         if self.kind == "teacher":
@@ -322,7 +327,7 @@ def _init_from_checkpoint(cfg: TeacherTrainConfig) -> tuple[Path, dict]:
 
 
 def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=None, progress: bool = True,
-          store_code_state: bool = True) -> TrainSummary:
+          store_code_state: bool = True, backend: str = "local", address: str | None = None) -> TrainSummary:
     """Train a teacher (`TeacherTrainConfig`) or a student (`StudentTrainConfig`) up to `cfg.iterations`.
 
     run_dir: the run folder (see the module docstring). resume: continue from the newest intact
@@ -331,6 +336,8 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
     checkpoint's iteration; equal to it: nothing to do (no iteration, nothing written, no env built).
     env: an existing `CollabVecEnv` with `cfg.env` and `cfg.num_envs` (not closed here; default: one
     is built and closed). store_code_state: let rsl_rl's logger write the git state to run_dir/git.
+    backend, address: where the env built here runs its workers (`CollabVecEnv`: "local", or "ray"
+    on the cluster at address / a local Ray instance); BackendError (a ValueError) if ray is missing.
     Every file given (checkpoint, init_from, teacher) is checked before any env is built.
     """
     from hybrid_cola.learning.vec_env import CollabVecEnv
@@ -357,7 +364,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
         raise ValueError("train: the given env does not match cfg.env / cfg.num_envs")
     own_env = env is None
     if own_env:
-        env = CollabVecEnv(cfg.env, cfg.num_envs)
+        env = CollabVecEnv(cfg.env, cfg.num_envs, backend=backend, address=address)
     checkpoints, losses, run = [], {}, None
     with open_train_log(run_dir / "train_log.txt") as log_file, naming_run_files(run_dir):
         try:
@@ -373,7 +380,8 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
                           f"differs from one trained to {cfg.iterations} iterations in one go", file=sys.stderr, flush=True)
             write_text_atomic(run_dir / "config.json", json.dumps(
                 {"kind": run.kind, "config": config_to_dict(cfg), "rsl_rl": run.train_cfg,
-                 "resumed_from_iteration": start_it if resume else None}, indent=2, default=str))
+                 "resumed_from_iteration": start_it if resume else None, "backend": env.backend_info()},
+                indent=2, default=str))
             obs = run.restart_envs(start_it)
             if not store_code_state:
                 run.runner.logger.git_status_repos = []

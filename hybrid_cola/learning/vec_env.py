@@ -1,4 +1,5 @@
-"""`CollabVecEnv`: rsl_rl's `VecEnv` over `CollabEnv`s stepped in worker processes (one per core).
+"""`CollabVecEnv`: rsl_rl's `VecEnv` over `CollabEnv`s stepped in worker processes (one per core),
+local (backend "local", the default) or Ray actors (backend "ray", on a local Ray instance or a cluster).
 
 `num_envs` envs live in `num_workers` worker processes (default: one per core, at most one per
 env; spawn context, single-threaded BLAS), each owning a contiguous block of envs (`env_worker.split_envs`)
@@ -9,6 +10,10 @@ is pickled. Several envs per worker amortise the per-step round trip and even ou
 spread the lockstep waits on (an env's episodes do not depend on which worker steps it). With at
 most one worker per core, worker i is pinned to core i (a worker that sleeps between steps and
 wakes on the other core starts with cold caches).
+Backend "ray": each worker is a Ray actor of one CPU (`env_worker.EnvBlockActor`, THREAD_ENV_VARS
+at 1) holding the same block of envs; a step sends each actor its actions and gets its rows back
+(the object store instead of shared memory, so that the actors may run on other machines). The
+envs, their blocks and so every observation and reward are the same as with local workers.
 Observation groups (float32): `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the
 same tensor), `expert` (N, 33: the privileged expert's action, the label of the teacher's
 behaviour-cloning start). rewards (N,) float32, dones (N,) long (fall or timeout),
@@ -16,9 +21,9 @@ extras["time_outs"] (N,) bool (timeouts, for PPO's bootstrap), extras["log"]: "/
 (N,) the weighted terms of this step, and for the episodes that ended at this step
 "/episode/<metric>" (env.EPISODE_METRICS). A Python exception in a worker (a failed QP or a fall
 is NOT one: it ends the episode) or a worker that died closes the env and raises `WorkerError` (a
-RuntimeError, one line) naming the env index and the exception or the exit code. The workers end
-quietly (no traceback) when the pipe to the parent ends or the parent process is gone
-(`env_worker.worker_main`).
+RuntimeError, one line) naming the env index and the exception or the exit code. The local workers
+end quietly (no traceback) when the pipe to the parent ends or the parent process is gone
+(`env_worker.worker_main`); Ray ends the actors with their driver.
 """
 
 from __future__ import annotations
@@ -33,8 +38,9 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from hybrid_cola.learning.env import EPISODE_METRICS, REWARD_TERMS, WIRE_GROUPS, CollabEnvConfig, default_num_envs
-from hybrid_cola.learning.env_worker import split_envs, wire_dims, wire_layout, wire_width, worker_main
+from hybrid_cola.learning.env_worker import EnvBlockActor, split_envs, wire_dims, wire_layout, wire_width, worker_main
 from hybrid_cola.learning.residual import ACTION_DIM
+from hybrid_cola.parallel import ray_backend
 from hybrid_cola.procenv import single_threaded_env
 
 __all__ = ["CollabVecEnv", "WorkerError"]
@@ -48,47 +54,26 @@ class WorkerError(RuntimeError):
         self.env_index, self.worker_traceback = env_index, worker_traceback
 
 
-class CollabVecEnv(VecEnv):
-    """N `CollabEnv`s in worker processes, as an rsl_rl `VecEnv` (CPU tensors).
+class _PipeWorkers:
+    """`num_workers` local worker processes (`env_worker.worker_main`) of consecutive blocks of the
+    `num_envs` envs (`worker_envs`, `split_envs`), the rows and actions in shared memory.
 
-    cfg: the env config; num_envs: envs (default: one per core); num_workers: processes (default:
-    min(num_envs, cores)). `reset_all(epoch)` restarts every env at episode 0 of `epoch`
-    (deterministic); `counters()` / `set_counters()` read and restore each env's episode counters
-    (N, 3) [epoch, episode, episodes_total].
+    rows / actions: the (N, width) float32 / (N, ACTION_DIM) float64 arrays the workers write / read.
+    `request(messages)`: message w to worker w, then every reply (a dead worker's: an "error" reply).
     """
 
-    def __init__(self, cfg: CollabEnvConfig | None = None, num_envs: int | None = None, device: str = "cpu",
-                 num_workers: int | None = None):
-        cfg = CollabEnvConfig() if cfg is None else cfg
-        num_envs = default_num_envs() if num_envs is None else int(num_envs)
-        if num_envs < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        num_workers = min(num_envs, default_num_envs()) if num_workers is None else int(num_workers)
-        if not 1 <= num_workers <= num_envs:
-            raise ValueError(f"num_workers must be in [1, num_envs = {num_envs}], got {num_workers}")
-        self.env_cfg = cfg
-        self.cfg = asdict(cfg)
-        self.num_envs = num_envs
-        self.num_workers = num_workers
-        self.num_actions = ACTION_DIM
-        self.max_episode_length = cfg.max_episode_length
-        self.device = device
-        self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=device)
-        self._conns, self._procs = [], []
-        self._closed = False
+    def __init__(self, cfg: CollabEnvConfig, num_envs: int, num_workers: int, width: int):
         ctx = multiprocessing.get_context("spawn")
-        self._dims = wire_dims(cfg)
-        self._layout = wire_layout(self._dims)
-        width = wire_width(self._dims)
+        self.worker_envs = worker_envs = split_envs(num_envs, num_workers)
         self._rows_raw = ctx.RawArray("f", num_envs * width)
         self._actions_raw = ctx.RawArray("d", num_envs * ACTION_DIM)
-        self._rows = np.frombuffer(self._rows_raw, dtype=np.float32).reshape(num_envs, width)
-        self._actions = np.frombuffer(self._actions_raw, dtype=np.float64).reshape(num_envs, ACTION_DIM)
-        self.worker_envs = split_envs(num_envs, num_workers)
+        self.rows = np.frombuffer(self._rows_raw, dtype=np.float32).reshape(num_envs, width)
+        self.actions = np.frombuffer(self._actions_raw, dtype=np.float64).reshape(num_envs, ACTION_DIM)
+        self._conns, self.procs = [], []
         cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-        pin = len(cpus) > 0 and num_workers <= len(cpus)
+        pin = len(cpus) > 0 and len(worker_envs) <= len(cpus)
         with single_threaded_env():
-            for w, env_indices in enumerate(self.worker_envs):
+            for w, env_indices in enumerate(worker_envs):
                 parent, child = ctx.Pipe()
                 cpu = cpus[w] if pin else None
                 proc = ctx.Process(target=worker_main,
@@ -97,14 +82,9 @@ class CollabVecEnv(VecEnv):
                 proc.start()
                 child.close()
                 self._conns.append(parent)
-                self._procs.append(proc)
-        self._obs = self._reset_all_workers(0)
+                self.procs.append(proc)
 
-    # -- worker messaging --------------------------------------------------------------------------
-    def _request(self, messages: list[tuple]) -> list[tuple]:
-        """Send message w to worker w, then gather every reply; WorkerError (env closed) on a failure."""
-        if self._closed:
-            raise RuntimeError("CollabVecEnv is closed")
+    def request(self, messages: list[tuple]) -> list[tuple]:
         sent = []
         for conn, msg in zip(self._conns, messages):
             try:
@@ -112,20 +92,161 @@ class CollabVecEnv(VecEnv):
                 sent.append(True)
             except OSError:  # BrokenPipeError, ConnectionResetError: the worker died
                 sent.append(False)
-        replies, failure = [], None
+        replies = []
         for w, conn in enumerate(self._conns):
             try:
                 if not sent[w]:
                     raise EOFError
                 reply = conn.recv()
             except (EOFError, OSError):
-                self._procs[w].join(timeout=1.0)  # its exit code
-                code = self._procs[w].exitcode
+                self.procs[w].join(timeout=1.0)  # its exit code
+                code = self.procs[w].exitcode
                 envs = ", ".join(map(str, self.worker_envs[w]))
                 reply = ("error", self.worker_envs[w][0], f"worker process of envs {envs} died (exit code {code})", "")
+            replies.append(reply)
+        return replies
+
+    def close(self) -> None:
+        """Ask the workers to exit, then terminate any that did not."""
+        for conn in self._conns:
+            try:
+                conn.send(("close", None))
+            except (OSError, BrokenPipeError):
+                pass
+        for proc, conn in zip(self.procs, self._conns):
+            proc.join(timeout=2.0)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout=2.0)
+            conn.close()
+
+
+class _RayWorkers:
+    """Ray actors (`env_worker.EnvBlockActor`, one CPU each): `_PipeWorkers`' interface, the rows
+    copied from each actor's reply into `rows`, the actions of a "step" sent with the request.
+
+    address: the Ray cluster (None: a local instance of one CPU per worker, or the Ray session
+    this process already has); num_workers None: min(num_envs, local cores) on a new local
+    instance, min(num_envs, the cluster's CPUs) otherwise. Closing stops the actors and the
+    session it opened.
+    """
+
+    def __init__(self, cfg: CollabEnvConfig, num_envs: int, num_workers: int | None, width: int, address: str | None):
+        self.ray = ray_backend.import_ray()
+        self.rows = np.zeros((num_envs, width), dtype=np.float32)
+        self.actions = np.zeros((num_envs, ACTION_DIM), dtype=np.float64)
+        local_cpus = min(num_envs, default_num_envs()) if num_workers is None else int(num_workers)
+        self._session = ray_backend.ray_session(address, num_cpus=local_cpus)
+        self.info = self._session.__enter__()
+        self._actors = []
+        try:
+            if num_workers is None:
+                num_workers = local_cpus if self.info.started_here else min(num_envs, max(1, self.info.cluster_cpus))
+            self.worker_envs = worker_envs = split_envs(num_envs, int(num_workers))
+            if len(worker_envs) > self.info.cluster_cpus:
+                raise ray_backend.BackendError(
+                    f"--backend ray: {len(worker_envs)} env workers of one CPU each need {len(worker_envs)} CPUs, "
+                    f"the Ray cluster at {self.info.address} has {self.info.cluster_cpus}")
+            actor_cls = ray_backend.remote_class(EnvBlockActor)
+            self._actors = [actor_cls.remote(cfg, envs) for envs in worker_envs]
+        except BaseException:
+            self.close()
+            raise
+
+    def request(self, messages: list[tuple]) -> list[tuple]:
+        refs = []
+        for (cmd, arg), actor, envs in zip(messages, self._actors, self.worker_envs):
+            actions = self.actions[envs[0]:envs[-1] + 1] if cmd == "step" else None
+            refs.append(actor.request.remote(cmd, arg, actions))
+        replies = []
+        for ref, envs in zip(refs, self.worker_envs):
+            try:
+                reply, rows = self.ray.get(ref)
+            except self.ray.exceptions.RayError as exc:  # the actor died, or its node
+                text = " ".join(str(exc).split())[:300]
+                listed = ", ".join(map(str, envs))
+                reply, rows = ("error", envs[0], f"Ray actor of envs {listed} failed: {type(exc).__name__}: {text}", ""), None
+            if rows is not None:
+                self.rows[envs[0]:envs[-1] + 1] = rows
+            replies.append(reply)
+        return replies
+
+    def close(self) -> None:
+        """Kill the actors; end the Ray session if this object opened it."""
+        for actor in self._actors:
+            try:
+                self.ray.kill(actor)
+            except Exception:  # noqa: BLE001 - already dead, or the session is gone
+                pass
+        self._actors = []
+        self._session.__exit__(None, None, None)
+
+
+class CollabVecEnv(VecEnv):
+    """N `CollabEnv`s in worker processes, as an rsl_rl `VecEnv` (CPU tensors).
+
+    cfg: the env config; num_envs: envs (default: one per core); num_workers: processes (default:
+    min(num_envs, cores); backend "ray": min(num_envs, the cluster's CPUs)). backend: "local"
+    (worker processes on this machine) or "ray" (Ray actors); address: the Ray cluster (backend
+    "ray"; None: a local Ray instance, or the session this process already has). `backend_info()`
+    says which ran. `reset_all(epoch)` restarts every env at episode 0 of `epoch`
+    (deterministic); `counters()` / `set_counters()` read and restore each env's episode counters
+    (N, 3) [epoch, episode, episodes_total].
+    """
+
+    def __init__(self, cfg: CollabEnvConfig | None = None, num_envs: int | None = None, device: str = "cpu",
+                 num_workers: int | None = None, backend: str = "local", address: str | None = None):
+        cfg = CollabEnvConfig() if cfg is None else cfg
+        num_envs = default_num_envs() if num_envs is None else int(num_envs)
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        ray_backend.check_backend(backend, address)
+        if num_workers is not None and not 1 <= int(num_workers) <= num_envs:
+            raise ValueError(f"num_workers must be in [1, num_envs = {num_envs}], got {num_workers}")
+        self.env_cfg = cfg
+        self.cfg = asdict(cfg)
+        self.num_envs = num_envs
+        self.num_actions = ACTION_DIM
+        self.max_episode_length = cfg.max_episode_length
+        self.device = device
+        self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=device)
+        self.backend = backend
+        self._closed = True  # until the workers exist (close() has nothing to stop)
+        self._dims = wire_dims(cfg)
+        self._layout = wire_layout(self._dims)
+        width = wire_width(self._dims)
+        if backend == "ray":
+            self._workers = _RayWorkers(cfg, num_envs, num_workers, width, address)
+        else:
+            self._workers = _PipeWorkers(cfg, num_envs, min(num_envs, default_num_envs()) if num_workers is None
+                                         else int(num_workers), width)
+        self._closed = False
+        self.worker_envs = self._workers.worker_envs
+        self.num_workers = len(self.worker_envs)
+        self._rows, self._actions = self._workers.rows, self._workers.actions
+        self._obs = self._reset_all_workers(0)
+
+    @property
+    def _procs(self) -> list:
+        """The local worker processes ([] with Ray actors)."""
+        return getattr(self._workers, "procs", [])
+
+    def backend_info(self) -> dict:
+        """What a run folder records: {"backend", "workers"} (+ "ray": `RayInfo.as_dict()` for ray)."""
+        info = {"backend": self.backend, "workers": self.num_workers}
+        if self.backend == "ray":
+            info["ray"] = self._workers.info.as_dict()
+        return info
+
+    # -- worker messaging --------------------------------------------------------------------------
+    def _request(self, messages: list[tuple]) -> list[tuple]:
+        """Send message w to worker w, then gather every reply; WorkerError (env closed) on a failure."""
+        if self._closed:
+            raise RuntimeError("CollabVecEnv is closed")
+        replies, failure = self._workers.request(messages), None
+        for reply in replies:
             if reply[0] == "error" and failure is None:
                 failure = WorkerError(f"learning env {reply[1]} failed: {reply[2]}", reply[1], reply[3])
-            replies.append(reply)
         if failure is not None:
             self.close()
             raise failure
@@ -191,21 +312,12 @@ class CollabVecEnv(VecEnv):
         self._request([("set_counters", counters[list(envs)]) for envs in self.worker_envs])
 
     def close(self) -> None:
-        """Stop the workers (idempotent): ask them to exit, then terminate any that did not."""
-        if self._closed:
+        """Stop the workers (idempotent): ask them to exit, then terminate any that did not (Ray: kill
+        the actors, and end the Ray session the env started)."""
+        if getattr(self, "_closed", True):
             return
         self._closed = True
-        for conn in self._conns:
-            try:
-                conn.send(("close", None))
-            except (OSError, BrokenPipeError):
-                pass
-        for proc, conn in zip(self._procs, self._conns):
-            proc.join(timeout=2.0)
-            if proc.is_alive():
-                proc.terminate()
-                proc.join(timeout=2.0)
-            conn.close()
+        self._workers.close()
 
     def __enter__(self) -> CollabVecEnv:
         return self

@@ -1,4 +1,5 @@
-"""`hybrid-cola` command line: `run` one episode, `bench` a suite, `train` a policy, `export-onnx`.
+"""`hybrid-cola` command line: `run` one episode, `bench` a suite, `bench-env` the training env's
+throughput, `train` a policy, `export-onnx`.
 
 Exit codes: 0 success (`run`: the robot did not fall), 1 the `run` episode fell, 2 bad input
 (unknown name, bad number, unwritable output, missing robot description), 3 unexpected error,
@@ -28,6 +29,8 @@ from hybrid_cola.cli_args import (
     Parser,
     ParserExit,
     UsageError,
+    add_backend_arguments,
+    check_backend_args,
     check_policy_files,
     ensure_writable_dir,
     error_line,
@@ -58,9 +61,9 @@ EPISODE_METRICS = (  # (key, unit) printed by `run`, in this order (the first 4 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The `hybrid-cola` argument parser (subcommands `run`, `bench`, `train`, `export-onnx`)."""
+    """The `hybrid-cola` argument parser (subcommands `run`, `bench`, `bench-env`, `train`, `export-onnx`)."""
     parser = Parser(prog=PROG, description="Human-humanoid collaborative carrying with the Unitree G1 (MuJoCo).")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,bench,train,export-onnx}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{run,bench,bench-env,train,export-onnx}")
 
     run = sub.add_parser("run", help="run one episode and print its metrics")
     run.add_argument("--controller", default="wbc", help="controller name (default wbc)")
@@ -99,13 +102,21 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"episode length in s, {MIN_BENCH_DURATION_S:g} to {MAX_DURATION_S:g} "
                             "(default: the suite's, bench.suites.SUITE_DEFAULTS)")
     bench.add_argument("--workers", type=int_in(1, MAX_WORKERS), default=None,
-                       help="worker processes (default: CPU count)")
+                       help="episodes run at once: worker processes (default: CPU count); with --backend ray, Ray "
+                            "tasks in flight (default: the cluster's CPUs)")
+    add_backend_arguments(bench, "episodes", "tasks of one CPU each")
     again = bench.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true",
                        help="continue the run in --out (same arguments): keep its finished episodes, run the rest")
     again.add_argument("--force", action="store_true", help="overwrite the results in --out")
     bench.add_argument("--no-progress", action="store_true", help="no progress bar")
     bench.set_defaults(handler=_cmd_bench)
+    bench_env = sub.add_parser("bench-env", help="measure the training env's policy steps/s (medians of interleaved rounds)",
+                               description="Policy steps per second of the training env (bench.env_throughput).")
+    from hybrid_cola.bench import env_throughput
+
+    env_throughput.add_arguments(bench_env)
+    bench_env.set_defaults(handler=_cmd_bench_env)
     add_train_parsers(sub)
 
     export = sub.add_parser("export-onnx", help="write a policy file (e.g. a student) as ONNX")
@@ -214,14 +225,33 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         configs = spec.episode_configs()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    check_backend_args(args.backend, args.address)
     ensure_writable_dir(args.out, "--out")
     try:
         metrics = runner.run_suite(configs, args.out, args.workers, spec=spec, progress=not args.no_progress,
-                                   resume=args.resume, force=args.force)
-    except runner.BenchOutputError as exc:  # results there without --resume / --force, a --resume mismatch
-        raise UsageError(str(exc)) from None
+                                   resume=args.resume, force=args.force, backend=args.backend, address=args.address)
+    except (runner.BenchOutputError, runner.ray_backend.BackendError) as exc:  # results there without --resume /
+        raise UsageError(str(exc)) from None  # --force, a --resume mismatch, a Ray cluster that cannot be reached
     print(report.format_table_md(metrics), end="")
     print(f"results in {args.out}/ (metrics.json, episodes.jsonl, table.md, plots)")
+    return EXIT_OK
+
+
+def _cmd_bench_env(args: argparse.Namespace) -> int:
+    from hybrid_cola.bench import env_throughput
+    from hybrid_cola.parallel.ray_backend import BackendError
+
+    problem = env_throughput.check_arguments(args)
+    if problem is not None:
+        raise UsageError(problem)
+    check_backend_args("ray" if "ray" in args.backend else "local", args.address)
+    if args.json is not None:
+        parent = Path(args.json).parent
+        ensure_writable_dir(parent if str(parent) else Path("."), "--json folder")
+    try:
+        env_throughput.run(args, emit=lambda line: print(line, flush=True))
+    except BackendError as exc:  # a Ray cluster that cannot be reached
+        raise UsageError(str(exc)) from None
     return EXIT_OK
 
 

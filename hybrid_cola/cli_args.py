@@ -170,6 +170,30 @@ def check_policy_files(pairs) -> None:
             raise UsageError(f"--policy {name}: {exc}") from None
 
 
+BACKEND_HELP = ("where the {what} run: local (worker processes on this machine, the default) or ray "
+                "(Ray {unit}: a local Ray instance, or the cluster at --address)")
+
+
+def add_backend_arguments(parser: argparse.ArgumentParser, what: str, unit: str) -> None:
+    """`--backend {local,ray}` and `--address ADDR` (checked by `check_backend_args`)."""
+    from hybrid_cola.parallel.ray_backend import BACKENDS
+
+    parser.add_argument("--backend", choices=BACKENDS, default="local", help=BACKEND_HELP.format(what=what, unit=unit))
+    parser.add_argument("--address", default=None, metavar="ADDR",
+                        help="with --backend ray: the Ray cluster to run on, HEAD_IP:6379 or 'auto' (the cluster "
+                             "`ray start` made on this machine); default: a new local Ray instance")
+
+
+def check_backend_args(backend: str, address: str | None) -> None:
+    """UsageError if --address comes without --backend ray or ray is not installed."""
+    from hybrid_cola.parallel.ray_backend import BackendError, check_backend
+
+    try:
+        check_backend(backend, address)
+    except BackendError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def ensure_writable_dir(path: Path, what: str) -> Path:
     """Create folder `path` and write and delete a probe file there; UsageError if impossible."""
     probe = path / f".{PROG}-write-probe-{os.getpid()}"

@@ -11,6 +11,8 @@ from hybrid_cola.cli_args import (
     MAX_ITERATIONS,
     MAX_NUM_ENVS,
     UsageError,
+    add_backend_arguments,
+    check_backend_args,
     ensure_writable_dir,
     error_line,
     int_in,
@@ -53,7 +55,9 @@ def add_train_parsers(sub) -> None:
         p.add_argument("--iterations", type=int_in(1, MAX_ITERATIONS), default=None,
                        help="TOTAL learning iterations (a resumed run finishes the same total; default: teacher 500 = BC only, student 1500)")
         p.add_argument("--num-envs", type=int_in(1, MAX_NUM_ENVS), default=None,
-                       help="envs (default: CPU count), stepped in min(envs, CPU count) worker processes")
+                       help="envs (default: CPU count), stepped in min(envs, CPU count) worker processes "
+                            "(--backend ray: min(envs, the cluster's CPUs) actors)")
+        add_backend_arguments(p, "env workers", "actors of one CPU each; the same training")
         p.add_argument("--reward-weight", action="append", default=[], metavar="TERM=VALUE",
                        help="override one field of RewardWeights, e.g. partner_force=0.004 (repeatable)")
         p.add_argument("--seed", type=seed, default=None, help="seed of the run and its episodes (default 0)")
@@ -165,11 +169,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         cfg = train_config_from_args(args)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    check_backend_args(args.backend, args.address)
     load_g1()  # a bad robot description: RobotDescriptionError (exit 2) here, not a failed env worker
     ensure_writable_dir(args.run_dir, "--run-dir")
     try:
-        summary = train.train(cfg, args.run_dir, resume=args.resume, progress=not args.no_progress)
-    except ValueError as exc:  # resume mismatch or --iterations below the run's, bad checkpoint
+        summary = train.train(cfg, args.run_dir, resume=args.resume, progress=not args.no_progress,
+                              backend=args.backend, address=args.address)
+    except ValueError as exc:  # resume mismatch or --iterations below the run's, bad checkpoint, Ray unreachable
         raise UsageError(str(exc)) from None
     except OSError as exc:  # a full disk, a read-only run folder: name the file
         raise UsageError(train_os_error(exc)) from None

@@ -211,7 +211,10 @@ def test_run_builds_viewer_and_recorder_from_the_episode_model(loop, tmp_path, c
     (["export-onnx", "--checkpoint", "{tmp}/p.pt", "--out", "{tmp}"], "--out: must be a file path, got the folder"),
     (["bench", "--suite", "walk"], "the following arguments are required: --out"),
     (["bench", "--out", "{tmp}/a_file/sub"], "--out '{tmp}/a_file/sub' is not writable"),
-    ([], "the following arguments are required: {run,bench,train,export-onnx}"),
+    (["bench", "--out", "{tmp}/o", "--backend", "dask"], "--backend: invalid choice: 'dask'"),
+    (["bench", "--out", "{tmp}/o", "--address", "10.0.0.1:6379"], "--address: a Ray cluster address goes with --backend ray"),
+    (["train", "teacher", "--run-dir", "{tmp}/o", "--address", "auto"], "--address: a Ray cluster address goes with --backend ray"),
+    ([], "the following arguments are required: {run,bench,bench-env,train,export-onnx}"),
 ])
 def test_bad_input_gives_one_line_and_exit_2(loop, capsys, tmp_path, argv, problem):
     (tmp_path / "a_file").write_text("a regular file, not a folder")

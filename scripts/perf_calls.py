@@ -1,14 +1,14 @@
-"""Cost of the hot call sites of a policy step (microseconds per call), in one or two source trees.
+"""Cost of the hot call sites of a policy step (microseconds per call), in one or more source trees.
 
-    nice -n 10 python scripts/perf_calls.py /work/wt_perfbase /work/main [--rounds 5]
+    nice -n 10 python scripts/perf_calls.py /work/wt_perfbase [/work/main ...] [--rounds 5]
 
 Each tree runs in a fresh subprocess with PYTHONPATH=<tree> (alternating, `--rounds` times): it
 steps one training env (`CollabEnv`, seed 0) for 60 policy steps into a carry, then times each
 call site on that state in process CPU time (best of 5 repeats of N calls: CPU time, unlike wall
 time, leaves out the time other processes on a shared machine hold the core). Sites
 that change the state (the controller, the WBC tick, the MuJoCo step) are timed on a copy of the
-env made for them. Prints each site's median over rounds per tree and the ratio (tree 2 / tree 1
-time). Sites missing in a tree print "-".
+env made for them. Prints each site's median over rounds per tree and its ratio to tree 1's.
+Sites missing in a tree print "-".
 """
 
 from __future__ import annotations
@@ -91,27 +91,27 @@ def run_tree(tree: Path) -> dict[str, float | None]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("trees", nargs="+", type=Path, help="one tree, or a reference tree and a tree to compare")
+    parser.add_argument("trees", nargs="+", type=Path, help="a reference tree, then the trees to compare with it")
     parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args(argv)
-    if len(args.trees) > 2:
-        parser.error("one or two trees")
     runs: list[list[dict]] = [[] for _ in args.trees]
     for k in range(args.rounds):
-        order = range(len(args.trees)) if k % 2 == 0 else reversed(range(len(args.trees)))
-        for i in order:
+        order = list(range(len(args.trees)))
+        for i in order if k % 2 == 0 else order[::-1]:
             runs[i].append(run_tree(args.trees[i]))
     names = list(runs[0][0])
-    head = f"{'call site':55s} " + " ".join(f"{'tree ' + str(i + 1) + ' us':>12s}" for i in range(len(args.trees)))
-    print(head + ("  ratio" if len(args.trees) == 2 else ""))
+    print("trees: " + ", ".join(f"{i + 1} = {t}" for i, t in enumerate(args.trees)))
+    print(f"{'call site (CPU us per call, median of rounds)':55s} "
+          + " ".join(f"{'tree ' + str(i + 1):>9s}" for i in range(len(args.trees)))
+          + ("   ratios to tree 1" if len(args.trees) > 1 else ""))
     for name in names:
         med = []
         for r in runs:
             vals = [x[name] for x in r if x.get(name) is not None]
             med.append(float(np.median(vals)) if vals else None)
-        cells = " ".join(f"{m:12.1f}" if m is not None else f"{'-':>12s}" for m in med)
-        ratio = f"  {med[1] / med[0]:.2f}" if len(med) == 2 and None not in med else ""
-        print(f"{name:55s} {cells}{ratio}")
+        cells = " ".join(f"{m:9.1f}" if m is not None else f"{'-':>9s}" for m in med)
+        ratios = " ".join(f"{m / med[0]:5.2f}" if m is not None and med[0] else "    -" for m in med[1:])
+        print(f"{name:55s} {cells}   {ratios}")
     return 0
 
 

@@ -10,7 +10,8 @@ factor), "walk" (a 10 s walk episode), "admittance" (a 10 s collab episode of th
 controller), "env" (one in-process `CollabEnv`, 400 policy steps of small random actions:
 policy steps/s). Prints, per case, each tree's median rate and the median of the per-round ratios
 (tree 2 / tree 1): on a shared machine, rates drift from minute to minute, the ratio of two runs
-made side by side much less.
+made side by side much less. `--run CASE` runs one case in this process instead (a profiling
+target: `py-spy record -f raw -o prof.txt -- python scripts/perf_ratio.py --run env`).
 """
 
 from __future__ import annotations
@@ -73,10 +74,18 @@ def run_case(tree: Path, case: str) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("trees", nargs=2, type=Path, help="reference tree, tree to measure")
+    parser.add_argument("trees", nargs="*", type=Path, help="reference tree, tree to measure")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
+    parser.add_argument("--run", choices=CASES, default=None,
+                        help="run one case here, in this process (a target for py-spy / cProfile), and print its rate")
     args = parser.parse_args(argv)
+    if args.run is not None:
+        sys.argv = ["-c", args.run]
+        exec(compile(CHILD, "perf_ratio-case", "exec"), {"__name__": "__main__"})
+        return 0
+    if len(args.trees) != 2:
+        parser.error("give two trees: reference, tree to measure")
     rates = {c: ([], []) for c in args.cases}
     for k in range(args.rounds):
         for case in args.cases:

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 import placo
 
 from hybrid_cola.controllers.wbc.config import QPGains
@@ -76,7 +77,9 @@ class DynamicsQP:
         s.enable_torque_limits(True)
         s.torque_cost = gains.torque_cost
         self.solver = s
-        self._nv = int(robot.model.nv)  # `robot.model` copies the Pinocchio model: read once
+        self._pin_model = robot.model  # `robot.model` copies the Pinocchio model: read once
+        self._pin_data = self._pin_model.createData()
+        self._nv = int(self._pin_model.nv)
         g = gains
         robot.update_kinematics()
 
@@ -124,7 +127,7 @@ class DynamicsQP:
         self.posture_task.kp, self.posture_task.kd = g.posture_kp, g.posture_kd
         self.posture_weight = g.posture_weight
         self.slope_sensed_s = 0.0  # how long ground_rise() has been non-zero without a break
-        self.effort_limits_Nm = np.asarray(robot.model.effortLimit, dtype=float)[6:]
+        self.effort_limits_Nm = np.asarray(self._pin_model.effortLimit, dtype=float)[6:]
         self.level_counts = {level: 0 for level in SOLVE_LEVELS}  # ticks solved at each level
         self.last_level = SOLVE_LEVELS[0]
 
@@ -315,9 +318,11 @@ class DynamicsQP:
         the joint-PD fallback (no prediction)."""
         if self.last_level == "joint_pd":
             return None
-        J = np.asarray(self.robot.com_jacobian())
-        dJ = np.asarray(self.robot.com_jacobian_time_variation())
-        return J @ self.last_qdd + dJ @ np.asarray(self.robot.state.qd, dtype=float)
+        # Pinocchio's second-order forward kinematics on the robot's model (= J_com qdd + dJ_com v to
+        # ~1e-15; PlaCo's com_jacobian_time_variation costs ~4x the instructions)
+        state = self.robot.state
+        pin.centerOfMass(self._pin_model, self._pin_data, state.q, state.qd, self.last_qdd)
+        return np.array(self._pin_data.acom[0])
 
     def _qp_torques(self) -> np.ndarray | None:
         """One PlaCo solve: joint torques (29,), or None without a finite solution."""

@@ -9,9 +9,11 @@ equation of motion as a known generalised force, so the QP balances it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 import placo
 
 from hybrid_cola.controllers.wbc.config import QPGains
@@ -38,6 +40,7 @@ class QPFailure(RuntimeError):
 
 
 # The levels `DynamicsQP.solve` goes through, in order, until one gives finite torques.
+_ZERO3 = np.zeros(3)  # a zero velocity target (never written to)
 SOLVE_LEVELS = (
     "nominal",        # stance feet as hard tasks, torque limits on
     "soft_stance",    # stance feet as soft tasks of weight gains.fallback_stance_weight
@@ -74,7 +77,9 @@ class DynamicsQP:
         s.enable_torque_limits(True)
         s.torque_cost = gains.torque_cost
         self.solver = s
-        self._nv = int(robot.model.nv)  # `robot.model` copies the Pinocchio model: read once
+        self._pin_model = robot.model  # `robot.model` copies the Pinocchio model: read once
+        self._pin_data = self._pin_model.createData()
+        self._nv = int(self._pin_model.nv)
         g = gains
         robot.update_kinematics()
 
@@ -122,7 +127,7 @@ class DynamicsQP:
         self.posture_task.kp, self.posture_task.kd = g.posture_kp, g.posture_kd
         self.posture_weight = g.posture_weight
         self.slope_sensed_s = 0.0  # how long ground_rise() has been non-zero without a break
-        self.effort_limits_Nm = np.asarray(robot.model.effortLimit, dtype=float)[6:]
+        self.effort_limits_Nm = np.asarray(self._pin_model.effortLimit, dtype=float)[6:]
         self.level_counts = {level: 0 for level in SOLVE_LEVELS}  # ticks solved at each level
         self.last_level = SOLVE_LEVELS[0]
 
@@ -171,10 +176,10 @@ class DynamicsQP:
         support = [s for s in SIDES if self.stance[s]]
         if not support:
             return 0.0
-        R = np.array(self.robot.get_T_world_frame(f"{support[0]}_foot"))[:3, :3]
-        rise = R[2, 0] / max(np.hypot(R[0, 0], R[1, 0]), 1e-6)
+        x_axis = np.asarray(self.robot.get_T_world_frame(f"{support[0]}_foot"))[:3, 0].tolist()  # the foot's x axis, world
+        rise = x_axis[2] / max(math.hypot(x_axis[0], x_axis[1]), 1e-6)
         dead, limit = self._terrain_rise_deadband_limit
-        rise = np.sign(rise) * max(abs(rise) - dead, 0.0)
+        rise = math.copysign(max(abs(rise) - dead, 0.0), rise)  # np.sign(rise) * ... (0 stays 0)
         return clamp(rise, -limit, limit)
 
     def posture_weight_for(self, slope_sensed_s: float) -> float:
@@ -247,7 +252,7 @@ class DynamicsQP:
             if self.stance[side]:
                 self._late_s[side] = 0.0
                 task.T_world_frame = self.T_world_stance[side]
-                task.position().dtarget_world = np.zeros(3)
+                task.position().dtarget_world = _ZERO3  # PlaCo copies it
             else:
                 T = self.terrain_adapted_swing_target(side, planned_T[side], rise)
                 if planned_support[side]:
@@ -260,7 +265,7 @@ class DynamicsQP:
         for side in SIDES:
             self.hand_tasks[side].T_a_b = hands.T_trunk_hand[side]
         extra = self.hand_load_generalized_force(hands.wrench_ext_world)
-        if hands.force_body_world_N is not None and np.any(hands.force_body_world_N):
+        if hands.force_body_world_N is not None and np.asarray(hands.force_body_world_N).any():
             J = np.asarray(self.robot.frame_jacobian(hands.force_body_frame, "local_world_aligned"))[:3]
             extra = extra - J.T @ np.asarray(hands.force_body_world_N, dtype=float)
         self.solver.extra_force = extra
@@ -313,9 +318,11 @@ class DynamicsQP:
         the joint-PD fallback (no prediction)."""
         if self.last_level == "joint_pd":
             return None
-        J = np.asarray(self.robot.com_jacobian())
-        dJ = np.asarray(self.robot.com_jacobian_time_variation())
-        return J @ self.last_qdd + dJ @ np.asarray(self.robot.state.qd, dtype=float)
+        # Pinocchio's second-order forward kinematics on the robot's model (= J_com qdd + dJ_com v to
+        # ~1e-15; PlaCo's com_jacobian_time_variation costs ~4x the instructions)
+        state = self.robot.state
+        pin.centerOfMass(self._pin_model, self._pin_data, state.q, state.qd, self.last_qdd)
+        return np.array(self._pin_data.acom[0])
 
     def _qp_torques(self) -> np.ndarray | None:
         """One PlaCo solve: joint torques (29,), or None without a finite solution."""

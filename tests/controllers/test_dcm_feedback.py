@@ -49,3 +49,14 @@ def test_dcm_error_decays_at_omega_k_minus_one():
         c[:2] += dt * v[:2]
     xi = c[0] + v[0] / w
     np.testing.assert_allclose(xi, 0.02 * np.exp(-w * (k - 1) * 0.5), rtol=1e-3)
+
+
+def test_a_known_steady_force_keeps_the_leaned_com_at_rest():
+    # 35 kg pushed by 35 N forward (1 m/s^2): the CoM leaned 1/16 m back stays at rest, its ZMP
+    # on the polygon's centre line (c_ref + a / w^2), not clipped
+    w, a_ext = 4.0, np.array([1.0, 0.0])
+    c_ref = np.array([0.05 - 1.0 / 16.0, 0.05, 0.7])
+    zmp = zmp_command_xy(c_ref, np.zeros(3), c_ref, np.zeros(3), np.zeros(3), w, 3.0,
+                         np.array([[-0.1, -0.1], [0.2, -0.1], [0.2, 0.2], [-0.1, 0.2]]), a_ext)
+    np.testing.assert_allclose(zmp, [0.05, 0.05])
+    np.testing.assert_allclose(com_acceleration_xy(c_ref, zmp, w, a_ext), [0.0, 0.0], atol=1e-12)

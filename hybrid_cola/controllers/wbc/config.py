@@ -156,11 +156,12 @@ class DCMFeedbackConfig:
     task gets ddc = omega^2 (c - zmp_cmd) in x, y (its PD on the plan's CoM stays for z); gain:
     k of zmp_cmd = zmp_ref + k (xi - xi_ref) (> 1: the error decays at omega (k - 1));
     margin_m: the support polygon is the stance feet's contact rectangles less this margin;
-    standing_only: only in the standing mode. While walking, the single-support rectangle of the
-    QP contact (0.15 x 0.045 m) clips the ZMP so hard that the PD on the plan's CoM does better
+    standing_only: only in the standing mode. Off by default: standing, it catches more torso
+    impulses but no steady 40 N push; walking, the single-support rectangle of the QP contact
+    (0.15 x 0.045 m) clips the ZMP so hard that the PD on the plan's CoM does better
     (docs/wbc-balance.md)."""
 
-    enabled: bool = True
+    enabled: bool = False
     gain: float = 3.0
     margin_m: float = 0.0
     standing_only: bool = True  # only in the standing mode (the double-support polygon of planted feet)

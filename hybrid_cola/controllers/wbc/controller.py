@@ -195,7 +195,10 @@ class QPWholeBodyController:
         self.last_targets = targets
         self.qp.update_contacts(targets, state.foot_force_N)
         if c.dcm.enabled and (self.walk.standing or not c.dcm.standing_only):
-            targets = self.dcm_feedback_targets(targets, com_m, com_vel_mps, ground_z)
+            force_xy_N = sum(np.asarray(load[s][:2], dtype=float) for s in SIDES)
+            if c.disturbance.enabled:
+                force_xy_N = force_xy_N + np.asarray(force_body_N, dtype=float)[:2]
+            targets = self.dcm_feedback_targets(targets, com_m, com_vel_mps, ground_z, force_xy_N / self.total_mass_kg)
         tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=load,
                                                  force_body_world_N=force_body_N if c.disturbance.enabled else None,
                                                  force_body_frame=c.disturbance.frame))
@@ -216,21 +219,22 @@ class QPWholeBodyController:
         return convex_hull_xy(np.vstack(corners)) if corners else None
 
     def dcm_feedback_targets(self, targets: WalkTargets, com_m: np.ndarray, com_vel_mps: np.ndarray,
-                             ground_z_m: float) -> WalkTargets:
+                             ground_z_m: float, force_ext_per_mass_mps2: np.ndarray | None = None) -> WalkTargets:
         """`targets` with the CoM task's reference replaced by the capture-point feedback
         (`dcm_feedback.py`): the measured CoM (3,) m and velocity (3,) m/s as the position and
-        velocity targets (no PD error), and as acceleration omega^2 (c - zmp_cmd) in x, y and the
-        PD on the plan's CoM height in z. Unchanged when no foot is in stance."""
+        velocity targets (no PD error), and as acceleration omega^2 (c - zmp_cmd) + F / m in x, y
+        (F: the hand loads and the body-force estimate, horizontal) and the PD on the plan's CoM
+        height in z. Unchanged when no foot is in stance."""
         hull = self.support_hull_xy()
         if hull is None or len(hull) < 3:
             return targets
         g = self.cfg.gains
         omega = lipm_omega_per_s(max(float(com_m[2]) - ground_z_m, 0.2))
         zmp = zmp_command_xy(com_m, com_vel_mps, targets.com_pos_m, targets.com_vel_mps, targets.com_acc_mps2,
-                             omega, self.cfg.dcm.gain, hull)
+                             omega, self.cfg.dcm.gain, hull, force_ext_per_mass_mps2)
         self.zmp_command_xy = zmp
         acc = np.empty(3)
-        acc[:2] = com_acceleration_xy(com_m, zmp, omega)
+        acc[:2] = com_acceleration_xy(com_m, zmp, omega, force_ext_per_mass_mps2)
         acc[2] = (g.com_kp * (targets.com_pos_m[2] - com_m[2]) + g.com_kd * (targets.com_vel_mps[2] - com_vel_mps[2])
                   + targets.com_acc_mps2[2])
         return replace(targets, com_pos_m=np.array(com_m, dtype=float), com_vel_mps=np.array(com_vel_mps, dtype=float),

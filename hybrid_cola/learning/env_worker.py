@@ -152,11 +152,14 @@ def _serve(conn, cfg: CollabEnvConfig, env_indices: tuple[int, ...], rows_buffer
 
 class EnvBlockActor:
     """The ray backend's worker (a Ray actor of this class, `ray_backend.remote_class`): an `EnvBlock`
-    with rows of its own, returned with each reset and step (no shared memory across machines)."""
+    with rows of its own, returned with each reset and step (no shared memory across machines).
+    cpu: pin the actor's process to this core (None: no pinning), as `worker_main`."""
 
-    def __init__(self, cfg: CollabEnvConfig, env_indices: tuple[int, ...]):
+    def __init__(self, cfg: CollabEnvConfig, env_indices: tuple[int, ...], cpu: int | None = None):
         if "torch" in sys.modules:
             sys.modules["torch"].set_num_threads(1)
+        if cpu is not None:
+            os.sched_setaffinity(0, {cpu})
         dims = wire_dims(cfg)
         rows = np.zeros((len(env_indices), wire_width(dims)), dtype=np.float32)
         self.block = EnvBlock(cfg, env_indices, rows, np.zeros((len(env_indices), ACTION_DIM)))

@@ -148,7 +148,10 @@ class _RayWorkers:
                     f"--backend ray: {len(worker_envs)} env workers of one CPU each need {len(worker_envs)} CPUs, "
                     f"the Ray cluster at {self.info.address} has {self.info.cluster_cpus}")
             actor_cls = ray_backend.remote_class(EnvBlockActor)
-            self._actors = [actor_cls.remote(cfg, envs) for envs in worker_envs]
+            cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+            # a cluster of this machine alone: one actor per core, pinned as the local workers are
+            pin = ray_backend.only_this_machine() and 0 < len(worker_envs) <= len(cpus)
+            self._actors = [actor_cls.remote(cfg, envs, cpus[w] if pin else None) for w, envs in enumerate(worker_envs)]
         except BaseException:
             self.close()
             raise
@@ -159,9 +162,13 @@ class _RayWorkers:
             actions = self.actions[envs[0]:envs[-1] + 1] if cmd == "step" else None
             refs.append(actor.request.remote(cmd, arg, actions))
         replies = []
-        for ref, envs in zip(refs, self.worker_envs):
+        try:
+            results = self.ray.get(refs)  # one wait for all
+        except self.ray.exceptions.RayError:
+            results = [None] * len(refs)  # which actor failed: asked one by one below
+        for ref, envs, result in zip(refs, self.worker_envs, results):
             try:
-                reply, rows = self.ray.get(ref)
+                reply, rows = result if result is not None else self.ray.get(ref)
             except self.ray.exceptions.RayError as exc:  # the actor died, or its node
                 text = " ".join(str(exc).split())[:300]
                 listed = ", ".join(map(str, envs))

@@ -24,7 +24,7 @@ from typing import Any
 from hybrid_cola.procenv import THREAD_ENV_VARS
 
 __all__ = ["BACKENDS", "BackendError", "RayInfo", "check_backend", "import_ray", "ray_session", "imap_unordered",
-           "remote_class", "worker_runtime_env", "RAY_INSTALL_HINT"]
+           "remote_class", "only_this_machine", "worker_runtime_env", "RAY_INSTALL_HINT"]
 
 BACKENDS = ("local", "ray")
 RAY_INSTALL_HINT = "pip install 'hybrid-cola[ray]'"
@@ -103,6 +103,13 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         yield _info(ray, started_here=address is None)
     finally:
         ray.shutdown()
+
+
+def only_this_machine() -> bool:
+    """True if the Ray cluster of this process is one node, this machine (its tasks and actors run here)."""
+    ray = import_ray()
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    return len(nodes) == 1 and nodes[0].get("NodeManagerAddress") == ray.util.get_node_ip_address()
 
 
 def _in_worker(fn: Callable[[Any], Any], item: Any) -> Any:

@@ -114,6 +114,16 @@ def test_real_episodes_give_the_same_records_on_both_backends(tmp_path, ray_inst
             == [{k: v for k, v in row.items() if k not in drop} for row in local["rows"]])
 
 
+def test_ray_tasks_run_single_threaded_and_stop_when_the_consumer_does(ray_instance):
+    from hybrid_cola.procenv import THREAD_ENV_VARS
+
+    assert list(ray_backend.imap_unordered(os.getenv, THREAD_ENV_VARS, max_in_flight=2)) == ["1"] * len(THREAD_ENV_VARS)
+    results = ray_backend.imap_unordered(abs, range(-6, 0), max_in_flight=2)
+    assert next(results) in (6, 5)  # one of the two submitted first
+    results.close()  # the pending task is cancelled; the session goes on
+    assert sorted(ray_backend.imap_unordered(abs, range(-3, 0), max_in_flight=1)) == [1, 2, 3]
+
+
 @pytest.mark.parametrize("backend, address, problem", [
     ("dask", None, "backend must be one of local, ray, got 'dask'"),
     ("local", "10.0.0.1:6379", "--address: a Ray cluster address goes with --backend ray"),

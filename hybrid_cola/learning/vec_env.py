@@ -12,8 +12,9 @@ most one worker per core, worker i is pinned to core i (a worker that sleeps bet
 wakes on the other core starts with cold caches).
 Backend "ray": each worker is a Ray actor of one CPU (`env_worker.EnvBlockActor`, THREAD_ENV_VARS
 at 1) holding the same block of envs; a step sends each actor its actions and gets its rows back
-(the object store instead of shared memory, so that the actors may run on other machines). The
-envs, their blocks and so every observation and reward are the same as with local workers.
+(the object store instead of shared memory, so that the actors may run on other machines; on a
+cluster of this machine alone they are pinned one per core as the local workers are). The envs,
+their blocks and so every observation and reward are the same as with local workers.
 Observation groups (float32): `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the
 same tensor), `expert` (N, 33: the privileged expert's action, the label of the teacher's
 behaviour-cloning start). rewards (N,) float32, dones (N,) long (fall or timeout),
@@ -193,7 +194,7 @@ class CollabVecEnv(VecEnv):
     """N `CollabEnv`s in worker processes, as an rsl_rl `VecEnv` (CPU tensors).
 
     cfg: the env config; num_envs: envs (default: one per core); num_workers: processes (default:
-    min(num_envs, cores); backend "ray": min(num_envs, the cluster's CPUs)). backend: "local"
+    min(num_envs, cores); backend "ray" on a running cluster: min(num_envs, its CPUs)). backend: "local"
     (worker processes on this machine) or "ray" (Ray actors); address: the Ray cluster (backend
     "ray"; None: a local Ray instance, or the session this process already has). `backend_info()`
     says which ran. `reset_all(epoch)` restarts every env at episode 0 of `epoch`

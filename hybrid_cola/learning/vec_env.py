@@ -12,8 +12,9 @@ most one worker per core, worker i is pinned to core i (a worker that sleeps bet
 wakes on the other core starts with cold caches).
 Backend "ray": each worker is a Ray actor of one CPU (`env_worker.EnvBlockActor`, THREAD_ENV_VARS
 at 1) holding the same block of envs; a step sends each actor its actions and gets its rows back
-(the object store instead of shared memory, so that the actors may run on other machines). The
-envs, their blocks and so every observation and reward are the same as with local workers.
+(the object store instead of shared memory, so that the actors may run on other machines; on a
+cluster of this machine alone they are pinned one per core as the local workers are). The envs,
+their blocks and so every observation and reward are the same as with local workers.
 Observation groups (float32): `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the
 same tensor), `expert` (N, 33: the privileged expert's action, the label of the teacher's
 behaviour-cloning start). rewards (N,) float32, dones (N,) long (fall or timeout),
@@ -148,7 +149,10 @@ class _RayWorkers:
                     f"--backend ray: {len(worker_envs)} env workers of one CPU each need {len(worker_envs)} CPUs, "
                     f"the Ray cluster at {self.info.address} has {self.info.cluster_cpus}")
             actor_cls = ray_backend.remote_class(EnvBlockActor)
-            self._actors = [actor_cls.remote(cfg, envs) for envs in worker_envs]
+            cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+            # a cluster of this machine alone: one actor per core, pinned as the local workers are
+            pin = ray_backend.only_this_machine() and 0 < len(worker_envs) <= len(cpus)
+            self._actors = [actor_cls.remote(cfg, envs, cpus[w] if pin else None) for w, envs in enumerate(worker_envs)]
         except BaseException:
             self.close()
             raise
@@ -159,9 +163,13 @@ class _RayWorkers:
             actions = self.actions[envs[0]:envs[-1] + 1] if cmd == "step" else None
             refs.append(actor.request.remote(cmd, arg, actions))
         replies = []
-        for ref, envs in zip(refs, self.worker_envs):
+        try:
+            results = self.ray.get(refs)  # one wait for all
+        except self.ray.exceptions.RayError:
+            results = [None] * len(refs)  # which actor failed: asked one by one below
+        for ref, envs, result in zip(refs, self.worker_envs, results):
             try:
-                reply, rows = self.ray.get(ref)
+                reply, rows = result if result is not None else self.ray.get(ref)
             except self.ray.exceptions.RayError as exc:  # the actor died, or its node
                 text = " ".join(str(exc).split())[:300]
                 listed = ", ".join(map(str, envs))
@@ -186,7 +194,7 @@ class CollabVecEnv(VecEnv):
     """N `CollabEnv`s in worker processes, as an rsl_rl `VecEnv` (CPU tensors).
 
     cfg: the env config; num_envs: envs (default: one per core); num_workers: processes (default:
-    min(num_envs, cores); backend "ray": min(num_envs, the cluster's CPUs)). backend: "local"
+    min(num_envs, cores); backend "ray" on a running cluster: min(num_envs, its CPUs)). backend: "local"
     (worker processes on this machine) or "ray" (Ray actors); address: the Ray cluster (backend
     "ray"; None: a local Ray instance, or the session this process already has). `backend_info()`
     says which ran. `reset_all(epoch)` restarts every env at episode 0 of `epoch`

@@ -66,6 +66,8 @@ class QPWholeBodyController:
         self.walk = WalkReference(cfg, q_init)
         self.robot = placo_robot(self.desc)
         self.qp = DynamicsQP(self.robot, cfg.gains, cfg.control_dt_s, self.joint_names)
+        # scale x effort limit, once: G1Description.effort_limits_Nm builds a new array at every call
+        self._inter_tick_kd_Nms = cfg.inter_tick_kd_per_effort_s * self.desc.effort_limits_Nm
         self.K_residual = np.asarray(cfg.residual_kp_Nm_per_rad, dtype=float) if cfg.residual_kp_Nm_per_rad else residual_stiffness(self.desc)
         # initial configuration = the kinematic walk's initial pose (feet on the ground at z = 0)
         self.q_init_pin = np.array(self.walk.robot.state.q, dtype=float)
@@ -251,7 +253,7 @@ class QPWholeBodyController:
         if scale == 0.0 or self.last_targets is None:
             return self.last_tau_Nm
         v_planned = self._tick_joint_vel_radps + self._tick_joint_acc_radps2 * float(dt_since_tick_s)
-        return self.last_tau_Nm + scale * self.desc.effort_limits_Nm * (v_planned - np.asarray(joint_vel_radps, dtype=float))
+        return self.last_tau_Nm + self._inter_tick_kd_Nms * (v_planned - np.asarray(joint_vel_radps, dtype=float))
 
     def joint_targets_rad(self) -> np.ndarray:
         """The WBC's joint-target view (29,): the kinematic posture reference the QP tracks."""

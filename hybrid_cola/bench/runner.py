@@ -103,11 +103,28 @@ def _init_worker() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
+@contextlib.contextmanager
+def _torch_single_threaded() -> Iterator[None]:
+    """torch at one thread while in-process episodes run (as in the pool's workers: the learned
+    controllers then compute the same and run ~3x faster on a shared core), restored after.
+    torch imported later, under `single_threaded_env`, starts at one thread anyway."""
+    torch = sys.modules.get("torch")
+    threads = torch.get_num_threads() if torch is not None else None
+    if torch is not None:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if torch is not None and threads is not None:
+            torch.set_num_threads(threads)
+
+
 def _iter_results(tasks: list[tuple], workers: int) -> Iterator[tuple[int, dict[str, Any], dict | None]]:
     """Results in completion order: in-process for workers == 1, else a spawn pool."""
     if workers == 1:
-        for task in tasks:
-            yield _run_task(task)
+        with single_threaded_env(), _torch_single_threaded():
+            for task in tasks:
+                yield _run_task(task)
         return
     with single_threaded_env():
         pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_init_worker)

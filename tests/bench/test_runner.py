@@ -544,3 +544,22 @@ def test_kill_9_then_resume_equals_an_uninterrupted_run(tmp_path):
     assert calls == [1, 2]
     assert _without_timing(resumed) == _without_timing(full)
     assert sorted(p.name for p in out.glob("*.png")) == sorted(p.name for p in (tmp_path / "full").glob("*.png"))
+
+
+def test_in_process_episodes_run_torch_on_one_thread(tmp_path):
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    seen = []
+
+    def episode_fn(cfg):
+        seen.append(torch.get_num_threads())
+        return fake_episode(cfg)
+
+    try:
+        runner.run_suite([FakeConfig(seed=s) for s in range(2)], tmp_path, workers=1, episode_fn=episode_fn, progress=False)
+        assert seen == [1, 1]
+        assert torch.get_num_threads() == 2  # restored
+    finally:
+        torch.set_num_threads(before)

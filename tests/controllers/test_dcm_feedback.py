@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hybrid_cola.controllers.wbc.dcm_feedback import closest_point_in_polygon_xy, com_acceleration_xy, zmp_command_xy
+from hybrid_cola.controllers.wbc.dcm_feedback import com_acceleration_xy, zmp_command_xy
+from hybrid_cola.controllers.wbc.support_polygon import closest_point_in_polygon_xy
 
 SQUARE = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1]])  # CCW
 

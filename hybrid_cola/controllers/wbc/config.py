@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from hybrid_cola.controllers.wbc.hand_load import HAND_LOAD_SPLITS
 from hybrid_cola.types import CONTROL_DT_S, NOMINAL_ROOT_HEIGHT_M
 
 
@@ -221,8 +222,8 @@ class WBCConfig:
                              f"{self.min_walking_root_height_m}, {self.max_walking_root_height_m}")
         if not (0.0 <= self.inter_tick_kd_per_effort_s < 1.0):
             raise ValueError(f"wbc.inter_tick_kd_per_effort_s must be in [0, 1) s/rad, got {self.inter_tick_kd_per_effort_s}")
-        if self.hand_load_split not in ("mean", "net_wrench"):
-            raise ValueError(f"wbc.hand_load_split must be 'mean' or 'net_wrench', got {self.hand_load_split!r}")
+        if self.hand_load_split not in HAND_LOAD_SPLITS:
+            raise ValueError(f"wbc.hand_load_split must be one of {HAND_LOAD_SPLITS}, got {self.hand_load_split!r}")
         spw = self.gains.slope_posture_weight
         if spw is not None and not (math.isfinite(spw) and spw >= 0.0):
             raise ValueError(f"wbc.gains.slope_posture_weight must be None or finite and >= 0, got {spw}")

@@ -17,19 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def closest_point_in_polygon_xy(point_xy: np.ndarray, hull_ccw: np.ndarray) -> np.ndarray:
-    """The point (2,) of a convex CCW polygon (K >= 3, (K, 2)) nearest `point_xy` (itself when inside)."""
-    p = np.asarray(point_xy, dtype=float)
-    a = np.asarray(hull_ccw, dtype=float)
-    b = np.roll(a, -1, axis=0)
-    edge = b - a
-    inward = np.stack([-edge[:, 1], edge[:, 0]], axis=1)
-    if np.all(np.einsum("ij,ij->i", p - a, inward) >= 0.0):
-        return p.copy()
-    s = np.clip(np.einsum("ij,ij->i", p - a, edge) / np.einsum("ij,ij->i", edge, edge), 0.0, 1.0)
-    candidates = a + s[:, None] * edge
-    return candidates[int(np.argmin(np.linalg.norm(candidates - p, axis=1)))]
+from hybrid_cola.controllers.wbc.support_polygon import closest_point_in_polygon_xy
 
 
 def zmp_command_xy(com_m: np.ndarray, com_vel_mps: np.ndarray, com_ref_m: np.ndarray, com_ref_vel_mps: np.ndarray,

@@ -64,6 +64,18 @@ def depth_inside_m(point_xy: np.ndarray, hull_ccw: np.ndarray) -> float:
     return float(np.min(np.einsum("ij,ij->i", p - a, inward)))
 
 
+def closest_point_in_polygon_xy(point_xy: np.ndarray, hull_ccw: np.ndarray) -> np.ndarray:
+    """The point (2,) of a convex CCW polygon (K >= 3, (K, 2)) nearest `point_xy` (itself when inside)."""
+    p = np.asarray(point_xy, dtype=float)
+    if depth_inside_m(p, hull_ccw) >= 0.0:
+        return p.copy()
+    a = np.asarray(hull_ccw, dtype=float)
+    edge = np.roll(a, -1, axis=0) - a
+    s = np.clip(np.einsum("ij,ij->i", p - a, edge) / np.einsum("ij,ij->i", edge, edge), 0.0, 1.0)
+    candidates = a + s[:, None] * edge
+    return candidates[int(np.argmin(np.linalg.norm(candidates - p, axis=1)))]
+
+
 def double_support_hull_xy(T_world_left: np.ndarray, T_world_right: np.ndarray, half_length_m: float,
                            half_width_m: float) -> np.ndarray:
     """Convex hull (K, 2) of both foot rectangles."""

@@ -63,6 +63,12 @@ def _yaw_of(T: np.ndarray) -> float:
     return float(np.arctan2(T[1, 0], T[0, 0]))
 
 
+def _outward_xy(yaw_rad: float, left: bool) -> np.ndarray:
+    """Unit vector (2,) sideways out of a foot frame of heading `yaw_rad`: its +y for the left
+    foot's side, -y for the right's."""
+    return np.array([-np.sin(yaw_rad), np.cos(yaw_rad)]) * (1.0 if left else -1.0)
+
+
 def _planar(x: float, y: float, yaw: float) -> np.ndarray:
     T = np.eye(4)
     c, s = np.cos(yaw), np.sin(yaw)
@@ -257,8 +263,7 @@ class WalkReference:
         n_shift = float(np.linalg.norm(shift))
         if n_shift > wc.swing_dcm_max_m:
             shift *= wc.swing_dcm_max_m / n_shift
-        yaw = _yaw_of(T_world_stance)
-        lateral_dir = np.array([-np.sin(yaw), np.cos(yaw)]) * (1.0 if landing_is_left else -1.0)  # outwards
+        lateral_dir = _outward_xy(_yaw_of(T_world_stance), landing_is_left)
         lateral_m = float(np.dot(np.asarray(T_world_landing[:2, 3]) - T_world_stance[:2, 3], lateral_dir))
         inward_m = -float(np.dot(shift, lateral_dir))
         room_m = max(lateral_m - wc.min_feet_spacing_m, 0.0)
@@ -315,7 +320,7 @@ class WalkReference:
                     other = RIGHT if f.side == LEFT else LEFT
                     if other in last:
                         ox, oy, oyaw = last[other]
-                        outward = np.array([-np.sin(oyaw), np.cos(oyaw)]) * (1.0 if f.side == LEFT else -1.0)
+                        outward = _outward_xy(oyaw, f.side == LEFT)
                         lateral = float(np.dot(T[:2, 3] - np.array([ox, oy]), outward))
                         if lateral < min_m:
                             push = (min_m - lateral) * outward

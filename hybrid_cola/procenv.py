@@ -6,12 +6,13 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import os
+import sys
 from collections.abc import Iterator
 
 # BLAS / OpenMP thread counts: one worker per core, each single-threaded
 THREAD_ENV_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
-__all__ = ["THREAD_ENV_VARS", "temporary_env", "single_threaded_env", "seed_c_rand"]
+__all__ = ["THREAD_ENV_VARS", "temporary_env", "single_threaded_env", "single_threaded_torch", "seed_c_rand"]
 
 
 @contextlib.contextmanager
@@ -32,6 +33,17 @@ def temporary_env(values: dict[str, str]) -> Iterator[None]:
 def single_threaded_env() -> contextlib.AbstractContextManager[None]:
     """`temporary_env` with every THREAD_ENV_VARS at 1 (workers spawned inside inherit it)."""
     return temporary_env({name: "1" for name in THREAD_ENV_VARS})
+
+
+def single_threaded_torch() -> int | None:
+    """torch at one thread when it is loaded (torch imported later, under `single_threaded_env`,
+    starts at one thread anyway); its thread count before, None when torch is not loaded."""
+    torch = sys.modules.get("torch")
+    if torch is None:
+        return None
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    return threads
 
 
 def seed_c_rand(seed: int) -> None:

@@ -62,7 +62,7 @@ from hybrid_cola.bench.records import (
 )
 from hybrid_cola.bench.suites import SuiteSpec
 from hybrid_cola.parallel import ray_backend
-from hybrid_cola.procenv import THREAD_ENV_VARS, single_threaded_env
+from hybrid_cola.procenv import THREAD_ENV_VARS, single_threaded_env, single_threaded_torch
 from hybrid_cola.robots.g1 import RobotDescriptionError
 from hybrid_cola.validation import is_int
 
@@ -99,24 +99,19 @@ def _run_task(task: tuple[int, Any, bool, EpisodeFn]) -> tuple[int, dict[str, An
 def _init_worker() -> None:
     for var in THREAD_ENV_VARS:
         os.environ[var] = "1"
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
+    single_threaded_torch()
 
 
 @contextlib.contextmanager
 def _torch_single_threaded() -> Iterator[None]:
     """torch at one thread while in-process episodes run (as in the pool's workers: the learned
-    controllers then compute the same and run ~3x faster on a shared core), restored after.
-    torch imported later, under `single_threaded_env`, starts at one thread anyway."""
-    torch = sys.modules.get("torch")
-    threads = torch.get_num_threads() if torch is not None else None
-    if torch is not None:
-        torch.set_num_threads(1)
+    controllers then compute the same and run ~3x faster on a shared core), restored after."""
+    threads = single_threaded_torch()
     try:
         yield
     finally:
-        if torch is not None and threads is not None:
-            torch.set_num_threads(threads)
+        if threads is not None:
+            sys.modules["torch"].set_num_threads(threads)
 
 
 def _iter_results(tasks: list[tuple], workers: int) -> Iterator[tuple[int, dict[str, Any], dict | None]]:

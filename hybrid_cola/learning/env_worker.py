@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 import traceback
 
 import numpy as np
@@ -15,6 +14,7 @@ import numpy as np
 from hybrid_cola.learning.env import STEP_SCALARS, WIRE_GROUPS, CollabEnv, CollabEnvConfig
 from hybrid_cola.learning.observations import PRIVILEGED_FRAME_DIM, PROPRIO_FRAME_DIM
 from hybrid_cola.learning.residual import ACTION_DIM
+from hybrid_cola.procenv import single_threaded_torch
 
 
 def wire_dims(cfg: CollabEnvConfig) -> dict[str, int]:
@@ -156,8 +156,7 @@ class EnvBlockActor:
     cpu: pin the actor's process to this core (None: no pinning), as `worker_main`."""
 
     def __init__(self, cfg: CollabEnvConfig, env_indices: tuple[int, ...], cpu: int | None = None):
-        if "torch" in sys.modules:
-            sys.modules["torch"].set_num_threads(1)
+        single_threaded_torch()
         if cpu is not None:
             os.sched_setaffinity(0, {cpu})
         dims = wire_dims(cfg)

@@ -16,12 +16,11 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import sys
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from hybrid_cola.procenv import THREAD_ENV_VARS
+from hybrid_cola.procenv import THREAD_ENV_VARS, single_threaded_torch
 
 __all__ = ["BACKENDS", "BackendError", "RayInfo", "check_backend", "import_ray", "ray_session", "imap_unordered",
            "remote_class", "only_this_machine", "worker_runtime_env", "RAY_INSTALL_HINT"]
@@ -114,8 +113,7 @@ def only_this_machine() -> bool:
 
 def _in_worker(fn: Callable[[Any], Any], item: Any) -> Any:
     """A task's body: torch at one thread (if loaded), then fn(item)."""
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
+    single_threaded_torch()
     return fn(item)
 
 

@@ -35,7 +35,7 @@ from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerController, PartnerGains
 from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES, make_command_schedule, make_scenario, oracle_command
 from hybrid_cola.sim.scoring import METRIC_NAMES, moving_average, root_height_drift_m, score
-from hybrid_cola.sim.sensors import RobotSensors, hand_wrench_or_zero
+from hybrid_cola.sim.sensors import RobotSensors
 from hybrid_cola.sim.termination import CheckedStepper, FallCriteria, fall_reason
 from hybrid_cola.types import LOG_DT_S, RobotCommand
 from hybrid_cola.validation import is_finite_positive, is_int
@@ -266,8 +266,9 @@ class EpisodeSim:
         )
         action = self.controller.act(obs)
         self.last_action = action
+        told = {} if action.hand_wrench_world is None else {"hand_wrench_world": action.hand_wrench_world}  # else zeros
         state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:NQ]), v_pin=mj_qvel_to_pin(d.qpos[:NQ], d.qvel[:NV]),
-                              foot_force_N=self.sensors.foot_forces_N(), hand_wrench_world=hand_wrench_or_zero(action.hand_wrench_world))
+                              foot_force_N=self.sensors.foot_forces_N(), **told)
         self._set_motor_torques(self.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad),
                                 "QP returned non-finite torques")
         self._t_tick_s = t

@@ -98,9 +98,3 @@ class RobotSensors:
             base_pos_world_m=d.qpos[0:3].copy(), base_lin_vel_world_mps=d.qvel[0:3].copy(),
         )
 
-
-def hand_wrench_or_zero(hand_wrench_world: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
-    """The hand wrenches a controller tells the WBC (side -> (6,)), zeros when it tells none."""
-    if hand_wrench_world is None:
-        return {s: np.zeros(6) for s in SIDES}
-    return {s: np.asarray(hand_wrench_world[s], dtype=float) for s in SIDES}

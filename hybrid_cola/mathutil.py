@@ -27,6 +27,11 @@ def yaw_rotation_2d(yaw_rad: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
+def yaw_of(T: np.ndarray) -> float:
+    """Heading (rad) of a pose or rotation T ((4, 4) or (3, 3)): the angle of its x axis about z."""
+    return float(np.arctan2(T[1, 0], T[0, 0]))
+
+
 def skew3(r: np.ndarray) -> np.ndarray:
     """(3, 3) cross-product matrix of r (3,): skew3(r) @ x = r x x."""
     return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])

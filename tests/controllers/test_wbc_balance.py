@@ -98,29 +98,29 @@ def test_step_offset_dead_band_and_direction(walk_reference):
 
 
 def test_swing_landing_offset_dead_band_direction_and_limits():
-    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
+    from hybrid_cola.controllers.wbc.footstep_edits import swing_landing_offset
 
-    wr = QPWholeBodyController(WBCConfig(walk=WalkConfig(swing_dcm_gain=2.0, swing_dcm_deadband_m=0.03,
-                                                         swing_dcm_max_m=0.10, min_feet_spacing_m=0.14))).walk
+    wc = WalkConfig(swing_dcm_gain=2.0, swing_dcm_deadband_m=0.03, swing_dcm_max_m=0.10, min_feet_spacing_m=0.14)
     stance, landing = _foot(0.0, -0.1), _foot(0.1, 0.1)  # right stance, left landing 0.2 m to its left
-    np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.02, 0.0]), stance, landing, True), 0.0)
+    np.testing.assert_allclose(swing_landing_offset(np.array([0.02, 0.0]), stance, landing, True, wc), 0.0)
     # 5 cm forward: (0.05 - 0.03) x 2 = 4 cm forward
-    np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.05, 0.0]), stance, landing, True), [0.04, 0.0])
+    np.testing.assert_allclose(swing_landing_offset(np.array([0.05, 0.0]), stance, landing, True, wc), [0.04, 0.0])
     # 20 cm back: 0.34 m, cut to swing_dcm_max_m
-    np.testing.assert_allclose(wr.swing_landing_offset(np.array([-0.2, 0.0]), stance, landing, True), [-0.10, 0.0])
+    np.testing.assert_allclose(swing_landing_offset(np.array([-0.2, 0.0]), stance, landing, True, wc), [-0.10, 0.0])
     # 5 cm inwards (towards the stance foot): 4 cm allowed, the landing stays 0.16 >= 0.14 m to the side
-    np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.0, -0.05]), stance, landing, True), [0.0, -0.04])
+    np.testing.assert_allclose(swing_landing_offset(np.array([0.0, -0.05]), stance, landing, True, wc), [0.0, -0.04])
     # 8 cm inwards: 10 cm asked, 6 cm allowed (0.20 - 0.14)
-    np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.0, -0.08]), stance, landing, True), [0.0, -0.06],
+    np.testing.assert_allclose(swing_landing_offset(np.array([0.0, -0.08]), stance, landing, True, wc), [0.0, -0.06],
                                atol=1e-12)
     # a right landing on the other side of a left stance: inwards is +y
-    np.testing.assert_allclose(wr.swing_landing_offset(np.array([0.0, 0.08]), _foot(0.0, 0.1), _foot(0.1, -0.1), False),
+    np.testing.assert_allclose(swing_landing_offset(np.array([0.0, 0.08]), _foot(0.0, 0.1), _foot(0.1, -0.1), False, wc),
                                [0.0, 0.06], atol=1e-12)
 
 
 def test_lateral_steps_keep_the_feet_apart_and_the_speed(walk_reference):
     import placo
 
+    from hybrid_cola.controllers.wbc.footstep_edits import keep_feet_apart
     from hybrid_cola.controllers.wbc.walk_reference import LEFT
 
     wr = walk_reference
@@ -129,7 +129,7 @@ def test_lateral_steps_keep_the_feet_apart_and_the_speed(walk_reference):
     footsteps = wr.planner.plan(LEFT, _foot(0.0, spacing / 2), _foot(0.0, -spacing / 2))
     supports = placo.FootstepsPlanner.make_supports(footsteps, 0.0, True, True, True)
     planned = [(str(f.side), np.array(f.frame)[:2, 3].copy()) for f in footsteps]
-    wr.keep_feet_apart(supports)
+    keep_feet_apart(supports, wr.cfg.walk)
     after = []  # the footsteps in order, each once (a double support repeats its neighbours')
     for i in range(len(supports)):
         for f in supports[i].footsteps:

@@ -14,11 +14,11 @@ import numpy as np
 import placo
 
 from hybrid_cola.controllers.wbc.config import WBCConfig
+from hybrid_cola.controllers.wbc.footstep_edits import LEFT, RIGHT, keep_feet_apart, shift_swing_landing
 from hybrid_cola.controllers.wbc.support_polygon import depth_inside_m, double_support_hull_xy, lipm_omega_per_s
+from hybrid_cola.mathutil import yaw_of
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
-
-LEFT, RIGHT = placo.HumanoidRobot_Side.left, placo.HumanoidRobot_Side.right
 
 
 @dataclass
@@ -57,16 +57,6 @@ def cubic_blend(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, duration_s: floa
     a2 = (3.0 * d + v0 * T) / T**2
     a3 = (-2.0 * d - v0 * T) / T**3
     return p0 + v0 * t + a2 * t**2 + a3 * t**3, v0 + 2.0 * a2 * t + 3.0 * a3 * t**2, 2.0 * a2 + 6.0 * a3 * t
-
-
-def _yaw_of(T: np.ndarray) -> float:
-    return float(np.arctan2(T[1, 0], T[0, 0]))
-
-
-def _outward_xy(yaw_rad: float, left: bool) -> np.ndarray:
-    """Unit vector (2,) sideways out of a foot frame of heading `yaw_rad`: its +y for the left
-    foot's side, -y for the right's."""
-    return np.array([-np.sin(yaw_rad), np.cos(yaw_rad)]) * (1.0 if left else -1.0)
 
 
 def _planar(x: float, y: float, yaw: float) -> np.ndarray:
@@ -146,7 +136,7 @@ class WalkReference:
         T_right = placo.flatten_on_floor(self.robot.get_T_world_right())
         footsteps = self.planner.plan(flying_side, T_left, T_right)
         supports = placo.FootstepsPlanner.make_supports(footsteps, self.t_s, True, self.params.has_double_support(), True)
-        self.keep_feet_apart(supports)
+        keep_feet_apart(supports, self.cfg.walk)
         com = self.robot.com_world() if com_world_m is None else np.asarray(com_world_m, dtype=float)
         self.trajectory = self.walk.plan(supports, com, self.t_s)
         self._last_replan_s = self.t_s
@@ -163,11 +153,11 @@ class WalkReference:
         and rotating the plan about it would move the other (real, planted) foot off the plan.
         """
         T_plan = np.array(self.trajectory.get_T_world_left(self.t_s) if side == LEFT else self.trajectory.get_T_world_right(self.t_s))
-        yaw = _yaw_of(T_world_stance_measured) - _yaw_of(T_plan) if with_yaw else 0.0
-        Tm = _planar(T_world_stance_measured[0, 3], T_world_stance_measured[1, 3], _yaw_of(T_plan) + yaw)
-        Tp = _planar(T_plan[0, 3], T_plan[1, 3], _yaw_of(T_plan))
+        yaw = yaw_of(T_world_stance_measured) - yaw_of(T_plan) if with_yaw else 0.0
+        Tm = _planar(T_world_stance_measured[0, 3], T_world_stance_measured[1, 3], yaw_of(T_plan) + yaw)
+        Tp = _planar(T_plan[0, 3], T_plan[1, 3], yaw_of(T_plan))
         correction = Tm @ np.linalg.inv(Tp)
-        if np.linalg.norm(correction[:3, 3]) < 1e-4 and abs(_yaw_of(correction)) < 1e-4:
+        if np.linalg.norm(correction[:3, 3]) < 1e-4 and abs(yaw_of(correction)) < 1e-4:
             return
         self.trajectory.apply_transform(correction)
         self.robot.set_T_world_fbase(correction @ self.robot.get_T_world_fbase())
@@ -186,7 +176,7 @@ class WalkReference:
 
     def _feet_side_by_side(self, T_left: np.ndarray, T_right: np.ndarray) -> bool:
         """Both feet at the walk's spacing, level with each other and parallel (a standing stance)."""
-        yaw_left, yaw_right = _yaw_of(T_left), _yaw_of(T_right)
+        yaw_left, yaw_right = yaw_of(T_left), yaw_of(T_right)
         c, s_ = np.cos(yaw_left), np.sin(yaw_left)
         d = np.array([[c, s_], [-s_, c]]) @ (T_left[:2, 3] - T_right[:2, 3])  # right -> left, left foot frame
         dyaw = np.arctan2(np.sin(yaw_left - yaw_right), np.cos(yaw_left - yaw_right))
@@ -195,7 +185,7 @@ class WalkReference:
     def _enter_standing(self, t: float) -> None:
         traj = self.trajectory
         T_left, T_right = np.array(traj.get_T_world_left(t)), np.array(traj.get_T_world_right(t))
-        yaw_left, yaw_right = _yaw_of(T_left), _yaw_of(T_right)
+        yaw_left, yaw_right = yaw_of(T_left), yaw_of(T_right)
         yaw = np.arctan2(np.sin(yaw_left) + np.sin(yaw_right), np.cos(yaw_left) + np.cos(yaw_right))
         com0 = np.array(traj.get_p_world_CoM(t), dtype=float)
         com1 = com0.copy()
@@ -245,93 +235,6 @@ class WalkReference:
         dead = self.cfg.walk.step_dcm_deadband_m
         e = e * (max(norm - dead, 0.0) / norm) if norm > 1e-12 else e
         return np.array([e[0], e[1], 0.0]) * (self.cfg.walk.step_dcm_gain if gain is None else gain)
-
-    def swing_landing_offset(self, error_world_xy: np.ndarray, T_world_stance: np.ndarray,
-                             T_world_landing: np.ndarray, landing_is_left: bool) -> np.ndarray:
-        """World-frame shift (2,) m of a swing's landing for a capture-point error (2,) m.
-
-        `walk.swing_dcm_gain` x the error less `walk.swing_dcm_deadband_m` of its norm, at most
-        `walk.swing_dcm_max_m` long, and shortened so that the landing stays at least
-        `walk.min_feet_spacing_m` to its side of the stance foot (stance heading frame).
-        """
-        wc = self.cfg.walk
-        e = np.asarray(error_world_xy, dtype=float)
-        norm = float(np.linalg.norm(e))
-        if norm <= wc.swing_dcm_deadband_m:
-            return np.zeros(2)
-        shift = e * (wc.swing_dcm_gain * (norm - wc.swing_dcm_deadband_m) / norm)
-        n_shift = float(np.linalg.norm(shift))
-        if n_shift > wc.swing_dcm_max_m:
-            shift *= wc.swing_dcm_max_m / n_shift
-        lateral_dir = _outward_xy(_yaw_of(T_world_stance), landing_is_left)
-        lateral_m = float(np.dot(np.asarray(T_world_landing[:2, 3]) - T_world_stance[:2, 3], lateral_dir))
-        inward_m = -float(np.dot(shift, lateral_dir))
-        room_m = max(lateral_m - wc.min_feet_spacing_m, 0.0)
-        if inward_m > room_m:
-            shift += (inward_m - room_m) * lateral_dir
-        return shift
-
-    def _shift_swing_landing(self, supports, error_world_xy: np.ndarray) -> None:
-        """Move the landing of the swing in progress, and every support after it, by
-        `swing_landing_offset` (supports: PlaCo's list from `replan_supports`, edited in place;
-        [0] the current single support, [1] the double support of the landing)."""
-        if len(supports) < 2 or supports[0].is_both() or not supports[1].is_both():
-            return
-        stance_side = supports[0].side()
-        T_stance = np.array(supports[0].footstep_frame(stance_side))
-        footsteps = supports[1].footsteps
-        k = next(i for i, f in enumerate(footsteps) if f.side != stance_side)
-        T_landing = np.array(footsteps[k].frame)
-        shift = self.swing_landing_offset(error_world_xy, T_stance, T_landing, footsteps[k].side == LEFT)
-        if not np.any(shift):
-            return
-        T_landing[:2, 3] += shift
-        footsteps[k].frame = T_landing
-        supports[1].footsteps = footsteps
-        for i in range(2, len(supports)):  # by index: a slice of PlaCo's vector is a copy
-            supports[i].apply_offset(shift)
-
-    def keep_feet_apart(self, supports) -> None:
-        """Push every planned footstep that lands closer than `walk.min_feet_spacing_m` sideways
-        to the footstep before it (the other foot, in that foot's heading frame) outwards, alone
-        (supports: PlaCo's list, edited in place; the feet of supports[0] stay).
-
-        PlaCo's repetitive planner places a lateral step of dy at spacing + |dy| and
-        spacing - |dy| alternately; near its dy limit the inner one nearly touches the stance foot.
-        Pushed out, the trailing foot stands wider, the next leading step, placed by PlaCo, keeps
-        its place: the commanded lateral speed is kept.
-        """
-        min_m = self.cfg.walk.min_feet_spacing_m
-        last: dict = {}  # side -> (x, y, yaw) of the latest footstep, after its push
-        pushed: dict = {}  # (side, x, y) as planned -> its push (2,)
-        for f in supports[0].footsteps:
-            T = np.array(f.frame)
-            last[f.side] = (T[0, 3], T[1, 3], _yaw_of(T))
-            pushed[(f.side, round(T[0, 3], 9), round(T[1, 3], 9))] = np.zeros(2)
-        for i in range(1, len(supports)):  # by index: a slice of PlaCo's vector is a copy
-            support = supports[i]
-            footsteps = support.footsteps
-            changed = False
-            for f in footsteps:
-                T = np.array(f.frame)
-                key = (f.side, round(T[0, 3], 9), round(T[1, 3], 9))
-                if key not in pushed:
-                    push = np.zeros(2)
-                    other = RIGHT if f.side == LEFT else LEFT
-                    if other in last:
-                        ox, oy, oyaw = last[other]
-                        outward = _outward_xy(oyaw, f.side == LEFT)
-                        lateral = float(np.dot(T[:2, 3] - np.array([ox, oy]), outward))
-                        if lateral < min_m:
-                            push = (min_m - lateral) * outward
-                    pushed[key] = push
-                    last[f.side] = (T[0, 3] + push[0], T[1, 3] + push[1], _yaw_of(T))
-                if np.any(pushed[key]):
-                    T[:2, 3] += pushed[key]
-                    f.frame = T
-                    changed = True
-            if changed:
-                support.footsteps = footsteps
 
     def _standing_targets(self, t: float, com_z_offset_m: float, com_xy_offset_m: np.ndarray | None) -> WalkTargets:
         st = self._stand
@@ -404,12 +307,12 @@ class WalkReference:
                 omega = lipm_omega_per_s(self.cfg.walk.com_height_m)
                 error = np.asarray(dcm_world_xy, dtype=float) - np.asarray(self.trajectory.get_p_world_DCM(t, omega), dtype=float)
             if error is not None and self.cfg.walk.step_dcm_gain > 0.0:
-                step_cmd = step_cmd + self._heading_step_offset(error, _yaw_of(np.array(self.trajectory.get_T_world_left(t))))
+                step_cmd = step_cmd + self._heading_step_offset(error, yaw_of(np.array(self.trajectory.get_T_world_left(t))))
             self.planner.configure(float(step_cmd[0]), float(step_cmd[1]), float(step_cmd[2]), self.cfg.walk.planned_steps)
             supports = self.walk.replan_supports(self.planner, self.trajectory, t, self._last_replan_s)
             if error is not None and self.cfg.walk.swing_dcm_gain > 0.0:
-                self._shift_swing_landing(supports, error)
-            self.keep_feet_apart(supports)
+                shift_swing_landing(supports, error, self.cfg.walk)
+            keep_feet_apart(supports, self.cfg.walk)
             self.trajectory = self.walk.replan(supports, self.trajectory, t)
             self._last_replan_s = t
         traj = self.trajectory

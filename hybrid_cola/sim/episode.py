@@ -22,20 +22,23 @@ import mujoco
 import numpy as np
 
 from hybrid_cola.controllers.base import Controller, GoalFollowingController, Observation, Privileged, Proprioception, WristFT
+from hybrid_cola.controllers.estimation.state_estimator import STATE_MODES, StateEstimatorConfig
 from hybrid_cola.controllers.wbc.config import WBCConfig
-from hybrid_cola.controllers.wbc.controller import MeasuredState, QPFailure, QPWholeBodyController
+from hybrid_cola.controllers.wbc.controller import QPFailure, QPWholeBodyController
 from hybrid_cola.procenv import seed_c_rand
-from hybrid_cola.robots.g1 import JOINT_QVEL, NQ, NUM_JOINTS, NV
-from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
+from hybrid_cola.robots.g1 import NUM_JOINTS
 from hybrid_cola.sim import scene as scene_mod
 from hybrid_cola.sim import scene_state
 from hybrid_cola.sim.disturbance import ForceDisturbance, apply_force, disturbance_body_ids
 from hybrid_cola.sim.episode_log import EpisodeLog, log_row, reference_velocity_world_mps
+from hybrid_cola.sim.estimation_metrics import EstimationMonitor
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerController, PartnerGains
 from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES, make_command_schedule, make_scenario, oracle_command
 from hybrid_cola.sim.scoring import METRIC_NAMES, moving_average, root_height_drift_m, score
+from hybrid_cola.sim.sensor_noise import SensorNoiseConfig
 from hybrid_cola.sim.sensors import RobotSensors
+from hybrid_cola.sim.state_source import EstimatedStateSource, StateSource, TrueStateSource
 from hybrid_cola.sim.termination import CheckedStepper, FallCriteria, fall_reason
 from hybrid_cola.types import LOG_DT_S, RobotCommand
 from hybrid_cola.validation import is_finite_positive, is_int
@@ -58,6 +61,8 @@ class EpisodeConfig:
     randomize: domain randomisation (partner gains x0.8-1.2, object mass x0.8-1.2, friction 0.6-1.4).
     disturbance: an external force on the palms or the torso (`sim.disturbance`), or None.
     policy_file: a learned controller's policy file instead of its shipped checkpoint ("": shipped).
+    state: what the controllers act on (`sim.state_source`): "estimated" (sensors with `sensor_noise`
+        and the `estimator`) or "true" (the simulator's state).
     controller, suite and policy_file are recorded with the result; the episode runs the controller
     object it is given (`registry.make_controller` builds it from these names).
     """
@@ -79,8 +84,13 @@ class EpisodeConfig:
     falls: FallCriteria = field(default_factory=FallCriteria)
     disturbance: ForceDisturbance | None = None
     policy_file: str = ""
+    state: str = "estimated"
+    sensor_noise: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
+    estimator: StateEstimatorConfig = field(default_factory=StateEstimatorConfig)
 
     def __post_init__(self) -> None:
+        if self.state not in STATE_MODES:
+            raise ValueError(f"state must be one of {', '.join(STATE_MODES)}, got {self.state!r}")
         if self.disturbance is not None and not isinstance(self.disturbance, ForceDisturbance):
             raise ValueError(f"disturbance must be a ForceDisturbance or None, got {self.disturbance!r}")
         if self.scenario not in WALK_COMMAND_RANGES and self.scenario not in SCENARIOS:
@@ -172,6 +182,9 @@ class EpisodeSim:
                              if cfg.scenario in WALK_COMMAND_RANGES else None)
         self.disturbance = cfg.disturbance
         self.sensors = RobotSensors(self.scene, self.wbc, measure_hands=self.has_object or self.disturbance is not None)
+        self.state_source = self._state_source(cfg)
+        self.estimation_monitor = (EstimationMonitor(cfg.wbc.gains.contact_force_threshold_N)
+                                   if isinstance(self.state_source, EstimatedStateSource) else None)
         self.log = EpisodeLog()
         if self.disturbance is not None:
             self.disturbance_bodies = disturbance_body_ids(m, self.disturbance.target, self.scene.hand_body_ids)
@@ -192,6 +205,13 @@ class EpisodeSim:
         self.last_action = None
         self.callbacks: tuple[StepCallback, ...] = ()
         self.wall0 = time.perf_counter()
+
+    def _state_source(self, cfg: EpisodeConfig) -> StateSource:
+        if cfg.state == "true":
+            return TrueStateSource(self.sensors)
+        source = EstimatedStateSource(self.sensors, self.wbc, cfg.sensor_noise, cfg.estimator, cfg.seed)
+        source.reset_at(self.scene.data.qpos[0:3].copy())
+        return source
 
     def partner_reference(self, t_s: float):
         """`scenario.reference(t_s)`, computed once per time: a control tick, the rewards and the
@@ -215,8 +235,8 @@ class EpisodeSim:
         return scene_state.object_state(self.scene).pos_robot_end_world_m
 
     def proprioception(self, t_s: float) -> Proprioception:
-        """The robot's `Proprioception` at the current state (`RobotSensors.proprioception`)."""
-        return self.sensors.proprioception(t_s)
+        """The robot's `Proprioception` at the current state, from `state_source`."""
+        return self.state_source.proprioception(t_s)
 
     def wrist_ft(self) -> WristFT:
         """The wrist F/T readings at the current state (`RobotSensors.wrist_ft`)."""
@@ -257,7 +277,6 @@ class EpisodeSim:
 
     def control_tick(self, t: float) -> None:
         """Controller + WBC at a control tick: sets the motor torques. Raises QPFailure."""
-        d = self.scene.data
         self.goal = self.goal_command(t, self.partner_ref)
         obs = Observation(
             proprio=self.proprioception(t), goal=self.goal,
@@ -266,12 +285,18 @@ class EpisodeSim:
         )
         action = self.controller.act(obs)
         self.last_action = action
-        told = {} if action.hand_wrench_world is None else {"hand_wrench_world": action.hand_wrench_world}  # else zeros
-        state = MeasuredState(q_pin=mj_qpos_to_pin(d.qpos[:NQ]), v_pin=mj_qvel_to_pin(d.qpos[:NQ], d.qvel[:NV]),
-                              foot_force_N=self.sensors.foot_forces_N(), **told)
+        state = self.state_source.measured_state(t, action.hand_wrench_world)
+        if self.estimation_monitor is not None:
+            self._monitor_estimate(t)
         self._set_motor_torques(self.wbc.step(state, action.command, action.hand_offset_trunk_m, action.dq_residual_rad),
                                 "QP returned non-finite torques")
         self._t_tick_s = t
+
+    def _monitor_estimate(self, t: float) -> None:
+        """Sample the estimate the controllers acted on against the simulator's truth (metrics only)."""
+        d, est = self.scene.data, self.state_source.estimate
+        self.estimation_monitor.record(t, est.v_world_base_mps, d.qvel[0:3], est.p_world_base_m[2], d.qpos[2],
+                                       est.contact, self.sensors.foot_forces_N())
 
     def _set_motor_torques(self, tau: np.ndarray, non_finite_message: str) -> None:
         """Write joint torques (29,) N m to the motors; QPFailure(non_finite_message) on NaN / inf."""
@@ -294,10 +319,11 @@ class EpisodeSim:
                     self.partner_ref = self.partner_reference(t)  # references change slowly: once per tick
                 wrench = self.partner.step(self.partner_ref, scene_state.partner_state(self.scene))
                 scene_state.set_partner_wrench(self.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
+            self.state_source.on_physics_step(t)
             if step % self.decimation == 0:
                 self.control_tick(t)
             elif self._inter_tick_feedback:  # held torques need no rewrite
-                self._set_motor_torques(self.wbc.torque_between_ticks(d.qvel[JOINT_QVEL], t - self._t_tick_s),
+                self._set_motor_torques(self.wbc.torque_between_ticks(self.state_source.joint_vel_radps(t), t - self._t_tick_s),
                                         "non-finite torques between QP ticks")
             if self.disturbance is not None:
                 apply_force(d, self.disturbance_bodies, self.disturbance.force_N(t), self.disturbance_sites)
@@ -361,6 +387,8 @@ class EpisodeSim:
             metrics = {name: None for name in METRIC_NAMES}
             reason = reason or f"metrics undefined: {exc}"
         metrics["steps"] = float(self.wbc.qp.liftoffs)
+        if self.estimation_monitor is not None:
+            metrics.update(self.estimation_monitor.metrics(cfg.settle_s))
         extras = {}
         drift_m = root_height_drift_m(log["root_height_m"], cfg.log_dt_s) if "root_height_m" in log else None
         if drift_m is not None:

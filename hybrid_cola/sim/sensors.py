@@ -1,4 +1,4 @@
-"""What the robot measures in the simulation: proprioception, foot contact forces, wrist F/T.
+"""What the robot measures in the simulation: IMU and encoders, foot contact forces, wrist F/T.
 
 `RobotSensors` reads them from the scene's `mjData` at the current physics step, as the
 observations `controllers.base.Proprioception` / `WristFT` and the WBC's foot forces.
@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 
 from hybrid_cola.controllers.base import Proprioception, WristFT
+from hybrid_cola.controllers.estimation.readings import ImuReading, SensorReadings
 from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
 from hybrid_cola.mathutil import cross3
 from hybrid_cola.robots.g1 import JOINT_QPOS, JOINT_QVEL, NUM_JOINTS, SIDES
@@ -33,6 +34,7 @@ class RobotSensors:
         for i, bid in enumerate(self.foot_bodies.values()):
             self._geom_foot[m.geom_bodyid == bid] = i
         self.imu_gyro_adr = int(m.sensor_adr[m.sensor("imu_gyro").id])
+        self.imu_acc_adr = int(m.sensor_adr[m.sensor("imu_acc").id])
         self.hand_mass_kg = {s: float(m.body_subtreemass[b]) for s, b in zip(SIDES, scene.hand_body_ids)}
         self.ft_site_ids = tuple(m.site(f"{s}_ft").id for s in SIDES)
         # per side: (force adr, torque adr, F/T site, hand site, hand weight N (+ up))
@@ -85,6 +87,17 @@ class RobotSensors:
         """The simulated wrist F/T readings as a `WristFT` observation."""
         hands = self.hand_wrench_world()
         return WristFT(hands["left"], hands["right"])
+
+    def read(self, t_s: float) -> SensorReadings:
+        """The true IMU and encoder values at time t_s (the IMU's orientation is the pelvis's; its gyro
+        and accelerometer those of the last physics step); `sim.sensor_noise` corrupts them."""
+        d = self.scene.data
+        g, a = self.imu_gyro_adr, self.imu_acc_adr
+        imu = ImuReading(quat_world_imu_wxyz=d.qpos[3:7].copy(), gyro_imu_radps=d.sensordata[g:g + 3].copy(),
+                         accel_imu_mps2=d.sensordata[a:a + 3].copy())
+        return SensorReadings(t_s=float(t_s), imu=imu, joint_pos_rad=d.qpos[JOINT_QPOS].copy(),
+                              joint_vel_radps=d.qvel[JOINT_QVEL].copy(),
+                              joint_torque_applied_Nm=d.actuator_force[:NUM_JOINTS].copy())
 
     def proprioception(self, t_s: float) -> Proprioception:
         """The `Proprioception` observation at time t_s."""

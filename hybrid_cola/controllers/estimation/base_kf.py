@@ -1,0 +1,147 @@
+"""Linear Kalman filter of the pelvis position and velocity from the IMU and the stance feet.
+
+The filter of legged robots' state estimation (Bloesch et al., RSS 2012; the linear form of MIT
+Cheetah 3 and legged_control): with the orientation R_world_base given (the IMU's), the state
+
+    x = [p_world_base (3), v_world_base (3), p_world_foot_left (3), p_world_foot_right (3)]  (12,)
+
+evolves linearly under the measured acceleration a = R f_imu + g_world:
+
+    p += v dt + a dt^2 / 2,    v += a dt,    feet constant (random walk),
+
+and each foot's kinematics give two linear measurements, in the world axes:
+
+    p_foot - p = R r_base_foot              (the foot's position relative to the pelvis),
+    0 = v + R v_base_foot  (in stance)      (a planted foot does not move).
+
+r_base_foot and v_base_foot (the foot's velocity relative to the pelvis, `omega x r + J qd`) come
+from the joint encoders and the gyro. A foot's trust (its contact probability, 0..1) scales its
+noises: a swinging foot (trust 0) has its process and measurement noises raised by
+`1 + swing_noise_factor`, so it follows the kinematics and leaves the pelvis estimate alone.
+
+The absolute position is not observable (no map, no ground truth): it is odometry, and the filter's
+world frame is the one it was reset in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybrid_cola.robots.g1 import SIDES
+from hybrid_cola.types import GRAVITY_MPS2
+
+STATE_DIM = 12
+P_SLICE, V_SLICE = slice(0, 3), slice(3, 6)
+FOOT_SLICES = {side: slice(6 + 3 * i, 9 + 3 * i) for i, side in enumerate(SIDES)}
+GRAVITY_WORLD_MPS2 = np.array([0.0, 0.0, -GRAVITY_MPS2])
+
+
+@dataclass(frozen=True)
+class BaseKFConfig:
+    """Noise densities of `BaseStateKF` (standard deviations; per sample where said).
+
+    accel_noise_mps2: acceleration noise driving v (per step; IMU noise plus model error).
+    base_pos_noise_m: random walk of p per step beyond v dt (model error).
+    foot_noise_m: random walk of a stance foot per step (slip, sole roll).
+    kin_pos_noise_m: the kinematic foot position (encoder noise, link flexibility).
+    kin_vel_noise_mps: the stance foot's zero-velocity measurement (foot roll, impacts).
+    swing_noise_factor: a swinging foot's noises are multiplied by 1 + this.
+    """
+
+    accel_noise_mps2: float = 0.1
+    base_pos_noise_m: float = 1e-4
+    foot_noise_m: float = 1e-4
+    kin_pos_noise_m: float = 0.003
+    kin_vel_noise_mps: float = 0.08
+    swing_noise_factor: float = 1e4
+
+    def __post_init__(self) -> None:
+        for name in ("accel_noise_mps2", "base_pos_noise_m", "foot_noise_m", "kin_pos_noise_m",
+                     "kin_vel_noise_mps", "swing_noise_factor"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0.0):
+                raise ValueError(f"BaseKFConfig.{name} must be finite and > 0, got {value!r}")
+
+
+class BaseStateKF:
+    """The linear KF of the module docstring; `reset` before the first `predict`."""
+
+    def __init__(self, cfg: BaseKFConfig = BaseKFConfig()):
+        self.cfg = cfg
+        self.x = np.zeros(STATE_DIM)
+        self.P = np.eye(STATE_DIM)
+        n_meas = 6 * len(SIDES)
+        self._H = np.zeros((n_meas, STATE_DIM))
+        for i, side in enumerate(SIDES):
+            rows = slice(6 * i, 6 * i + 3)
+            self._H[rows, P_SLICE] = -np.eye(3)
+            self._H[rows, FOOT_SLICES[side]] = np.eye(3)
+            self._H[6 * i + 3:6 * i + 6, V_SLICE] = np.eye(3)
+
+    def reset(self, p_world_base_m: np.ndarray, v_world_base_mps: np.ndarray,
+              p_world_foot_m: dict[str, np.ndarray], std_pos_m: float = 1e-3, std_vel_mps: float = 1e-2) -> None:
+        """Start at a known state: pelvis position (3,), velocity (3,), each foot's position (3,)."""
+        self.x[P_SLICE] = p_world_base_m
+        self.x[V_SLICE] = v_world_base_mps
+        for side in SIDES:
+            self.x[FOOT_SLICES[side]] = p_world_foot_m[side]
+        self.P = np.diag([std_pos_m ** 2] * 3 + [std_vel_mps ** 2] * 3 + [std_pos_m ** 2] * 3 * len(SIDES))
+
+    @property
+    def p_world_base_m(self) -> np.ndarray:
+        return self.x[P_SLICE].copy()
+
+    @property
+    def v_world_base_mps(self) -> np.ndarray:
+        return self.x[V_SLICE].copy()
+
+    def p_world_foot_m(self, side: str) -> np.ndarray:
+        return self.x[FOOT_SLICES[side]].copy()
+
+    def predict(self, accel_world_mps2: np.ndarray, dt_s: float, trust: dict[str, float]) -> None:
+        """Propagate by dt_s under the world acceleration (3,) (gravity included: R f_imu + g).
+
+        trust: side -> contact probability 0..1 (scales the feet's random walk).
+        """
+        c, x = self.cfg, self.x
+        a = np.asarray(accel_world_mps2, dtype=float)
+        x[P_SLICE] += x[V_SLICE] * dt_s + 0.5 * dt_s * dt_s * a
+        x[V_SLICE] += a * dt_s
+        # P <- F P F^T with F = I + dt E_pv (E_pv: the p <- v block)
+        P = self.P
+        P[P_SLICE, :] += dt_s * P[V_SLICE, :]
+        P[:, P_SLICE] += dt_s * P[:, V_SLICE]
+        q = np.empty(STATE_DIM)
+        q[P_SLICE] = c.base_pos_noise_m ** 2
+        q[V_SLICE] = (c.accel_noise_mps2 * dt_s) ** 2
+        for side in SIDES:
+            q[FOOT_SLICES[side]] = (1.0 + (1.0 - trust[side]) * c.swing_noise_factor) * c.foot_noise_m ** 2
+        P[np.diag_indices(STATE_DIM)] += q
+
+    def correct(self, R_world_base: np.ndarray, r_base_foot_m: dict[str, np.ndarray],
+                v_base_foot_mps: dict[str, np.ndarray], trust: dict[str, float]) -> None:
+        """Fuse both feet's kinematics.
+
+        R_world_base: (3, 3) the pelvis orientation. r_base_foot_m, v_base_foot_mps: side -> (3,)
+        the foot's position and velocity relative to the pelvis, pelvis axes. trust: side -> 0..1.
+        """
+        c = self.cfg
+        z = np.empty(6 * len(SIDES))
+        r_diag = np.empty(6 * len(SIDES))
+        for i, side in enumerate(SIDES):
+            scale = 1.0 + (1.0 - trust[side]) * c.swing_noise_factor
+            z[6 * i:6 * i + 3] = R_world_base @ r_base_foot_m[side]
+            z[6 * i + 3:6 * i + 6] = -(R_world_base @ v_base_foot_mps[side])
+            r_diag[6 * i:6 * i + 3] = c.kin_pos_noise_m ** 2
+            r_diag[6 * i + 3:6 * i + 6] = scale * c.kin_vel_noise_mps ** 2
+        H, P = self._H, self.P
+        innovation = z - H @ self.x
+        PHt = P @ H.T
+        S = H @ PHt
+        S[np.diag_indices_from(S)] += r_diag
+        K = np.linalg.solve(S, PHt.T).T
+        self.x += K @ innovation
+        IKH = np.eye(STATE_DIM) - K @ H
+        self.P = IKH @ P @ IKH.T + (K * r_diag) @ K.T  # Joseph form: stays symmetric positive definite

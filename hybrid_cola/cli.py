@@ -26,6 +26,7 @@ from hybrid_cola.cli_args import (
     MIN_BENCH_DURATION_S,
     MIN_RUN_DURATION_S,
     PROG,
+    STATE_HELP,
     Parser,
     ParserExit,
     UsageError,
@@ -43,6 +44,7 @@ from hybrid_cola.cli_args import (
     seed,
 )
 from hybrid_cola.cli_train import add_train_parsers, cmd_export_onnx, train_config_from_args, train_os_error
+from hybrid_cola.types import STATE_MODES
 
 __all__ = ["main", "build_parser", "UsageError", "train_config_from_args", "train_os_error", "MAX_SEED"]
 DEBUG_ENV = "HYBRID_COLA_DEBUG"
@@ -77,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"episode length in s, {MIN_RUN_DURATION_S:g} to {MAX_DURATION_S:g} (default 20)")
     run.add_argument("--suite", default=None,
                      help="walk (goal commands) or carry (partner); default: the episode config's")
+    run.add_argument("--state", choices=STATE_MODES, default="estimated", help=STATE_HELP)
     run.add_argument("--viz", action="store_true", help="show the episode live in meshcat")
     run.add_argument("--record", type=out_file, default=None, metavar="OUT.html", help="record a meshcat HTML replay")
     run.set_defaults(handler=_cmd_run)
@@ -97,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seeds per controller (walk) or per cell (default: 1 for walk and carry, 5 for the others; "
                             f"at most {MAX_SUITE_EPISODES} episodes in all)")
     bench.add_argument("--seed", type=seed, default=0, help="first seed (default 0)")
+    bench.add_argument("--state", choices=STATE_MODES, default="estimated", help=STATE_HELP)
     bench.add_argument("--out", type=out_path, required=True, metavar="DIR", help="output folder")
     bench.add_argument("--duration", type=seconds_in(MIN_BENCH_DURATION_S, MAX_DURATION_S), default=None,
                        help=f"episode length in s, {MIN_BENCH_DURATION_S:g} to {MAX_DURATION_S:g} "
@@ -166,7 +170,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from hybrid_cola.sim import episode
 
     fields = dict(controller=args.controller, scenario=args.scenario, object=_parse_object(args.object, args.scenario),
-                  seed=args.seed, duration_s=args.duration)
+                  seed=args.seed, duration_s=args.duration, state=args.state)
     if args.policy is not None:
         check_policy_files([(args.controller, str(args.policy))])
         fields["policy_file"] = str(args.policy)
@@ -216,7 +220,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     try:  # SuiteSpec checks the suite name, numbers and controller names
         objects = None if args.objects is None else tuple(_parse_object(o, "") for o in args.objects)
         spec = suites.SuiteSpec(args.suite, args.controllers, args.episodes, args.seed, args.duration,
-                                scenarios=args.scenarios, objects=objects, policy_files=tuple(args.policy))
+                                scenarios=args.scenarios, objects=objects, policy_files=tuple(args.policy),
+                                state=args.state)
         total = spec.num_episodes()  # counted before the configs are built
         if total > MAX_SUITE_EPISODES:
             raise UsageError(f"--episodes: the suite would run {total} episodes (controllers x cells x episodes), "

@@ -53,6 +53,9 @@ class ParserExit(Exception):
         self.status = status
 
 
+STATE_HELP = ("what the controllers act on: 'estimated' (the state estimator on noisy IMU and encoder readings, "
+              "the default) or 'true' (the simulator's state)")
+
 def int_arg(text: str) -> int:
     try:
         return int(text)

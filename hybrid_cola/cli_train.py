@@ -10,6 +10,7 @@ from hybrid_cola.cli_args import (
     MAX_CHECKPOINT_EVERY_S,
     MAX_ITERATIONS,
     MAX_NUM_ENVS,
+    STATE_HELP,
     UsageError,
     add_backend_arguments,
     check_backend_args,
@@ -23,6 +24,7 @@ from hybrid_cola.cli_args import (
     seconds_in,
     seed,
 )
+from hybrid_cola.types import STATE_MODES
 
 EXIT_OK, EXIT_INTERRUPTED = 0, 130
 
@@ -61,6 +63,7 @@ def add_train_parsers(sub) -> None:
         p.add_argument("--reward-weight", action="append", default=[], metavar="TERM=VALUE",
                        help="override one field of RewardWeights, e.g. partner_force=0.004 (repeatable)")
         p.add_argument("--seed", type=seed, default=None, help="seed of the run and its episodes (default 0)")
+        p.add_argument("--state", choices=STATE_MODES, default=None, help=STATE_HELP + "; default: the run's, else estimated")
         p.add_argument("--checkpoint-every", type=seconds_in(0.0, MAX_CHECKPOINT_EVERY_S, open_low=True),
                        default=None, metavar="SECONDS",
                        help="wall time after which the next segment boundary writes a checkpoint; it does not "
@@ -85,7 +88,7 @@ def train_config_from_args(args: argparse.Namespace):
     cls = train.TeacherTrainConfig if args.kind == "teacher" else train.StudentTrainConfig
     top = {k: v for k, v in (("iterations", args.iterations), ("num_envs", args.num_envs), ("seed", args.seed),
                              ("checkpoint_every_s", args.checkpoint_every)) if v is not None}
-    env_fields = {k: v for k, v in (("role", args.role), ("seed", args.seed)) if v is not None}
+    env_fields = {k: v for k, v in (("role", args.role), ("seed", args.seed), ("state", args.state)) if v is not None}
     reward_overrides = parse_reward_weights(getattr(args, "reward_weight", []))
     if getattr(args, "bc_iterations", None) is not None:
         top["bc_iterations"] = args.bc_iterations

@@ -1,10 +1,9 @@
 """Process state for worker processes (bench pool, learning vector env, trainer): environment
-variables and the C library's random seed."""
+variables and torch's thread count."""
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import os
 import sys
 from collections.abc import Iterator
@@ -12,7 +11,7 @@ from collections.abc import Iterator
 # BLAS / OpenMP thread counts: one worker per core, each single-threaded
 THREAD_ENV_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
-__all__ = ["THREAD_ENV_VARS", "temporary_env", "single_threaded_env", "single_threaded_torch", "seed_c_rand"]
+__all__ = ["THREAD_ENV_VARS", "temporary_env", "single_threaded_env", "single_threaded_torch"]
 
 
 @contextlib.contextmanager
@@ -45,15 +44,3 @@ def single_threaded_torch() -> int | None:
     torch.set_num_threads(1)
     return threads
 
-
-def seed_c_rand(seed: int) -> None:
-    """Seed the C library's rand() (`srand`), which PlaCo's solvers draw from.
-
-    Without it, an episode depends on how many rand() draws earlier episodes of the same process
-    made (the WBC's initial pose differs by ~1e-15 and contact dynamics amplify it); with it, an
-    episode is a function of its config alone. No-op where libc cannot be loaded.
-    """
-    try:
-        ctypes.CDLL(None).srand(ctypes.c_uint(int(seed) & 0xFFFFFFFF))
-    except (OSError, AttributeError, TypeError):
-        pass

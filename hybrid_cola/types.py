@@ -18,6 +18,9 @@ CONTROL_DT_S = 2 * PHYSICS_DT_S
 POLICY_DT_S = 2 * CONTROL_DT_S
 LOG_DT_S = POLICY_DT_S
 NOMINAL_ROOT_HEIGHT_M = 0.72  # pelvis height the WBC stands and walks at by default
+# What the controllers act on: the state estimator's output from the simulated sensors, or the
+# simulator's true state (`sim.state_source`).
+STATE_MODES = ("estimated", "true")
 
 
 @dataclass(frozen=True)

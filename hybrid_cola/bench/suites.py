@@ -15,6 +15,7 @@ from hybrid_cola import registry
 from hybrid_cola.sim.disturbance import ForceDisturbance
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS
+from hybrid_cola.types import STATE_MODES
 from hybrid_cola.validation import is_finite_positive, is_int
 
 SUITES = ("walk", "walk-wide", "carry", "collab", "force-ramp", "vertical-force", "push", "heldout")
@@ -131,6 +132,7 @@ class SuiteSpec:
     scenarios, objects: narrow collab / carry to these (None = all of the suite's).
     policy_files: (controller, policy file) pairs: these learned controllers run the given file
         instead of their shipped checkpoint (EpisodeConfig.policy_file).
+    state: what the controllers act on, EpisodeConfig.state ("estimated" or "true").
     """
 
     name: str
@@ -142,8 +144,11 @@ class SuiteSpec:
     scenarios: tuple[str, ...] | None = None
     objects: tuple[str | None, ...] | None = None
     policy_files: tuple[tuple[str, str], ...] = ()
+    state: str = "estimated"
 
     def __post_init__(self) -> None:
+        if self.state not in STATE_MODES:
+            raise ValueError(f"state: must be one of {', '.join(STATE_MODES)}, got {self.state!r}")
         if self.name not in SUITES:
             raise ValueError(f"suite: unknown suite {self.name!r}; choose from {', '.join(SUITES)}")
         default_controllers, default_episodes, default_duration_s = SUITE_DEFAULTS[self.name]
@@ -228,7 +233,8 @@ class SuiteSpec:
             for controller in self.controllers:
                 extra = {"policy_file": policy_files[controller]} if controller in policy_files else {}
                 configs += [config_cls(**{**{f.name: getattr(c, f.name) for f in dataclasses.fields(c)},
-                                          "controller": controller, "suite": self.name, **extra}) for c in draws]
+                                          "controller": controller, "suite": self.name, "state": self.state,
+                                          **extra}) for c in draws]
             return configs
         for controller in self.controllers:
             for c, cell in enumerate(self.episode_cells()):
@@ -244,7 +250,8 @@ class SuiteSpec:
                         extra["policy_file"] = policy_files[controller]
                     configs.append(config_cls(
                         controller=controller, scenario=cell.scenario, object=cell.object,
-                        seed=self.seed + c * self.episodes + k, duration_s=cell.duration_s, suite=self.name, **extra,
+                        seed=self.seed + c * self.episodes + k, duration_s=cell.duration_s, suite=self.name,
+                        state=self.state, **extra,
                     ))
         return configs
 

@@ -69,6 +69,10 @@ class Privileged:
     partner_yaw_rate_cmd_radps: float
     partner_end_height_cmd_m: float
     partner_force_world_N: np.ndarray = field(default_factory=lambda: np.zeros(3))  # the partner's force on the object
+    # the pelvis's true position (3,) and orientation (4,) wxyz, the frame the object state is seen from
+    # (None: the Proprioception's, which is an estimate)
+    robot_base_pos_world_m: np.ndarray | None = None
+    robot_quat_world_wxyz: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,6 @@ from hybrid_cola.learning.expert import ExpertConfig, PrivilegedExpert
 from hybrid_cola.learning.observations import PolicyObserver
 from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
 from hybrid_cola.mathutil import yaw_rotation_2d
-from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.robots.g1 import JOINT_QPOS
 from hybrid_cola.robots.models import quat_wxyz_to_matrix
 from hybrid_cola.sim.episode_log import reference_velocity_world_mps
@@ -59,7 +58,7 @@ class CollabEnvConfig:
     length (timeout). policy_dt_s: policy period (a multiple of the physics and WBC periods).
     random_fraction: share of `random` (Table II) episodes; the others draw from carry_scenarios.
     objects: carried objects (uniform). speed_range_mps: partner speed of the carry scenarios
-    (uniform). randomize: domain randomisation of `EpisodeConfig`. student_history,
+    (uniform). randomize: domain randomisation of `EpisodeConfig`. state: `EpisodeConfig.state`. student_history,
     teacher_history: frames of the observation histories. action, rewards: see `residual`, `rewards`.
     expert: the privileged expert whose action every step reports (`expert`, obs group "expert").
     """
@@ -73,6 +72,7 @@ class CollabEnvConfig:
     objects: tuple[str, ...] = tuple(OBJECTS)
     speed_range_mps: tuple[float, float] = (0.2, 0.5)
     randomize: bool = True
+    state: str = "estimated"
     student_history: int = 25
     teacher_history: int = 10
     action: ResidualActionConfig = field(default_factory=ResidualActionConfig)
@@ -119,7 +119,7 @@ def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: in
     seed = int(rng.integers(0, 2**31 - 1))
     # controller "wbc" is a placeholder: EpisodeSim gets the ResidualPolicyController
     return EpisodeConfig(controller="wbc", scenario=scenario, object=obj, seed=seed, duration_s=cfg.duration_s,
-                         suite="carry", speed_mps=speed, randomize=cfg.randomize)
+                         suite="carry", speed_mps=speed, randomize=cfg.randomize, state=cfg.state)
 
 
 
@@ -224,7 +224,6 @@ class CollabEnv:
         self.episodes_total += 1
         self.controller.reset()
         self.expert.reset()
-        seed_c_rand(ep_cfg.seed)
         self.sim = EpisodeSim(ep_cfg, controller=self.controller, monitor=False)
         if self._physics_per_policy is None:
             self._physics_per_policy = self._steps_per_policy_step()

@@ -140,10 +140,11 @@ def privileged_frame_from(proprio, privileged) -> np.ndarray:
         return np.zeros(PRIVILEGED_FRAME_DIM, dtype=np.float32)
     command = np.array([privileged.partner_vel_cmd_object_mps[0], privileged.partner_vel_cmd_object_mps[1],
                         privileged.partner_yaw_rate_cmd_radps, privileged.partner_end_height_cmd_m])
+    base_pos = proprio.base_pos_world_m if privileged.robot_base_pos_world_m is None else privileged.robot_base_pos_world_m
+    quat = proprio.quat_world_root_wxyz if privileged.robot_quat_world_wxyz is None else privileged.robot_quat_world_wxyz
     return privileged_frame(privileged.object_pos_world_m, privileged.object_vel_world_mps, privileged.object_rot_world,
                             privileged.object_angvel_world_radps, privileged.object_mass_kg, command,
-                            proprio.base_pos_world_m, heading_yaw_rad(proprio.quat_world_root_wxyz),
-                            privileged.partner_force_world_N)
+                            base_pos, heading_yaw_rad(quat), privileged.partner_force_world_N)
 
 
 OBS_GROUPS = ("student", "teacher", "critic")

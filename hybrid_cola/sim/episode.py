@@ -22,10 +22,9 @@ import mujoco
 import numpy as np
 
 from hybrid_cola.controllers.base import Controller, GoalFollowingController, Observation, Privileged, Proprioception, WristFT
-from hybrid_cola.controllers.estimation.state_estimator import STATE_MODES, StateEstimatorConfig
+from hybrid_cola.controllers.estimation.state_estimator import StateEstimatorConfig
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.controller import QPFailure, QPWholeBodyController
-from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.robots.g1 import NUM_JOINTS
 from hybrid_cola.sim import scene as scene_mod
 from hybrid_cola.sim import scene_state
@@ -40,7 +39,7 @@ from hybrid_cola.sim.sensor_noise import SensorNoiseConfig
 from hybrid_cola.sim.sensors import RobotSensors
 from hybrid_cola.sim.state_source import EstimatedStateSource, StateSource, TrueStateSource
 from hybrid_cola.sim.termination import CheckedStepper, FallCriteria, fall_reason
-from hybrid_cola.types import LOG_DT_S, RobotCommand
+from hybrid_cola.types import LOG_DT_S, STATE_MODES, RobotCommand
 from hybrid_cola.validation import is_finite_positive, is_int
 
 __all__ = ["EpisodeConfig", "EpisodeResult", "EpisodeSim", "run_episode", "reference_velocity_world_mps", "SCENARIOS",
@@ -141,7 +140,6 @@ class EpisodeSim:
     """
 
     def __init__(self, cfg: EpisodeConfig, controller: Controller | None = None, monitor: bool = True):
-        seed_c_rand(cfg.seed)  # an episode is a function of its config, whatever ran before in the process
         self.cfg = cfg
         rng = np.random.default_rng(cfg.seed)
         scene_cfg = replace(cfg.scene, object_name=cfg.object,
@@ -252,6 +250,7 @@ class EpisodeSim:
             partner_vel_cmd_object_mps=np.asarray(ref.vel_xy_object_mps, dtype=float),
             partner_yaw_rate_cmd_radps=float(ref.yaw_rate_radps), partner_end_height_cmd_m=float(ref.end_height_m),
             partner_force_world_N=np.asarray(self.last_partner_force, dtype=float).copy(),
+            robot_base_pos_world_m=self.scene.data.qpos[0:3].copy(), robot_quat_world_wxyz=self.scene.data.qpos[3:7].copy(),
         )
 
     def goal_command(self, t_s: float, ref=None) -> RobotCommand:

@@ -31,6 +31,7 @@ class FakeConfig:
     suite: str = "carry"
     speed_mps: float = 0.3
     randomize: bool = False
+    state: str = "estimated"
     log_dt_s: float = 0.5  # fake_episode's log period
 
 

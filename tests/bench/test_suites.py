@@ -35,6 +35,7 @@ class FakeConfig:
     suite: str = "push"
     speed_mps: float = 0.3
     randomize: bool = False
+    state: str = "estimated"
     disturbance: ForceDisturbance | None = None
 
 

@@ -172,7 +172,7 @@ def test_registered_controllers_act_on_a_real_observation():
     from hybrid_cola.sim.episode import EpisodeSim as _Episode
 
     assert {"locomotion", "admittance", "admittance-ft"} <= set(CONTROLLERS)
-    ep = _Episode(EpisodeConfig(controller="wbc", scenario="stand", object="box", duration_s=1.0))
+    ep = _Episode(EpisodeConfig(controller="wbc", scenario="stand", object="box", duration_s=1.0, state="true"))
     ft = ep.wrist_ft()
     for name, needs_ft in (("locomotion", False), ("admittance", False), ("admittance-ft", True)):
         ctrl = make_controller(name)

@@ -149,8 +149,6 @@ def test_standing_still_stays_still(model, nominal_rad, standing):
     assert all(e.contact == BOTH_SUPPORT for e in out[1:])
 
 
-@pytest.mark.xfail(strict=True, reason="the momentum observer's first update returns a zero residual (it only "
-                   "records p0), so the detector reads 0 N and drops both feet for the first tick after reset")
 def test_first_update_after_reset_keeps_both_feet_down(model, nominal_rad, standing):
     quat, p, tau, _ = standing
     est = StateEstimator(model=model)

@@ -246,3 +246,22 @@ def test_slope_posture_gains_are_validated():
         WBCConfig(gains=QPGains(slope_posture_weight=-1.0))
     with pytest.raises(ValueError, match="slope_posture_after_s"):
         WBCConfig(gains=QPGains(slope_posture_after_s=float("nan")))
+
+
+def test_the_initial_pose_does_not_depend_on_the_c_rand_draws():
+    """PlaCo's reach_initial_pose draws from libc rand(); the snapped pose is the same for any seed
+    (a Ray or torch thread drawing from rand() cannot change an episode)."""
+    import ctypes
+
+    from hybrid_cola.controllers.wbc.walk_reference import INITIAL_POSE_GRID, snapped_configuration
+
+    libc = ctypes.CDLL(None)
+    poses = []
+    for seed in (1, 2, 987654):
+        libc.srand(seed)
+        poses.append(QPWholeBodyController().q_init_pin)
+    assert all(np.array_equal(poses[0], q) for q in poses[1:])
+    q = np.concatenate([[0.1 + 3e-12, -0.2, 0.7], [0.0, 0.0, 0.6, 0.8 + 2e-11], np.full(29, 0.3 - 4e-11)])
+    snapped = snapped_configuration(q)
+    assert snapped[0] == pytest.approx(0.1, abs=1e-15) and np.linalg.norm(snapped[3:7]) == pytest.approx(1.0, abs=1e-15)
+    assert np.abs(snapped[7:] - 0.3).max() < INITIAL_POSE_GRID

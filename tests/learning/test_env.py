@@ -22,7 +22,6 @@ from hybrid_cola.learning.residual import (
     residual_command,
     residual_joint_targets_rad,
 )
-from hybrid_cola.procenv import seed_c_rand
 from hybrid_cola.robots.g1 import load_g1
 from hybrid_cola.types import RobotCommand
 
@@ -185,7 +184,6 @@ def test_deployed_controller_sees_what_the_training_env_saw(short_env):
     ctrl = PolicyController("student", net)
     applied = []
     ctrl.set_action = lambda a, _set=ctrl.set_action: applied.append(_set(a)) or applied[-1]
-    seed_c_rand(episode_config(SHORT, 0, 5, 0).seed)
     sim = EpisodeSim(episode_config(SHORT, 0, 5, 0), controller=ctrl)
     for _ in range(8 * env._physics_per_policy):
         sim.physics_step()

@@ -30,14 +30,14 @@ from hybrid_cola.types import GRAVITY_MPS2
 LEG_JOINTS = ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll")
 BASE_NV = 6
 GRAVITY_WORLD_MPS2 = np.array([0.0, 0.0, -GRAVITY_MPS2])
-STATE_MODES = ("estimated", "true")  # what the controllers act on: this estimator's output, or the simulator's state
 
 
 @dataclass(frozen=True)
 class StateEstimatorConfig:
     """kf: the pelvis filter's noises. contact: the contact thresholds. observer_gain_per_s: the foot
     force observer's bandwidth K_o (1/s; K_o dt < 1). joint_damping_Nms_per_rad: the motors' viscous
-    friction, removed from the applied torques. dt_s: the tick of the first update."""
+    friction, removed from the applied torques. dt_s: the observer's step at the reset (it only
+    records the momentum there)."""
 
     kf: BaseKFConfig = field(default_factory=BaseKFConfig)
     contact: ContactDetectorConfig = field(default_factory=ContactDetectorConfig)
@@ -114,6 +114,7 @@ class StateEstimator:
         self.kf.reset(p, v, {s: p + R @ r[s] for s in SIDES})
         self.detector.reset()
         self.observer.reset()
+        self._foot_forces_N(readings, R, self.cfg.dt_s)  # the observer's first step only records the momentum
         self._t_prev_s = float(readings.t_s)
         self.last = self._state(readings, {s: 0.0 for s in SIDES})
         return self.last
@@ -123,12 +124,13 @@ class StateEstimator:
         if self._t_prev_s is None:
             raise RuntimeError("StateEstimator.update before reset")
         t = float(readings.t_s)
-        dt = t - self._t_prev_s if t > self._t_prev_s else self.cfg.dt_s
+        dt = max(t - self._t_prev_s, 0.0)  # 0: the readings of the reset (or a repeated time) again
         self._t_prev_s = t
         imu = readings.imu
         R = quat_wxyz_to_matrix(imu.quat_world_imu_wxyz)
         trust = {s: 1.0 if c else 0.0 for s, c in self.detector.contact.items()}
-        self.kf.predict(R @ imu.accel_imu_mps2 + GRAVITY_WORLD_MPS2, dt, trust)
+        if dt > 0.0:
+            self.kf.predict(R @ imu.accel_imu_mps2 + GRAVITY_WORLD_MPS2, dt, trust)
         force_N = self._foot_forces_N(readings, R, dt)
         contact = self.detector.update(force_N, planned_support)
         r, vel = self.feet_relative(readings.joint_pos_rad, readings.joint_vel_radps, imu.gyro_imu_radps)

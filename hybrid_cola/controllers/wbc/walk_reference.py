@@ -20,6 +20,18 @@ from hybrid_cola.mathutil import yaw_of
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
 
+# PlaCo's reach_initial_pose perturbs the configuration with C rand() draws before its IK iterations,
+# so its result varies by ~1e-15 with whatever else in the process drew from rand() (a Ray or torch
+# thread). Snapped to this grid (rad, m), the initial pose is a function of its inputs alone.
+INITIAL_POSE_GRID = 1e-10
+
+
+def snapped_configuration(q_pin: np.ndarray) -> np.ndarray:
+    """q (36,) rounded to INITIAL_POSE_GRID, its base quaternion (x, y, z, w) renormalised."""
+    q = np.round(q_pin / INITIAL_POSE_GRID) * INITIAL_POSE_GRID
+    q[3:7] /= np.linalg.norm(q[3:7])
+    return q
+
 
 @dataclass
 class WalkTargets:
@@ -117,6 +129,8 @@ class WalkReference:
         T0 = np.eye(4) if T_world_start is None else np.array(T_world_start, dtype=float)
         T0 = T0 @ _planar(0.0, wc.feet_spacing_m / 2.0, 0.0)
         self.tasks.reach_initial_pose(T0, wc.feet_spacing_m, wc.com_height_m, wc.trunk_pitch_rad)
+        self.robot.state.q = snapped_configuration(np.array(self.robot.state.q, dtype=float))
+        self.robot.update_kinematics()
         self.walk = placo.WalkPatternGenerator(self.robot, p)
         self.planner = placo.FootstepsPlannerRepetitive(p)
         self.t_s = 0.0

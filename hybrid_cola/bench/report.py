@@ -43,6 +43,11 @@ METRIC_COLUMNS: tuple[tuple[str, str, int], ...] = (
     ("displacement_m", "Displacement along force (m)", 3),
     ("mean_speed_mps", "Mean speed under force (m/s)", 3),
     ("force_estimation_rms_N", "Force est. RMS (N)", 2),
+    ("est_vel_rms_mps", "State est. vel. RMS (m/s)", 3),
+    ("est_height_err_m", "State est. height RMS (m)", 4),
+    ("contact_mismatch", "Contact mismatch", 3),
+    ("touchdown_delay_s", "Touchdown delay (s)", 3),
+    ("liftoff_delay_s", "Lift-off delay (s)", 3),
 )
 METRIC_KEYS: tuple[str, ...] = tuple(key for key, _, _ in METRIC_COLUMNS)
 TABLE_III_KEYS: tuple[str, ...] = METRIC_KEYS[:4]
@@ -54,7 +59,8 @@ SUITE_TABLE_KEYS: dict[str, tuple[str, ...]] = {
     "push": ("displacement_m", "mean_speed_mps"),
 }
 OPTIONAL_KEYS: tuple[str, ...] = ("lin_vel_err_inst_mps", "yaw_rate_err_inst_radps", "steps", "root_height_drift_m",
-                                   "force_estimation_rms_N")
+                                   "force_estimation_rms_N", "est_vel_rms_mps", "est_height_err_m", "contact_mismatch",
+                                   "touchdown_delay_s", "liftoff_delay_s")
 CI_SUFFIX = "_ci95"
 MISSING = "–"
 RowKey = tuple[str, str, "str | None", "str | None"]  # controller, scenario, object, condition

@@ -47,8 +47,11 @@ class SensorNoiseConfig:
     accel_bias_mps2 = 0.03: std of a constant per-axis accelerometer bias drawn once per episode
         (chosen: about 3 mg left after calibration; the uncalibrated zero-g offset of the class is
         +-20 mg = 0.2 m/s^2, datasheet).
-    imu_tilt_noise_rad = 0.005: white roll and pitch noise of the IMU's orientation output (0.29 deg;
+    imu_tilt_noise_rad = 0.005: std of the roll and pitch error of the IMU's orientation output (0.29 deg;
         chosen, within the 0.2-0.5 deg static roll/pitch accuracy MEMS attitude filters are sold with).
+    imu_tilt_correlation_s = 2.0: that error's correlation time (a first-order Gauss-Markov process:
+        an attitude filter's error is its gyro bias and the accelerations it takes for gravity,
+        corrected over its own time constant, not white; chosen); 0: white per sample.
     imu_yaw_drift_radps_per_sqrt_s = 0.001: random walk of the orientation output's yaw (the IMU's
         filter has no magnetometer), std 0.001 * sqrt(t_s) rad after t_s seconds (chosen: 4 x the
         angle random walk of the BMI088 gyro, 0.014 deg/sqrt(s) = 2.4e-4 rad/sqrt(s) from its noise
@@ -71,6 +74,7 @@ class SensorNoiseConfig:
     accel_noise_mps2: float = 0.03
     accel_bias_mps2: float = 0.03
     imu_tilt_noise_rad: float = 0.005
+    imu_tilt_correlation_s: float = 2.0
     imu_yaw_drift_radps_per_sqrt_s: float = 0.001
     joint_pos_resolution_rad: float = JOINT_POS_RESOLUTION_14BIT_RAD
     joint_pos_noise_rad: float = 1e-4
@@ -97,7 +101,7 @@ class SensorNoiseConfig:
     @property
     def is_noiseless(self) -> bool:
         """No noise, bias or quantisation (the latency may still be > 0)."""
-        return all(getattr(self, f.name) == 0 for f in fields(self) if f.name != "latency_steps")
+        return all(getattr(self, f.name) == 0 for f in fields(self) if f.name not in ("latency_steps", "imu_tilt_correlation_s"))
 
 
 NOISELESS = SensorNoiseConfig(**{f.name: 0 if f.name == "latency_steps" else 0.0 for f in fields(SensorNoiseConfig)})
@@ -124,9 +128,10 @@ class SensorNoise:
         self.cfg = cfg
         self.rng = np.random.default_rng(int(seed))
         self.noiseless = cfg.is_noiseless
-        biases = self.rng.standard_normal(6)
+        biases = self.rng.standard_normal(8)
         self.gyro_bias_radps = biases[:3] * cfg.gyro_bias_radps  # (3,), IMU frame, constant this episode
-        self.accel_bias_mps2 = biases[3:] * cfg.accel_bias_mps2  # (3,), IMU frame, constant this episode
+        self.accel_bias_mps2 = biases[3:6] * cfg.accel_bias_mps2  # (3,), IMU frame, constant this episode
+        self.tilt_rad = biases[6:8] * cfg.imu_tilt_noise_rad  # (2,) world x, y: the stationary Gauss-Markov error
         self.yaw_drift_rad = 0.0
         self._last_t_s: float | None = None
         self._joint_scales: np.ndarray | None = None  # (3, n_joints) stds of angle, velocity, torque
@@ -142,7 +147,7 @@ class SensorNoise:
         """What the sensors report for the exact readings `true` (not modified); fresh float64 arrays.
 
         gyro and accel: + the episode's bias + white noise. Orientation: the true one rotated, in
-        the world frame, by white roll / pitch noise and then by the accumulated yaw drift;
+        the world frame, by the roll / pitch error (Gauss-Markov, or white) and then by the accumulated yaw drift;
         renormalised, w >= 0. Joint angles: + white noise, then rounded to the nearest multiple of
         the resolution. Joint velocities and torques: + white noise.
         Raises ValueError when t_s is earlier than at the previous call.
@@ -169,7 +174,12 @@ class SensorNoise:
         gyro = np.asarray(imu.gyro_imu_radps, dtype=np.float64) + self.gyro_bias_radps + c.gyro_noise_radps * z[_GYRO]
         accel = np.asarray(imu.accel_imu_mps2, dtype=np.float64) + self.accel_bias_mps2 + c.accel_noise_mps2 * z[_ACCEL]
         self.yaw_drift_rad += c.imu_yaw_drift_radps_per_sqrt_s * math.sqrt(dt_s) * float(z[_YAW])
-        tilt_x, tilt_y = (c.imu_tilt_noise_rad * z[_TILT]).tolist()
+        if c.imu_tilt_correlation_s > 0.0:  # exact discretisation of the Gauss-Markov process over dt_s
+            a = math.exp(-dt_s / c.imu_tilt_correlation_s)
+            self.tilt_rad = a * self.tilt_rad + c.imu_tilt_noise_rad * math.sqrt(1.0 - a * a) * z[_TILT]
+        else:
+            self.tilt_rad = c.imu_tilt_noise_rad * z[_TILT]
+        tilt_x, tilt_y = self.tilt_rad.tolist()
         quat = _perturbed_quat(np.asarray(imu.quat_world_imu_wxyz, dtype=np.float64), tilt_x, tilt_y,
                                self.yaw_drift_rad)
 

@@ -6,7 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hybrid_cola.controllers.estimation.contact import ContactDetector, ContactDetectorConfig, foot_forces_from_leg_residual
+from hybrid_cola.controllers.estimation.contact import (
+    LEG_DAMPING,
+    ContactDetector,
+    ContactDetectorConfig,
+    foot_forces_from_leg_residual,
+)
 from hybrid_cola.robots.g1 import SIDES
 
 CFG = ContactDetectorConfig(force_on_support_N=40.0, force_on_swing_N=120.0, force_off_N=25.0)
@@ -89,23 +94,32 @@ def test_foot_wrench_recovered_from_leg_torques():
     J = {s: random_jacobian(rng, np.linspace(0.5, 2.0, 6)) for s in SIDES}  # condition number 4
     w = {"left": np.array([3.0, -2.0, 170.0, 1.5, -4.0, 0.2]), "right": np.array([-1.0, 5.0, 150.0, -2.5, 3.0, -0.7])}
     tau = {s: J[s].T @ w[s] for s in SIDES}
-    out = foot_forces_from_leg_residual(J, tau)
+    out = foot_forces_from_leg_residual(J, tau, damping=0.0)
     for s in SIDES:
         assert out[s].shape == (6,)
         np.testing.assert_allclose(out[s], w[s], rtol=0, atol=1e-10)
-
-
-def test_foot_wrench_of_a_singular_leg_is_the_minimum_norm_solution():
-    # a straight knee: J_leg loses rank; the least-squares wrench reproduces the torques and has no
-    # component the torques cannot see (the null space of J^T)
-    rng = np.random.default_rng(5)
-    J = {s: random_jacobian(rng, np.array([2.0, 1.5, 1.0, 0.8, 0.6, 0.0])) for s in SIDES}
-    w = {s: rng.normal(0.0, 50.0, 6) for s in SIDES}
-    tau = {s: J[s].T @ w[s] for s in SIDES}
-    out = foot_forces_from_leg_residual(J, tau)
+    # the default damping shrinks each singular direction by sigma^2 / (sigma^2 + damping): 4e-5 relative here
+    damped = foot_forces_from_leg_residual(J, tau)
     for s in SIDES:
-        np.testing.assert_allclose(J[s].T @ out[s], tau[s], atol=1e-9)
-        null = np.linalg.svd(J[s].T)[2][-1]  # J^T null @ ... = 0
-        np.testing.assert_allclose(J[s].T @ null, 0.0, atol=1e-12)
-        assert abs(out[s] @ null) < 1e-9
-        np.testing.assert_allclose(out[s], w[s] - (w[s] @ null) * null, atol=1e-9)
+        np.testing.assert_allclose(damped[s], w[s], rtol=0, atol=1e-4 * np.linalg.norm(w[s]))
+
+
+def test_foot_wrench_of_a_singular_leg_stays_bounded():
+    # a straight knee: J_leg loses rank (singular value 1e-4); the torques' noise along it must not
+    # become a kilonewton wrench: the damped solve gives it sigma / (sigma^2 + damping) <= 1 / (2 sqrt(damping))
+    rng = np.random.default_rng(5)
+    J = {s: random_jacobian(rng, np.array([2.0, 1.5, 1.0, 0.8, 0.6, 1e-4])) for s in SIDES}
+    w = {s: rng.normal(0.0, 50.0, 6) for s in SIDES}
+    noise_Nm = 0.5
+    for s in SIDES:
+        U, _, Vt = np.linalg.svd(J[s].T)
+        u, v = U[:, -1], Vt[-1]  # the weak singular pair: wrench direction v -> torque direction u
+        tau = J[s].T @ w[s] + noise_Nm * u
+        plain = np.linalg.lstsq(J[s].T, tau, rcond=None)[0]
+        damped = foot_forces_from_leg_residual({x: J[s] for x in SIDES}, {x: tau for x in SIDES})[s]
+        assert np.linalg.norm(plain - w[s]) > 1000.0  # the plain solve: 0.5 N m / 1e-4 m = 5 kN
+        visible = w[s] - (v @ w[s]) * v  # what the torques can tell of the wrench
+        bound = noise_Nm / (2.0 * np.sqrt(LEG_DAMPING)) + 4e-4 * np.linalg.norm(w[s])
+        assert np.linalg.norm(damped - visible) < bound
+        assert np.linalg.norm(plain - w[s]) > 10.0 * bound
+        np.testing.assert_allclose(J[s].T @ damped, tau, atol=noise_Nm + 0.1)  # still explains the torques

@@ -143,9 +143,9 @@ def test_standing_still_stays_still(model, nominal_rad, standing):
     # the observer's foot forces converge to the ground's normal forces, summing to the weight (327 N)
     mass_kg = pin.computeTotalMass(model)
     for s in SIDES:
-        assert last.foot_force_N[s] == pytest.approx(wrench[s][2], rel=1e-6)
+        assert last.foot_force_N[s] == pytest.approx(wrench[s][2], rel=2e-3)  # the damped leg solve (contact.LEG_DAMPING)
         assert last.foot_force_N[s] > 100.0
-    assert sum(last.foot_force_N.values()) == pytest.approx(mass_kg * GRAVITY_MPS2, rel=1e-6)
+    assert sum(last.foot_force_N.values()) == pytest.approx(mass_kg * GRAVITY_MPS2, rel=2e-3)
     assert all(e.contact == BOTH_SUPPORT for e in out[1:])
 
 

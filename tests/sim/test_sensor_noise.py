@@ -263,3 +263,19 @@ def test_delay_zero_returns_its_input():
     delay = SensorDelay(0)
     rs = [reading(0.005 * k, seed=k) for k in range(3)]
     assert all(delay.push(r) is r for r in rs)
+
+
+def test_tilt_error_is_a_gauss_markov_process_of_the_given_std_and_correlation_time():
+    sigma, tau_s, dt_s = 0.005, 2.0, 0.01
+    noise = SensorNoise(only(imu_tilt_noise_rad=sigma, imu_tilt_correlation_s=tau_s), seed=11)
+    tilts = []
+    for k in range(40000):  # 400 s = 200 correlation times
+        noise.corrupt(reading(dt_s * k, seed=0))
+        tilts.append(noise.tilt_rad.copy())
+    tilts = np.array(tilts)
+    assert np.std(tilts, axis=0) == pytest.approx([sigma, sigma], rel=0.15)
+    lag = int(tau_s / dt_s)  # the autocorrelation after one correlation time: exp(-1)
+    for axis in range(2):
+        x = tilts[:, axis]
+        assert np.corrcoef(x[:-lag], x[lag:])[0, 1] == pytest.approx(np.exp(-1.0), abs=0.08)
+        assert np.corrcoef(x[:-1], x[1:])[0, 1] == pytest.approx(np.exp(-dt_s / tau_s), abs=0.01)

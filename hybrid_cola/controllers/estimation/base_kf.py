@@ -54,7 +54,7 @@ class BaseKFConfig:
     base_pos_noise_m: float = 1e-4
     foot_noise_m: float = 1e-4
     kin_pos_noise_m: float = 0.003
-    kin_vel_noise_mps: float = 0.08
+    kin_vel_noise_mps: float = 0.02
     swing_noise_factor: float = 1e4
 
     def __post_init__(self) -> None:

@@ -56,12 +56,17 @@ class ContactDetector:
         return dict(self.contact)
 
 
-def foot_forces_from_leg_residual(J_leg: dict[str, np.ndarray], tau_ext_leg_Nm: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+LEG_DAMPING = 1e-5  # (m^2): the damped solve's weight: 0.1 % off a standing leg (smallest singular value ~0.1 m), at most 1 / (2 sqrt(1e-5)) = 158 N per N m of noise near a straight knee
+
+
+def foot_forces_from_leg_residual(J_leg: dict[str, np.ndarray], tau_ext_leg_Nm: dict[str, np.ndarray],
+                                  damping: float = LEG_DAMPING) -> dict[str, np.ndarray]:
     """Each foot's wrench (6,) [force N, torque N m], world axes, from its leg's external joint torques.
 
     J_leg: side -> (6, 6) the foot frame's Jacobian (rows: linear, angular, world axes) restricted
     to the leg's six joints; tau_ext_leg_Nm: side -> (6,) those joints' external torques (the
-    momentum observer's residual). Solves J_leg^T w = tau_ext by least squares (a straight knee
-    makes J_leg singular).
+    momentum observer's residual). Solves J_leg^T w = tau_ext by damped least squares,
+    w = (J J^T + damping I)^-1 J tau: a straight knee makes J_leg singular, and the plain solve
+    then reads the residual's noise as kilonewtons.
     """
-    return {s: np.linalg.lstsq(J_leg[s].T, tau_ext_leg_Nm[s], rcond=1e-6)[0] for s in SIDES}
+    return {s: np.linalg.solve(J_leg[s] @ J_leg[s].T + damping * np.eye(6), J_leg[s] @ tau_ext_leg_Nm[s]) for s in SIDES}

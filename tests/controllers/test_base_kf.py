@@ -115,6 +115,20 @@ def test_correct_with_uninformed_velocity_averages_the_stance_feet():
     np.testing.assert_allclose(kf.v_world_base_mps, [0.6 - 0.2 / (2.0 + 1e4), 0.0, 0.0], atol=1e-6)
 
 
+def test_extra_velocity_noise_weights_the_feet_by_inverse_variance():
+    # the same two stance feet, the left's zero-velocity std raised from 0.02 to sqrt(0.02^2 + 0.06^2)
+    # (a rolling foot): v is the inverse-variance mean 0.4 w + 0.6 (1 - w), w = 1 / (1 + 10)
+    R = rot_z(0.3)
+    p = np.array([0.0, 0.0, 0.75])
+    r, _ = kinematics(R, p, np.zeros(3), FEET_WORLD_M)
+    vel = {"left": R.T @ -np.array([0.4, 0.0, 0.0]), "right": R.T @ -np.array([0.6, 0.0, 0.0])}
+    kf = BaseStateKF(BaseKFConfig(kin_vel_noise_mps=0.02))
+    kf.reset(p, np.zeros(3), FEET_WORLD_M, std_vel_mps=1e3)
+    kf.correct(R, r, vel, BOTH_DOWN, {"left": 0.06, "right": 0.0})
+    w = 1.0 / (1.0 + 10.0)
+    np.testing.assert_allclose(kf.v_world_base_mps, [0.4 * w + 0.6 * (1.0 - w), 0.0, 0.0], atol=1e-6)
+
+
 def test_consistent_measurements_leave_a_correct_state_unchanged():
     # truth = estimate and kinematics consistent: zero innovation, the state follows the truth exactly
     R = rot_z(0.7) @ rot_x(0.1)

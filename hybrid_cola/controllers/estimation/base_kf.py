@@ -121,21 +121,25 @@ class BaseStateKF:
         P[np.diag_indices(STATE_DIM)] += q
 
     def correct(self, R_world_base: np.ndarray, r_base_foot_m: dict[str, np.ndarray],
-                v_base_foot_mps: dict[str, np.ndarray], trust: dict[str, float]) -> None:
+                v_base_foot_mps: dict[str, np.ndarray], trust: dict[str, float],
+                extra_vel_noise_mps: dict[str, float] | None = None) -> None:
         """Fuse both feet's kinematics.
 
         R_world_base: (3, 3) the pelvis orientation. r_base_foot_m, v_base_foot_mps: side -> (3,)
         the foot's position and velocity relative to the pelvis, pelvis axes. trust: side -> 0..1.
+        extra_vel_noise_mps: side -> a further std (m/s) of that foot's zero-velocity measurement,
+        added in quadrature (a foot rolling on an edge: `StateEstimator`); None: none.
         """
         c = self.cfg
         z = np.empty(6 * len(SIDES))
         r_diag = np.empty(6 * len(SIDES))
         for i, side in enumerate(SIDES):
             scale = 1.0 + (1.0 - trust[side]) * c.swing_noise_factor
+            extra = 0.0 if extra_vel_noise_mps is None else extra_vel_noise_mps[side] ** 2
             z[6 * i:6 * i + 3] = R_world_base @ r_base_foot_m[side]
             z[6 * i + 3:6 * i + 6] = -(R_world_base @ v_base_foot_mps[side])
             r_diag[6 * i:6 * i + 3] = c.kin_pos_noise_m ** 2
-            r_diag[6 * i + 3:6 * i + 6] = scale * c.kin_vel_noise_mps ** 2
+            r_diag[6 * i + 3:6 * i + 6] = scale * (c.kin_vel_noise_mps ** 2 + extra)
         H, P = self._H, self.P
         innovation = z - H @ self.x
         PHt = P @ H.T

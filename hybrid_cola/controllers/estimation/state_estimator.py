@@ -34,13 +34,17 @@ GRAVITY_WORLD_MPS2 = np.array([0.0, 0.0, -GRAVITY_MPS2])
 
 @dataclass(frozen=True)
 class StateEstimatorConfig:
-    """kf: the pelvis filter's noises. contact: the contact thresholds. observer_gain_per_s: the foot
+    """kf: the pelvis filter's noises. contact: the contact thresholds. foot_roll_lever_m: a stance
+    foot turning at omega (rad/s, its angular velocity from the kinematics and the gyro) rolls on an
+    edge, and its sole frame then moves at about omega times this lever: that speed is added to the
+    foot's zero-velocity noise (0: not). observer_gain_per_s: the foot
     force observer's bandwidth K_o (1/s; K_o dt < 1). joint_damping_Nms_per_rad: the motors' viscous
     friction, removed from the applied torques. dt_s: the observer's step at the reset (it only
     records the momentum there)."""
 
     kf: BaseKFConfig = field(default_factory=BaseKFConfig)
     contact: ContactDetectorConfig = field(default_factory=ContactDetectorConfig)
+    foot_roll_lever_m: float = 0.0
     observer_gain_per_s: float = 60.0
     joint_damping_Nms_per_rad: float = JOINT_DAMPING_NMS_PER_RAD
     dt_s: float = 0.01
@@ -48,6 +52,8 @@ class StateEstimatorConfig:
     def __post_init__(self) -> None:
         if not (self.dt_s > 0.0 and 0.0 < self.observer_gain_per_s * self.dt_s < 1.0):
             raise ValueError("StateEstimatorConfig: need dt_s > 0 and 0 < observer_gain_per_s * dt_s < 1")
+        if not (np.isfinite(self.foot_roll_lever_m) and self.foot_roll_lever_m >= 0.0):
+            raise ValueError(f"StateEstimatorConfig.foot_roll_lever_m must be finite and >= 0, got {self.foot_roll_lever_m!r}")
 
 
 @dataclass(frozen=True)
@@ -87,12 +93,14 @@ class StateEstimator:
         self.detector = ContactDetector(cfg.contact)
         self.observer = MomentumObserver(self.model, cfg.observer_gain_per_s)
         self._tau = np.zeros(self.model.nv)
+        self.last_foot_angvel_radps = {s: np.zeros(3) for s in SIDES}
         self._t_prev_s: float | None = None
         self.last: EstimatedState | None = None
 
     def feet_relative(self, joint_pos_rad: np.ndarray, joint_vel_radps: np.ndarray,
                       gyro_base_radps: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        """Each foot's position (3,) and velocity (3,) relative to the pelvis, pelvis axes."""
+        """Each foot's position (3,) and velocity (3,) relative to the pelvis, pelvis axes (the
+        feet's angular velocities, pelvis axes, are left in `last_foot_angvel_radps`)."""
         m, d = self.model, self._kin_data
         q = np.concatenate([np.zeros(3), [0.0, 0.0, 0.0, 1.0], joint_pos_rad])
         v = np.concatenate([np.zeros(3), gyro_base_radps, joint_vel_radps])
@@ -101,7 +109,9 @@ class StateEstimator:
         r, vel = {}, {}
         for s, fid in self.foot_frame_ids.items():
             r[s] = np.array(pin.updateFramePlacement(m, d, fid).translation)
-            vel[s] = np.array(pin.getFrameVelocity(m, d, fid, world).linear)
+            twist = pin.getFrameVelocity(m, d, fid, world)
+            vel[s] = np.array(twist.linear)
+            self.last_foot_angvel_radps[s] = np.array(twist.angular)
         return r, vel
 
     def reset(self, readings: SensorReadings, p_world_base_m: np.ndarray,
@@ -134,7 +144,9 @@ class StateEstimator:
         force_N = self._foot_forces_N(readings, R, dt)
         contact = self.detector.update(force_N, planned_support)
         r, vel = self.feet_relative(readings.joint_pos_rad, readings.joint_vel_radps, imu.gyro_imu_radps)
-        self.kf.correct(R, r, vel, {s: 1.0 if contact[s] else 0.0 for s in SIDES})
+        lever = self.cfg.foot_roll_lever_m
+        rolling = {s: lever * float(np.linalg.norm(self.last_foot_angvel_radps[s])) for s in SIDES}
+        self.kf.correct(R, r, vel, {s: 1.0 if contact[s] else 0.0 for s in SIDES}, rolling)
         self.last = self._state(readings, force_N)
         return self.last
 

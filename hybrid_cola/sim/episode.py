@@ -2,9 +2,12 @@
 
 ```
 scenario -> partner reference -> partner controller -> force on the object end   (every physics step)
-measured state -> controller -> WBC command [+ residual] -> QP -> joint torques  (every control tick)
+state source (estimated or true) -> controller -> WBC command [+ residual] -> QP -> joint torques  (every control tick)
 log (50 Hz, sim.episode_log) -> metrics (sim.scoring)
 ```
+The controllers act on `sim.state_source` (the sensors and the state estimator, or the
+simulator's state: `EpisodeConfig.state`); the log, the metrics and the fall checks read the
+simulator's state.
 A fall, a failed QP or a diverging simulation (`sim.termination`) ends the episode as a failure
 with a reason; it never raises. Metrics are computed on what was logged before the end.
 The episode runs the controller it is given (`run_episode(cfg, controller)`); the registry
@@ -15,118 +18,34 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import replace
 from typing import Any
 
 import mujoco
 import numpy as np
 
 from hybrid_cola.controllers.base import Controller, GoalFollowingController, Observation, Privileged, Proprioception, WristFT
-from hybrid_cola.controllers.estimation.state_estimator import StateEstimatorConfig
-from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.controller import QPFailure, QPWholeBodyController
 from hybrid_cola.robots.g1 import NUM_JOINTS
 from hybrid_cola.sim import scene as scene_mod
 from hybrid_cola.sim import scene_state
-from hybrid_cola.sim.disturbance import ForceDisturbance, apply_force, disturbance_body_ids
+from hybrid_cola.sim.disturbance import apply_force, disturbance_body_ids
+from hybrid_cola.sim.episode_config import EpisodeConfig, EpisodeResult
 from hybrid_cola.sim.episode_log import EpisodeLog, log_row, reference_velocity_world_mps
 from hybrid_cola.sim.estimation_metrics import EstimationMonitor
 from hybrid_cola.sim.objects import OBJECTS
-from hybrid_cola.sim.partner import PartnerController, PartnerGains
+from hybrid_cola.sim.partner import PartnerController
 from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES, make_command_schedule, make_scenario, oracle_command
 from hybrid_cola.sim.scoring import METRIC_NAMES, moving_average, root_height_drift_m, score
-from hybrid_cola.sim.sensor_noise import SensorNoiseConfig
 from hybrid_cola.sim.sensors import RobotSensors
 from hybrid_cola.sim.state_source import EstimatedStateSource, StateSource, TrueStateSource
-from hybrid_cola.sim.termination import CheckedStepper, FallCriteria, fall_reason
-from hybrid_cola.types import LOG_DT_S, STATE_MODES, RobotCommand
-from hybrid_cola.validation import is_finite_positive, is_int
+from hybrid_cola.sim.termination import CheckedStepper, fall_reason
+from hybrid_cola.types import RobotCommand
 
 __all__ = ["EpisodeConfig", "EpisodeResult", "EpisodeSim", "run_episode", "reference_velocity_world_mps", "SCENARIOS",
            "OBJECTS"]
 # A step callback: (mjData, simulated time s, force arrows {name: (origin (3,), force (3,) N)} or None).
 StepCallback = Callable[[mujoco.MjData, float, Any], Any]
-
-
-@dataclass(frozen=True)
-class EpisodeConfig:
-    """One episode. The walk scenarios (`WALK_COMMAND_RANGES`: "walk", "walk-wide") have no object
-    and a random command schedule.
-
-    speed_mps: partner speed of the carry scenarios. log_dt_s: logging period.
-    settle_s: metrics skip the first settle_s seconds. velocity_window_s: robot and reference
-    velocities are averaged over this window (one gait cycle) before comparing, so that the
-    step-to-step sway of a walking pelvis is not counted as tracking error.
-    randomize: domain randomisation (partner gains x0.8-1.2, object mass x0.8-1.2, friction 0.6-1.4).
-    disturbance: an external force on the palms or the torso (`sim.disturbance`), or None.
-    policy_file: a learned controller's policy file instead of its shipped checkpoint ("": shipped).
-    state: what the controllers act on (`sim.state_source`): "estimated" (sensors with `sensor_noise`
-        and the `estimator`) or "true" (the simulator's state).
-    controller, suite and policy_file are recorded with the result; the episode runs the controller
-    object it is given (`registry.make_controller` builds it from these names).
-    """
-
-    controller: str = "wbc"
-    scenario: str = "straight"
-    object: str | None = "box"
-    seed: int = 0
-    duration_s: float = 20.0
-    suite: str = "carry"
-    speed_mps: float = 0.3
-    log_dt_s: float = LOG_DT_S
-    settle_s: float = 1.0
-    velocity_window_s: float = 0.96
-    randomize: bool = False
-    wbc: WBCConfig = field(default_factory=WBCConfig)
-    scene: scene_mod.SceneConfig = field(default_factory=lambda: scene_mod.SceneConfig(object_name=None))
-    partner_gains: PartnerGains = field(default_factory=PartnerGains)
-    falls: FallCriteria = field(default_factory=FallCriteria)
-    disturbance: ForceDisturbance | None = None
-    policy_file: str = ""
-    state: str = "estimated"
-    sensor_noise: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
-    estimator: StateEstimatorConfig = field(default_factory=StateEstimatorConfig)
-
-    def __post_init__(self) -> None:
-        if self.state not in STATE_MODES:
-            raise ValueError(f"state must be one of {', '.join(STATE_MODES)}, got {self.state!r}")
-        if self.disturbance is not None and not isinstance(self.disturbance, ForceDisturbance):
-            raise ValueError(f"disturbance must be a ForceDisturbance or None, got {self.disturbance!r}")
-        if self.scenario not in WALK_COMMAND_RANGES and self.scenario not in SCENARIOS:
-            raise ValueError(f"unknown scenario {self.scenario!r}; choose from "
-                             f"{', '.join((*WALK_COMMAND_RANGES, *SCENARIOS))}")
-        if self.object is not None and self.object not in OBJECTS:
-            raise ValueError(f"unknown object {self.object!r}; choose from {', '.join(OBJECTS)} or none")
-        if not is_finite_positive(self.duration_s):
-            raise ValueError(f"duration must be > 0 s, got {self.duration_s}")
-        if not is_int(self.seed):
-            raise ValueError(f"seed must be an integer, got {self.seed!r}")
-        if not 0.0 <= self.speed_mps <= 1.0:
-            raise ValueError(f"speed_mps must be in [0, 1] m/s, got {self.speed_mps}")
-        if self.scenario in WALK_COMMAND_RANGES and self.object is not None:
-            raise ValueError(f"the {self.scenario} scenario has no object: use object=None")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-@dataclass
-class EpisodeResult:
-    """Outcome of one episode. metrics: the METRIC_NAMES of `sim.scoring` (None where undefined), the
-    instantaneous velocity errors and "steps" (lift-offs); extras: root_height_drift_m where defined."""
-
-    config: EpisodeConfig
-    fell: bool
-    failure_reason: str | None
-    sim_time_s: float
-    wall_time_s: float
-    metrics: dict[str, float | None]
-    log: dict[str, np.ndarray]
-    extras: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def realtime_factor(self) -> float:
-        return self.sim_time_s / max(self.wall_time_s, 1e-9)
 
 
 class EpisodeSim:

@@ -44,20 +44,18 @@ class BaseKFConfig:
 
     accel_noise_mps2: acceleration noise driving v (per step; IMU noise plus model error).
     base_pos_noise_m: random walk of p per step beyond v dt (model error).
-    foot_noise_m: random walk of a stance foot per step (slip, sole roll; a planted foot does not
-        move, and a larger value lets the accelerometer's bias walk the whole robot's height).
+    foot_noise_m: random walk of a stance foot per step (slip, sole roll).
     kin_pos_noise_m: the kinematic foot position (encoder noise, link flexibility).
     kin_vel_noise_mps: the stance foot's zero-velocity measurement (foot roll, impacts).
-    swing_noise_factor: a swinging foot's noises (its random walk's variance and its zero-velocity
-        measurement's) are multiplied by 1 + this: a swing foot moves ~1e-2 m per step.
+    swing_noise_factor: a swinging foot's noises are multiplied by 1 + this.
     """
 
     accel_noise_mps2: float = 0.1
     base_pos_noise_m: float = 1e-4
-    foot_noise_m: float = 1e-6
+    foot_noise_m: float = 1e-4
     kin_pos_noise_m: float = 0.003
     kin_vel_noise_mps: float = 0.02
-    swing_noise_factor: float = 1e8
+    swing_noise_factor: float = 1e4
 
     def __post_init__(self) -> None:
         for name in ("accel_noise_mps2", "base_pos_noise_m", "foot_noise_m", "kin_pos_noise_m",

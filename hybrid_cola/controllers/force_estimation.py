@@ -28,15 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_cola.robots.g1 import SIDES
+from hybrid_cola.robots.g1 import BASE_NV, SIDES
 from hybrid_cola.robots.models import JOINT_DAMPING_NMS_PER_RAD, pinocchio_model, quat_wxyz_to_matrix
 
-NUM_BASE_DOF = 6
 WAIST_JOINTS = ("waist_yaw", "waist_roll", "waist_pitch")
 TORSO_FRAME = "torso_link"  # the body a push on the chest acts on
 ARM_JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_roll", "wrist_pitch", "wrist_yaw")
 
-__all__ = ["ForceEstimatorConfig", "MomentumObserver", "HandWrenchEstimator", "pin_state_from_proprio",
+__all__ = ["ForceEstimatorConfig", "MomentumObserver", "HandWrenchEstimator", "pin_state", "pin_state_from_proprio",
            "hand_wrenches_from_joint_torque",
            "solve_hand_wrenches", "solve_hand_and_torso_wrenches", "wrench_penalty_matrix", "load_penalty_matrix",
            "solve_loads", "split_load_solution"]
@@ -87,18 +86,24 @@ class ForceEstimatorConfig:
                 raise ValueError(f"ForceEstimatorConfig.{name} must be >= 0, got {getattr(self, name)}")
 
 
-def pin_state_from_proprio(proprio) -> tuple[np.ndarray, np.ndarray]:
-    """Pinocchio (q (36,), v (35,)) from a `Proprioception`.
+def pin_state(pos_world_pelvis_m: np.ndarray, quat_world_pelvis_wxyz: np.ndarray, vel_world_pelvis_mps: np.ndarray,
+              gyro_pelvis_radps: np.ndarray, joint_pos_rad: np.ndarray, joint_vel_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pinocchio (q (36,), v (35,)) of a pelvis pose, its world-frame linear velocity and gyro, and the joints.
 
     q = [pelvis position (world), quaternion (x, y, z, w), 29 joint angles];
     v = [pelvis linear velocity in the pelvis frame, gyro (pelvis frame), 29 joint velocities].
     """
-    quat = np.asarray(proprio.quat_world_root_wxyz, dtype=float)
+    quat = np.asarray(quat_world_pelvis_wxyz, dtype=float)
     R_world_pelvis = quat_wxyz_to_matrix(quat)
-    q = np.concatenate([proprio.base_pos_world_m, quat[[1, 2, 3, 0]], proprio.joint_pos_rad])
-    v = np.concatenate([R_world_pelvis.T @ np.asarray(proprio.base_lin_vel_world_mps, dtype=float),
-                        proprio.gyro_root_radps, proprio.joint_vel_radps])
+    q = np.concatenate([pos_world_pelvis_m, quat[[1, 2, 3, 0]], joint_pos_rad])
+    v = np.concatenate([R_world_pelvis.T @ np.asarray(vel_world_pelvis_mps, dtype=float), gyro_pelvis_radps, joint_vel_radps])
     return q, v
+
+
+def pin_state_from_proprio(proprio) -> tuple[np.ndarray, np.ndarray]:
+    """`pin_state` of a `Proprioception`."""
+    return pin_state(proprio.base_pos_world_m, proprio.quat_world_root_wxyz, proprio.base_lin_vel_world_mps,
+                     proprio.gyro_root_radps, proprio.joint_pos_rad, proprio.joint_vel_radps)
 
 
 def hand_wrenches_from_joint_torque(J_hand: dict[str, np.ndarray], tau_Nm: np.ndarray, force_reg: float,
@@ -283,7 +288,7 @@ class HandWrenchEstimator:
             dt = self.cfg.dt_s
         q, v = pin_state_from_proprio(proprio)
         tau = self._tau  # zeros on the base
-        tau[NUM_BASE_DOF:] = (np.asarray(proprio.joint_torque_applied_Nm, dtype=float)
+        tau[BASE_NV:] = (np.asarray(proprio.joint_torque_applied_Nm, dtype=float)
                               - self.cfg.joint_damping_Nms_per_rad * np.asarray(proprio.joint_vel_radps, dtype=float))
         r = self.observer.update(q, v, tau, dt)
         d = self.observer.data  # computeCoriolisMatrix left the joint Jacobians and placements of q here

@@ -39,9 +39,10 @@ class ContactDetector:
 
     def __init__(self, cfg: ContactDetectorConfig = ContactDetectorConfig()):
         self.cfg = cfg
-        self.contact = {s: True for s in SIDES}  # an episode starts standing on both feet
+        self.reset()
 
     def reset(self, contact: dict[str, bool] | None = None) -> None:
+        """Set the contact state; None: both feet down (an episode starts standing)."""
         self.contact = {s: True for s in SIDES} if contact is None else dict(contact)
 
     def update(self, force_N: dict[str, float], planned_support: dict[str, bool] | None) -> dict[str, bool]:

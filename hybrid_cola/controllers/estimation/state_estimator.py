@@ -19,17 +19,14 @@ import numpy as np
 import pinocchio as pin
 
 from hybrid_cola.controllers.base import Proprioception
-from hybrid_cola.controllers.estimation.base_kf import BaseKFConfig, BaseStateKF
+from hybrid_cola.controllers.estimation.base_kf import GRAVITY_WORLD_MPS2, P_SLICE, V_SLICE, BaseKFConfig, BaseStateKF
 from hybrid_cola.controllers.estimation.contact import ContactDetector, ContactDetectorConfig, foot_forces_from_leg_residual
 from hybrid_cola.controllers.estimation.readings import SensorReadings
-from hybrid_cola.controllers.force_estimation import MomentumObserver
-from hybrid_cola.robots.g1 import NUM_JOINTS, SIDES
+from hybrid_cola.controllers.force_estimation import MomentumObserver, pin_state
+from hybrid_cola.robots.g1 import BASE_NV, NUM_JOINTS, SIDES
 from hybrid_cola.robots.models import JOINT_DAMPING_NMS_PER_RAD, pinocchio_model, quat_wxyz_to_matrix
-from hybrid_cola.types import GRAVITY_MPS2
 
 LEG_JOINTS = ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll")
-BASE_NV = 6
-GRAVITY_WORLD_MPS2 = np.array([0.0, 0.0, -GRAVITY_MPS2])
 
 
 @dataclass(frozen=True)
@@ -73,10 +70,8 @@ class EstimatedState:
 
     def pin_state(self, joint_pos_rad: np.ndarray, joint_vel_radps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pinocchio (q (36,), v (35,)): base velocity in the base frame, the gyro as its angular part."""
-        R = quat_wxyz_to_matrix(self.quat_world_base_wxyz)
-        q = np.concatenate([self.p_world_base_m, self.quat_world_base_wxyz[[1, 2, 3, 0]], joint_pos_rad])
-        v = np.concatenate([R.T @ self.v_world_base_mps, self.gyro_base_radps, joint_vel_radps])
-        return q, v
+        return pin_state(self.p_world_base_m, self.quat_world_base_wxyz, self.v_world_base_mps, self.gyro_base_radps,
+                         joint_pos_rad, joint_vel_radps)
 
 
 class StateEstimator:
@@ -124,7 +119,7 @@ class StateEstimator:
         self.kf.reset(p, v, {s: p + R @ r[s] for s in SIDES})
         self.detector.reset()
         self.observer.reset()
-        self._foot_forces_N(readings, R, self.cfg.dt_s)  # the observer's first step only records the momentum
+        self._foot_forces_N(readings, self.cfg.dt_s)  # the observer's first step only records the momentum
         self._t_prev_s = float(readings.t_s)
         self.last = self._state(readings, {s: 0.0 for s in SIDES})
         return self.last
@@ -141,7 +136,7 @@ class StateEstimator:
         trust = {s: 1.0 if c else 0.0 for s, c in self.detector.contact.items()}
         if dt > 0.0:
             self.kf.predict(R @ imu.accel_imu_mps2 + GRAVITY_WORLD_MPS2, dt, trust)
-        force_N = self._foot_forces_N(readings, R, dt)
+        force_N = self._foot_forces_N(readings, dt)
         contact = self.detector.update(force_N, planned_support)
         r, vel = self.feet_relative(readings.joint_pos_rad, readings.joint_vel_radps, imu.gyro_imu_radps)
         lever = self.cfg.foot_roll_lever_m
@@ -150,11 +145,11 @@ class StateEstimator:
         self.last = self._state(readings, force_N)
         return self.last
 
-    def _foot_forces_N(self, readings: SensorReadings, R_world_base: np.ndarray, dt_s: float) -> dict[str, float]:
+    def _foot_forces_N(self, readings: SensorReadings, dt_s: float) -> dict[str, float]:
         """Normal force on each foot (N) from the momentum observer's leg rows, at the prior estimate."""
-        m = self.model
-        q = np.concatenate([self.kf.x[0:3], readings.imu.quat_world_imu_wxyz[[1, 2, 3, 0]], readings.joint_pos_rad])
-        v = np.concatenate([R_world_base.T @ self.kf.x[3:6], readings.imu.gyro_imu_radps, readings.joint_vel_radps])
+        m, imu = self.model, readings.imu
+        q, v = pin_state(self.kf.x[P_SLICE], imu.quat_world_imu_wxyz, self.kf.x[V_SLICE], imu.gyro_imu_radps,
+                         readings.joint_pos_rad, readings.joint_vel_radps)
         tau = self._tau
         tau[BASE_NV:] = readings.joint_torque_applied_Nm - self.cfg.joint_damping_Nms_per_rad * readings.joint_vel_radps
         residual = self.observer.update(q, v, tau, dt_s)

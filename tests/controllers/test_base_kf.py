@@ -111,8 +111,9 @@ def test_correct_with_uninformed_velocity_averages_the_stance_feet():
 
     kf.reset(p, np.zeros(3), FEET_WORLD_M, std_vel_mps=1e3)
     kf.correct(R, r, vel, {"left": 0.0, "right": 1.0})
-    # left's velocity noise is 1 + 1e4 times larger: v = 0.6 - 0.2 / (2 + 1e4) to 1e-6
-    np.testing.assert_allclose(kf.v_world_base_mps, [0.6 - 0.2 / (2.0 + 1e4), 0.0, 0.0], atol=1e-6)
+    # left's velocity noise is 1 + swing_noise_factor times larger: v = 0.6 - 0.2 / (2 + factor) to 1e-6
+    factor = kf.cfg.swing_noise_factor
+    np.testing.assert_allclose(kf.v_world_base_mps, [0.6 - 0.2 / (2.0 + factor), 0.0, 0.0], atol=1e-6)
 
 
 def test_extra_velocity_noise_weights_the_feet_by_inverse_variance():

@@ -240,13 +240,16 @@ def test_instantaneous_errors_hand_computed():
 
 
 # -- real, short episodes ----------------------------------------------------------------------------
-def test_standing_mode_takes_no_step():
-    r = run_episode(EpisodeConfig(controller="wbc", scenario="stand", object=None, duration_s=5.0, suite="push"))
+@pytest.mark.parametrize("state, creep_bound_m", [("true", 0.01), ("estimated", 0.015)])
+def test_standing_mode_takes_no_step(state, creep_bound_m):
+    r = run_episode(EpisodeConfig(controller="wbc", scenario="stand", object=None, duration_s=5.0, suite="push", state=state))
     assert not r.fell, r.failure_reason
     assert r.metrics["steps"] == 0.0
-    # after the first second (the trunk takes the walk's forward lean), the pelvis holds its place
+    # after the first second (the trunk takes the walk's forward lean), the pelvis holds its place;
+    # on the estimate it also moves with the IMU's roll / pitch error (0.005 rad, correlated over
+    # 2 s: ~0.7 m x that at the pelvis)
     pos = r.log["base_pos_world_m"][r.log["t_s"] >= 1.0]
-    assert np.linalg.norm(pos[-1] - pos[0]) < 0.01
+    assert np.linalg.norm(pos[-1] - pos[0]) < creep_bound_m
 
 
 def test_without_standing_mode_it_steps_in_place():

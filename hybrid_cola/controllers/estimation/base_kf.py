@@ -44,18 +44,21 @@ class BaseKFConfig:
 
     accel_noise_mps2: acceleration noise driving v (per step; IMU noise plus model error).
     base_pos_noise_m: random walk of p per step beyond v dt (model error).
-    foot_noise_m: random walk of a stance foot per step (slip, sole roll).
+    foot_noise_m: random walk of a stance foot per step (slip, sole roll). Small: the feet's
+        positions are what pins the odometry's world frame to the ground; with 1e-4 m the feet
+        followed the pelvis, and the frame drifted ~0.6 mm/s with the accelerometer's bias.
     kin_pos_noise_m: the kinematic foot position (encoder noise, link flexibility).
     kin_vel_noise_mps: the stance foot's zero-velocity measurement (foot roll, impacts).
-    swing_noise_factor: a swinging foot's noises are multiplied by 1 + this.
+    swing_noise_factor: a swinging foot's noises are multiplied by 1 + this (1e8 with foot_noise_m
+        1e-6: a swinging foot's random walk is 1 cm per step, it follows its kinematics).
     """
 
     accel_noise_mps2: float = 0.1
     base_pos_noise_m: float = 1e-4
-    foot_noise_m: float = 1e-4
+    foot_noise_m: float = 1e-6
     kin_pos_noise_m: float = 0.003
     kin_vel_noise_mps: float = 0.02
-    swing_noise_factor: float = 1e4
+    swing_noise_factor: float = 1e8
 
     def __post_init__(self) -> None:
         for name in ("accel_noise_mps2", "base_pos_noise_m", "foot_noise_m", "kin_pos_noise_m",

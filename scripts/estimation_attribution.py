@@ -30,7 +30,16 @@ import numpy as np
 PARTS = ("vel_xy", "vel_z", "height", "foot_force", "qp_vel")
 
 
+_PATCHED: list[frozenset[str]] = []  # the parts this worker process is patched for (once)
+
+
 def _patch(parts: frozenset[str]) -> None:
+    """Patch this process for `parts`, once: a second patch would wrap the first."""
+    if _PATCHED:
+        if _PATCHED[0] != parts:
+            raise RuntimeError(f"worker already patched for {sorted(_PATCHED[0])}, not {sorted(parts)}")
+        return
+    _PATCHED.append(parts)
     from hybrid_cola.controllers.wbc import controller as wbc_controller
     from hybrid_cola.robots.models import quat_wxyz_to_matrix
     from hybrid_cola.sim import state_source

@@ -140,7 +140,7 @@ class StateEstimator:
         contact = self.detector.update(force_N, planned_support)
         r, vel = self.feet_relative(readings.joint_pos_rad, readings.joint_vel_radps, imu.gyro_imu_radps)
         lever = self.cfg.foot_roll_lever_m
-        rolling = {s: lever * float(np.linalg.norm(self.last_foot_angvel_radps[s])) for s in SIDES}
+        rolling = None if lever == 0.0 else {s: lever * float(np.linalg.norm(self.last_foot_angvel_radps[s])) for s in SIDES}
         self.kf.correct(R, r, vel, {s: 1.0 if contact[s] else 0.0 for s in SIDES}, rolling)
         self.last = self._state(readings, force_N)
         return self.last

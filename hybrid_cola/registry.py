@@ -39,6 +39,7 @@ REGISTRY: dict[str, ControllerEntry] = {
     "locomotion": ControllerEntry(f"{_ADMITTANCE}:make_locomotion"),
     "admittance": ControllerEntry(f"{_ADMITTANCE}:make_admittance"),
     "admittance-ft": ControllerEntry(f"{_ADMITTANCE}:make_admittance_ft"),
+    "admittance-leader": ControllerEntry(f"{_ADMITTANCE}:make_admittance_leader"),
     "teacher": ControllerEntry(_POLICY, learned=True),
     "student": ControllerEntry(_POLICY, learned=True),
     "student-leader": ControllerEntry(_POLICY, learned=True),

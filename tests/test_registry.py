@@ -8,8 +8,8 @@ from hybrid_cola import registry
 
 
 def test_names_in_the_order_the_suites_run_them():
-    assert registry.CONTROLLERS == ("wbc", "locomotion", "admittance", "admittance-ft", "teacher", "student",
-                                    "student-leader", "teacher-leader")
+    assert registry.CONTROLLERS == ("wbc", "locomotion", "admittance", "admittance-ft", "admittance-leader", "teacher",
+                                    "student", "student-leader", "teacher-leader")
     assert [c for c in registry.CONTROLLERS if registry.is_learned(c)] == ["teacher", "student", "student-leader",
                                                                            "teacher-leader"]
 

@@ -66,6 +66,11 @@ MISSING = "–"
 RowKey = tuple[str, str, "str | None", "str | None"]  # controller, scenario, object, condition
 SUITE_NOTES: dict[str, str] = {
     "collab": "The partner leads; partner speed cycles 0.3 / 0.4 / 0.5 m/s over a cell's seeds; seeded domain randomisation.",
+    "collab-test": "The collab cells on seeds nothing is tuned on (offset 1,000,000): the partner leads; partner speed "
+                   "cycles 0.3 / 0.4 / 0.5 m/s over a cell's seeds; seeded domain randomisation.",
+    "lead": "The robot leads: its goal is the scenario's motion, the partner is a compliant human (admittance, "
+            "M 12-18 kg, D 50-70 N s/m per seed) that goes where the object pulls it; velocity errors against the goal; "
+            "partner force = the force the partner receives.",
     "heldout": "Held-out episodes of the learning env's training distribution (Table II `random` partner in about half, "
                "every object, domain randomisation, 20 s): `bench.suites.heldout_episode_configs`.",
     "force-ramp": "Forward force on the palms ramped 0 -> 40 N over 10 s; move threshold = |force| when the "

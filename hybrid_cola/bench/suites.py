@@ -18,7 +18,8 @@ from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS
 from hybrid_cola.types import STATE_MODES
 from hybrid_cola.validation import is_finite_positive, is_int
 
-SUITES = ("walk", "walk-wide", "carry", "collab", "force-ramp", "vertical-force", "push", "heldout")
+SUITES = ("walk", "walk-wide", "carry", "collab", "collab-test", "lead", "force-ramp", "vertical-force", "push",
+          "heldout")
 # The walk suite's scenario: no object, the seeded random goal-command schedule
 # (`hybrid_cola.sim.scenarios.make_command_schedule`), accepted by EpisodeConfig besides SCENARIOS.
 WALK_SCENARIO = "walk"
@@ -33,6 +34,12 @@ DESK_DURATION_S = 60.0
 # collab: the partner leads, every controller must follow it (see docs/suites.md for the budget).
 COLLAB_OBJECTS = tuple(OBJECTS)
 COLLAB_SPEEDS_MPS = (0.3, 0.4, 0.5)  # partner speed of episode k of a cell: COLLAB_SPEEDS_MPS[k % 3]
+# collab-test: the collab cells on seeds that nothing is tuned on (collab's own seeds and the tuning
+# runs' stay far below this offset): the suite the final Table III is reported on.
+COLLAB_TEST_SEED_OFFSET = 1_000_000
+# lead: the collab cells with the roles swapped: the robot gets the scenario's motion as its goal and
+# the partner follows where the object pulls it (`sim.follower_partner`, EpisodeConfig.partner_mode).
+LEAD_CONTROLLERS = ("wbc", "admittance-leader", "student-leader", "student")
 # heldout: episodes drawn exactly as the training env draws them (`learning.env.episode_config` of
 # the default `CollabEnvConfig`: Table II `random` partner half the time, every object, domain
 # randomisation, 20 s), at a reset epoch that training runs do not reach (their reset epochs are
@@ -50,12 +57,15 @@ PUSH_TORSO_FORCES_N = (20.0, 40.0)  # push: torso forces, ramped in 1 s and held
 PUSH_DIRECTIONS = ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))  # forward, backward, left
 PUSH_IMPULSE_N, PUSH_IMPULSE_S = 100.0, 0.1  # push: a 100 N x 0.1 s step on the torso, each direction
 STEP_RAMP_S = 1.0  # ramp of the vertical-force and push forces
+CARRY_LIKE_SUITES = ("carry", "collab", "collab-test", "lead")  # object x scenario cells, narrowable
 # Default (controllers, episodes per cell, episode length s) of each suite; None = every controller.
 SUITE_DEFAULTS: dict[str, tuple[tuple[str, ...] | None, int, float]] = {
     "walk": (("wbc",), 1, 20.0),
     "walk-wide": (("wbc",), 40, 20.0),
     "carry": (("wbc",), 1, 20.0),
     "collab": (None, 5, 8.0),  # 480 episodes with 4 controllers: ~8-11 min on 2 cores (docs/suites.md)
+    "collab-test": (None, 5, 8.0),
+    "lead": (LEAD_CONTROLLERS, 5, 8.0),
     "force-ramp": (None, 5, DISTURBANCE_SETTLE_S + FORCE_RAMP_DURATION_S + 1.0),
     "vertical-force": (None, 5, DISTURBANCE_SETTLE_S + STEP_RAMP_S + 5.0),
     "push": (None, 5, DISTURBANCE_SETTLE_S + STEP_RAMP_S + 5.0),
@@ -76,6 +86,7 @@ class Cell:
     speeds_mps: partner speed of the cell's episode k is speeds_mps[k % len] (None: EpisodeConfig's).
     randomize: EpisodeConfig.randomize (seeded domain randomisation).
     episodes: episodes of this cell (None: the suite's `episodes`).
+    partner_mode: EpisodeConfig.partner_mode ("follower": the robot leads, the `lead` suite).
     """
 
     scenario: str
@@ -85,6 +96,7 @@ class Cell:
     speeds_mps: tuple[float, ...] | None = None
     randomize: bool = False
     episodes: int | None = None
+    partner_mode: str = "scripted"
 
 
 def disturbance_cells(name: str, duration_s: float) -> list[Cell]:
@@ -116,6 +128,9 @@ class SuiteSpec:
             of `desk_duration_s`;
         "collab": objects `COLLAB_OBJECTS` x scenarios `COLLAB_SCENARIOS`, the partner leads at
             `COLLAB_SPEEDS_MPS` (cycled over a cell's episodes), randomised;
+        "collab-test": the collab cells on seeds shifted by `COLLAB_TEST_SEED_OFFSET` (reporting);
+        "lead": the collab cells with a following partner: the scenario's motion is the robot's
+            goal (default controllers `LEAD_CONTROLLERS`);
         "force-ramp" / "vertical-force" / "push": the robot stands alone and an external force
             acts on its palms or torso (`disturbance_cells`), randomised (friction);
         "heldout": held-out episodes of the learning env's training distribution
@@ -180,8 +195,9 @@ class SuiteSpec:
                 continue
             if isinstance(value, str) or not value:
                 raise ValueError(f"{field}: need a non-empty tuple of names, got {value!r}")
-            if self.name not in ("carry", "collab"):
-                raise ValueError(f"{field}: only the carry and collab suites can be narrowed, not {self.name!r}")
+            if self.name not in CARRY_LIKE_SUITES:
+                raise ValueError(f"{field}: only the {', '.join(CARRY_LIKE_SUITES)} suites can be narrowed, "
+                                 f"not {self.name!r}")
             object.__setattr__(self, field, tuple(value))
         pairs = tuple((str(c), str(p)) for c, p in self.policy_files)
         for controller, _ in pairs:
@@ -201,12 +217,14 @@ class SuiteSpec:
         """The suite's cells, in suite order (the same for every controller)."""
         if self.name in (WALK_SCENARIO, WALK_WIDE_SCENARIO):
             return [Cell(self.name, None, self.duration_s)]
-        if self.name in ("carry", "collab"):
+        if self.name in CARRY_LIKE_SUITES:
             carry = self.name == "carry"
             objects = self.objects or (CARRY_OBJECTS if carry else COLLAB_OBJECTS)
             scenarios = self.scenarios or (CARRY_SCENARIOS if carry else COLLAB_SCENARIOS)
             speeds = CARRY_SPEEDS_MPS if carry else COLLAB_SPEEDS_MPS
-            cells = [Cell(s, o, self.duration_s, speeds_mps=speeds, randomize=True) for o in objects for s in scenarios]
+            mode = "follower" if self.name == "lead" else "scripted"
+            cells = [Cell(s, o, self.duration_s, speeds_mps=speeds, randomize=True, partner_mode=mode)
+                     for o in objects for s in scenarios]
             if carry:
                 cells.append(Cell(DESK_SCENARIO, DESK_OBJECT, self.desk_duration_s, episodes=1))
             return cells
@@ -215,9 +233,9 @@ class SuiteSpec:
     def episode_configs(self, config_cls: type | None = None) -> list[Any]:
         """All episode configs, controller by controller, cell by cell, seed by seed.
 
-        Seeds: cell c (suite order), episode k -> seed + c * episodes + k, so every cell has its
-        own seeds and all controllers share them (the carry suite's single desk episode, last,
-        gets the next unused seed). Cells with partner speeds cycle them over their episodes;
+        Seeds: cell c (suite order), episode k -> seed + c * episodes + k (+ COLLAB_TEST_SEED_OFFSET
+        for collab-test), so every cell has its own seeds and all controllers share them (the carry
+        suite's single desk episode, last, gets the next unused seed). Cells with partner speeds cycle them over their episodes;
         disturbance cells pass their `ForceDisturbance` as EpisodeConfig.disturbance.
         """
         if config_cls is None:
@@ -236,10 +254,13 @@ class SuiteSpec:
                                           "controller": controller, "suite": self.name, "state": self.state,
                                           **extra}) for c in draws]
             return configs
+        seed0 = self.seed + (COLLAB_TEST_SEED_OFFSET if self.name == "collab-test" else 0)
         for controller in self.controllers:
             for c, cell in enumerate(self.episode_cells()):
                 for k in range(cell.episodes or self.episodes):
                     extra: dict[str, Any] = {}
+                    if cell.partner_mode != "scripted":
+                        extra["partner_mode"] = cell.partner_mode
                     if cell.speeds_mps:
                         extra["speed_mps"] = cell.speeds_mps[k % len(cell.speeds_mps)]
                     if cell.randomize:
@@ -250,7 +271,7 @@ class SuiteSpec:
                         extra["policy_file"] = policy_files[controller]
                     configs.append(config_cls(
                         controller=controller, scenario=cell.scenario, object=cell.object,
-                        seed=self.seed + c * self.episodes + k, duration_s=cell.duration_s, suite=self.name,
+                        seed=seed0 + c * self.episodes + k, duration_s=cell.duration_s, suite=self.name,
                         state=self.state, **extra,
                     ))
         return configs

@@ -31,7 +31,7 @@ from hybrid_cola.types import RobotCommand
 __all__ = [
     "AdmittanceConfig", "AdmittanceController", "LocomotionController", "HandLoads", "WristFTSource",
     "EstimatedWrenchSource", "apply_deadband", "admittance_step", "heading_yaw_rad", "interaction_wrench",
-    "root_height_offset_m", "make_locomotion", "make_admittance", "make_admittance_ft",
+    "root_height_offset_m", "make_locomotion", "make_admittance", "make_admittance_leader", "make_admittance_ft",
 ]
 
 
@@ -48,6 +48,9 @@ class AdmittanceConfig:
     commanded root height (the WBC's range); root_height_rate_mps: rate limit of it.
     settle_s: the vertical baseline is captured at the first tick at or after settle_s.
     dt_s: tick used when `t_s` does not advance (first tick).
+    goal_feedforward: the command is the goal plus the admittance's velocity, yaw rate and root
+        height offset (`admittance-leader`: the robot leads with the goal and yields to the
+        partner's force); False: the admittance alone (a follower).
     """
 
     mass_kg: float = 5.0  # tuned (docs/admittance.md); docs/method.md section 7 gives 10
@@ -68,6 +71,7 @@ class AdmittanceConfig:
     nominal_root_height_m: float = RobotCommand().root_height_m
     settle_s: float = 1.0
     dt_s: float = 0.01
+    goal_feedforward: bool = False
 
     def __post_init__(self) -> None:
         positive = ("mass_kg", "damping_Nspm", "yaw_inertia_kgm2", "yaw_damping_Nmsprad", "speed_limit_mps",
@@ -279,6 +283,9 @@ class AdmittanceController:
                                                     c.yaw_acc_limit_radps2, c.yaw_rate_limit_radps)[0])
         root = self._root_height(float(force_world[2]), t, dt)
         command = RobotCommand(float(self.vel_heading_mps[0]), float(self.vel_heading_mps[1]), self.yaw_rate_radps, root)
+        if c.goal_feedforward:
+            command = RobotCommand.from_array(obs.goal.as_array() + command.as_array()
+                                              - RobotCommand(root_height_m=c.nominal_root_height_m).as_array())
         return Action(command=command, hand_wrench_world={s: w.copy() for s, w in loads.wrench_world.items()})
 
 
@@ -314,6 +321,11 @@ def make_locomotion() -> LocomotionController:
 def make_admittance() -> AdmittanceController:
     """The registered `admittance` controller (proprioceptive wrench estimate)."""
     return AdmittanceController("admittance", EstimatedWrenchSource())
+
+
+def make_admittance_leader() -> AdmittanceController:
+    """The registered `admittance-leader` controller: the goal plus admittance on the proprioceptive estimate."""
+    return AdmittanceController("admittance-leader", EstimatedWrenchSource(), AdmittanceConfig(goal_feedforward=True))
 
 
 def make_admittance_ft() -> AdmittanceController:

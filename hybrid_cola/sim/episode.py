@@ -33,6 +33,7 @@ from hybrid_cola.sim.disturbance import apply_force, disturbance_body_ids
 from hybrid_cola.sim.episode_config import EpisodeConfig, EpisodeResult
 from hybrid_cola.sim.episode_log import EpisodeLog, log_row, reference_velocity_world_mps
 from hybrid_cola.sim.estimation_metrics import EstimationMonitor
+from hybrid_cola.sim.follower_partner import FollowerPartner
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerController
 from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES, make_command_schedule, make_scenario, oracle_command
@@ -91,10 +92,16 @@ class EpisodeSim:
             self.scenario = make_scenario(cfg.scenario, cfg.seed, cfg.speed_mps, cfg.duration_s,
                                           nominal_end_height_m=self.nominal_end_m, turn_lever_arm_m=self.lever_end_m)
             self.partner = PartnerController(gains, m.opt.timestep, self.scene.supported_mass_kg)
+            self.follower = None
+            if cfg.partner_mode == "follower":
+                self.follower = FollowerPartner(cfg.follower.sampled(rng) if cfg.randomize else cfg.follower,
+                                                m.opt.timestep, self.scene.supported_mass_kg,
+                                                scene_state.partner_state(self.scene).end_height_m)
             self.schedule = None
         else:
             self.scenario = None
             self.partner = None
+            self.follower = None
             self.schedule = (make_command_schedule(cfg.seed, cfg.duration_s, ranges=WALK_COMMAND_RANGES[cfg.scenario])
                              if cfg.scenario in WALK_COMMAND_RANGES else None)
         self.disturbance = cfg.disturbance
@@ -107,6 +114,7 @@ class EpisodeSim:
             self.disturbance_bodies = disturbance_body_ids(m, self.disturbance.target, self.scene.hand_body_ids)
             self.disturbance_sites = self.scene.hand_site_ids if self.disturbance.target == "hands" else None
         self.last_partner_force = np.zeros(3)
+        self.last_partner_yaw_torque_Nm = 0.0
         self._reference_t_s, self._reference = None, None
         self._object_state_time_s, self._object_state = None, None
         self.monitor = bool(monitor)
@@ -235,7 +243,14 @@ class EpisodeSim:
             if self.partner is not None:
                 if step % self.decimation == 0:
                     self.partner_ref = self.partner_reference(t)  # references change slowly: once per tick
-                wrench = self.partner.step(self.partner_ref, scene_state.partner_state(self.scene))
+                partner_state = scene_state.partner_state(self.scene)
+                if self.follower is None:
+                    partner_ref = self.partner_ref
+                else:  # the scenario is the robot's goal; the partner goes where the object pulls it
+                    level_m = float(self.object_state().pos_robot_end_world_m[2]) - partner_state.ground_height_m
+                    partner_ref = self.follower.reference(self.last_partner_force, self.last_partner_yaw_torque_Nm,
+                                                          partner_state.yaw_object_rad, level_m)
+                wrench = self.partner.step(partner_ref, partner_state)
                 scene_state.set_partner_wrench(self.scene, wrench.force_world_N, wrench.yaw_torque_Nm)
             self.state_source.on_physics_step(t)
             if step % self.decimation == 0:
@@ -252,7 +267,7 @@ class EpisodeSim:
         if diverged is not None:  # MuJoCo reset the state: data.time no longer counts the steps
             return self._end(diverged, t_s=self.t_s)
         if self.partner is not None:
-            self.last_partner_force, _ = scene_state.partner_actuator_force(self.scene)
+            self.last_partner_force, self.last_partner_yaw_torque_Nm = scene_state.partner_actuator_force(self.scene)
         if self.monitor and step % self.log_every == 0:
             reason = self.failure()
             if reason is not None:

@@ -10,6 +10,7 @@ from hybrid_cola.controllers.estimation.state_estimator import StateEstimatorCon
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.sim import scene as scene_mod
 from hybrid_cola.sim.disturbance import ForceDisturbance
+from hybrid_cola.sim.follower_partner import FollowerParams
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerGains
 from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES
@@ -18,7 +19,11 @@ from hybrid_cola.sim.termination import FallCriteria
 from hybrid_cola.types import LOG_DT_S, STATE_MODES
 from hybrid_cola.validation import is_finite_positive, is_int
 
-__all__ = ["EpisodeConfig", "EpisodeResult"]
+__all__ = ["EpisodeConfig", "EpisodeResult", "PARTNER_MODES"]
+
+# How the partner moves: along the scenario's script (it leads, the robot follows), or as a compliant
+# human that goes where the object pulls it (`sim.follower_partner`: the robot leads with the goal).
+PARTNER_MODES = ("scripted", "follower")
 
 
 @dataclass(frozen=True)
@@ -35,6 +40,10 @@ class EpisodeConfig:
     policy_file: a learned controller's policy file instead of its shipped checkpoint ("": shipped).
     state: what the controllers act on (`sim.state_source`): "estimated" (sensors with `sensor_noise`
         and the `estimator`) or "true" (the simulator's state).
+    partner_mode: one of PARTNER_MODES. "follower": the scenario's motion is the robot's goal
+        command only, and the partner is the admittance `follower` (its M and D drawn per seed);
+        the velocity metrics compare the robot with the goal, the partner force is the force the
+        partner receives.
     controller, suite and policy_file are recorded with the result; the episode runs the controller
     object it is given (`registry.make_controller` builds it from these names).
     """
@@ -59,10 +68,16 @@ class EpisodeConfig:
     state: str = "estimated"
     sensor_noise: SensorNoiseConfig = field(default_factory=SensorNoiseConfig)
     estimator: StateEstimatorConfig = field(default_factory=StateEstimatorConfig)
+    partner_mode: str = "scripted"
+    follower: FollowerParams = field(default_factory=FollowerParams)
 
     def __post_init__(self) -> None:
         if self.state not in STATE_MODES:
             raise ValueError(f"state must be one of {', '.join(STATE_MODES)}, got {self.state!r}")
+        if self.partner_mode not in PARTNER_MODES:
+            raise ValueError(f"partner_mode must be one of {', '.join(PARTNER_MODES)}, got {self.partner_mode!r}")
+        if self.partner_mode == "follower" and self.object is None:
+            raise ValueError("partner_mode 'follower' needs an object to carry")
         if self.disturbance is not None and not isinstance(self.disturbance, ForceDisturbance):
             raise ValueError(f"disturbance must be a ForceDisturbance or None, got {self.disturbance!r}")
         if self.scenario not in WALK_COMMAND_RANGES and self.scenario not in SCENARIOS:

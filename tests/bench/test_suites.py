@@ -37,6 +37,7 @@ class FakeConfig:
     randomize: bool = False
     state: str = "estimated"
     disturbance: ForceDisturbance | None = None
+    partner_mode: str = "scripted"
 
 
 @pytest.fixture
@@ -130,6 +131,22 @@ def test_collab_suite_cells_seeds_and_speeds(fake_episode_configs):
     assert [(c.scenario, c.object, c.seed, c.duration_s) for c in narrow] == [("straight", "box", 3, 4.0), ("turn", "box", 4, 4.0)]
     with pytest.raises(ValueError, match="scenarios"):
         suites.SuiteSpec("push", scenarios=("straight",))
+
+
+def test_collab_test_and_lead_are_the_collab_cells_on_other_seeds_and_roles(fake_episode_configs):
+    collab = suites.make_suite("collab", ["wbc"])
+    test = suites.make_suite("collab-test", ["wbc"])
+    cell = [(c.scenario, c.object, c.speed_mps, c.duration_s, c.randomize) for c in collab]
+    assert [(c.scenario, c.object, c.speed_mps, c.duration_s, c.randomize) for c in test] == cell
+    assert [c.seed for c in test] == [suites.COLLAB_TEST_SEED_OFFSET + c.seed for c in collab]
+    assert min(c.seed for c in test) > max(c.seed for c in suites.make_suite("collab", ["wbc"], episodes=10000, seed=1000))
+    assert {c.suite for c in test} == {"collab-test"} and {c.partner_mode for c in test} == {"scripted"}
+    assert suites.SuiteSpec("lead").controllers == ("wbc", "admittance-leader", "student-leader", "student")
+    lead = suites.make_suite("lead", ["wbc"])
+    assert [(c.scenario, c.object, c.seed) for c in lead] == [(c.scenario, c.object, c.seed) for c in collab]
+    assert {c.partner_mode for c in lead} == {"follower"} and {c.suite for c in lead} == {"lead"}
+    narrow = suites.make_suite("lead", ["wbc"], episodes=1, scenarios=("squat",), objects=("rod",))
+    assert [(c.scenario, c.object, c.partner_mode) for c in narrow] == [("squat", "rod", "follower")]
 
 
 def test_disturbance_suites_cells(fake_episode_configs):

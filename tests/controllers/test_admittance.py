@@ -124,6 +124,19 @@ def test_controller_steady_state_deadband_and_heading_frame():
     assert cmd[-1].vy_mps == pytest.approx(0.0, abs=1e-9)
 
 
+def test_leader_adds_the_goal_to_the_admittance_command():
+    goal = RobotCommand(vx_mps=0.4, vy_mps=-0.1, wz_radps=0.2, root_height_m=0.66)
+    ctrl, src = _controller(mass_kg=10.0, damping_Nspm=50.0, force_deadband_N=3.0, goal_feedforward=True)
+    out = [ctrl.act(Observation(proprio=_obs(k * DT).proprio, goal=goal)).command for k in range(1200)]
+    assert out[-1].as_array() == pytest.approx(goal.as_array(), abs=1e-12)  # no force: the goal as it is
+    src.set_force([-5.0, 0, 0], [-5.0, 0, 0])  # the partner holds back with 10 N: (10 - 3) / 50 = 0.14 m/s less
+    out = [ctrl.act(Observation(proprio=_obs(6.0 + k * DT).proprio, goal=goal)).command for k in range(1200)]
+    assert out[-1].vx_mps == pytest.approx(0.4 - 0.14, rel=1e-6)
+    assert (out[-1].vy_mps, out[-1].wz_radps, out[-1].root_height_m) == pytest.approx((-0.1, 0.2, 0.66), abs=1e-9)
+    follower, src = _controller(goal_feedforward=False)
+    assert follower.act(Observation(proprio=_obs(0.0).proprio, goal=goal)).command.vx_mps == 0.0  # ignores the goal
+
+
 def test_controller_yaw_law():
     # opposite x forces on the hands (+-0.2 m beside): tau_z = 2 N m, dead-band 0.5 -> 1.5 N m;
     # J 2, D_yaw 10: w(t) = 0.15 (1 - exp(-5 t)); no net force -> no translation
@@ -174,7 +187,8 @@ def test_registered_controllers_act_on_a_real_observation():
     assert {"locomotion", "admittance", "admittance-ft"} <= set(CONTROLLERS)
     ep = _Episode(EpisodeConfig(controller="wbc", scenario="stand", object="box", duration_s=1.0, state="true"))
     ft = ep.wrist_ft()
-    for name, needs_ft in (("locomotion", False), ("admittance", False), ("admittance-ft", True)):
+    for name, needs_ft in (("locomotion", False), ("admittance", False), ("admittance-ft", True),
+                           ("admittance-leader", False)):
         ctrl = make_controller(name)
         assert ctrl.name == name and ctrl.needs_wrist_ft is needs_ft and ctrl.needs_privileged is False
         for k in range(3):
@@ -185,9 +199,10 @@ def test_registered_controllers_act_on_a_real_observation():
         for s in SIDES:
             assert action.hand_wrench_world[s].shape == (6,) and np.all(np.isfinite(action.hand_wrench_world[s]))
             np.testing.assert_allclose(action.hand_wrench_world[s], ctrl.last_estimate_world[s])
-        # the goal command is ignored (followers); at rest nothing moves yet
-        assert action.command.as_array()[:3].tolist() == pytest.approx([0.0, 0.0, 0.0], abs=0.05)
-        assert action.command.root_height_m == pytest.approx(0.72, abs=1e-3)
+        # followers ignore the goal command, the leader adds it; at rest the admittance has not moved yet
+        goal = [0.3, 0.0, 0.0, 0.6] if name == "admittance-leader" else [0.0, 0.0, 0.0, 0.72]
+        assert action.command.as_array()[:3].tolist() == pytest.approx(goal[:3], abs=0.05)
+        assert action.command.root_height_m == pytest.approx(goal[3], abs=1e-3)
         if needs_ft:
             np.testing.assert_allclose(action.hand_wrench_world["left"], ft.wrench_left_world)
 

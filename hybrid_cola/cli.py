@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from hybrid_cola.cli_args import (
+    ABLATE_HELP,
     MAX_DURATION_S,
     MAX_EPISODES,
     MAX_SEED,
@@ -44,7 +45,7 @@ from hybrid_cola.cli_args import (
     seed,
 )
 from hybrid_cola.cli_train import add_train_parsers, cmd_export_onnx, train_config_from_args, train_os_error
-from hybrid_cola.types import STATE_MODES
+from hybrid_cola.types import RESIDUAL_ABLATIONS, STATE_MODES
 
 __all__ = ["main", "build_parser", "UsageError", "train_config_from_args", "train_os_error", "MAX_SEED"]
 DEBUG_ENV = "HYBRID_COLA_DEBUG"
@@ -80,14 +81,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--suite", default=None,
                      help="walk (goal commands) or carry (partner); default: the episode config's")
     run.add_argument("--state", choices=STATE_MODES, default="estimated", help=STATE_HELP)
+    run.add_argument("--ablate", choices=RESIDUAL_ABLATIONS, default=None, help=ABLATE_HELP)
     run.add_argument("--viz", action="store_true", help="show the episode live in meshcat")
     run.add_argument("--record", type=out_file, default=None, metavar="OUT.html", help="record a meshcat HTML replay")
     run.set_defaults(handler=_cmd_run)
 
     bench = sub.add_parser("bench", help="run a benchmark suite and write metrics, table.md and plots")
     bench.add_argument("--suite", default="carry",
-                       help="walk, walk-wide, carry, collab, force-ramp, vertical-force, push or heldout (held-out "
-                            "training-distribution episodes of the learning env; default carry)")
+                       help="walk, walk-wide, carry, collab, collab-test (collab on seeds nothing is tuned on), lead "
+                            "(the robot leads, the partner follows), force-ramp, vertical-force, push or heldout "
+                            "(held-out training-distribution episodes of the learning env; default carry)")
     bench.add_argument("--controllers", type=name_list, default=None,
                        help="comma-separated controllers (default: wbc for walk and carry, all for the others)")
     bench.add_argument("--policy", type=policy_pair, action="append", default=[], metavar="CONTROLLER=POLICY.pt",
@@ -101,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
                             f"at most {MAX_SUITE_EPISODES} episodes in all)")
     bench.add_argument("--seed", type=seed, default=0, help="first seed (default 0)")
     bench.add_argument("--state", choices=STATE_MODES, default="estimated", help=STATE_HELP)
+    bench.add_argument("--ablate", choices=RESIDUAL_ABLATIONS, default=None, help=ABLATE_HELP)
     bench.add_argument("--out", type=out_path, required=True, metavar="DIR", help="output folder")
     bench.add_argument("--duration", type=seconds_in(MIN_BENCH_DURATION_S, MAX_DURATION_S), default=None,
                        help=f"episode length in s, {MIN_BENCH_DURATION_S:g} to {MAX_DURATION_S:g} "
@@ -170,7 +174,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from hybrid_cola.sim import episode
 
     fields = dict(controller=args.controller, scenario=args.scenario, object=_parse_object(args.object, args.scenario),
-                  seed=args.seed, duration_s=args.duration, state=args.state)
+                  seed=args.seed, duration_s=args.duration, state=args.state, ablate=args.ablate or "")
     if args.policy is not None:
         check_policy_files([(args.controller, str(args.policy))])
         fields["policy_file"] = str(args.policy)
@@ -184,7 +188,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     if args.record is not None:
         ensure_writable_dir(args.record.parent, "--record folder")
-    sim = episode.EpisodeSim(cfg, registry.make_controller(cfg.controller, cfg.policy_file or None))
+    sim = episode.EpisodeSim(cfg, registry.make_controller(cfg.controller, cfg.policy_file or None, cfg.ablate))
     viewer = recorder = None
     callbacks = []
     try:
@@ -221,7 +225,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         objects = None if args.objects is None else tuple(_parse_object(o, "") for o in args.objects)
         spec = suites.SuiteSpec(args.suite, args.controllers, args.episodes, args.seed, args.duration,
                                 scenarios=args.scenarios, objects=objects, policy_files=tuple(args.policy),
-                                state=args.state)
+                                state=args.state, ablate=args.ablate or "")
         total = spec.num_episodes()  # counted before the configs are built
         if total > MAX_SUITE_EPISODES:
             raise UsageError(f"--episodes: the suite would run {total} episodes (controllers x cells x episodes), "

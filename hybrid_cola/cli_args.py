@@ -55,6 +55,8 @@ class ParserExit(Exception):
 
 STATE_HELP = ("what the controllers act on: 'estimated' (the state estimator on noisy IMU and encoder readings, "
               "the default) or 'true' (the simulator's state)")
+ABLATE_HELP = ("zero one channel of the learned controllers' residual where it is applied: 'joint-residual' (the "
+               "29 joint-target corrections) or 'command-residual' (the WBC command correction); others run as they are")
 
 def int_arg(text: str) -> int:
     try:

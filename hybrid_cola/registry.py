@@ -12,6 +12,8 @@ import importlib
 from dataclasses import dataclass
 from typing import Any
 
+from hybrid_cola.types import RESIDUAL_ABLATIONS
+
 
 @dataclass(frozen=True)
 class ControllerEntry:
@@ -63,18 +65,24 @@ def check_controller(name: str, policy_file: str | None = None) -> None:
         raise ValueError(f"controller {name!r} runs no policy: a policy file is for {learned}")
 
 
-def make_controller(name: str, policy_file: str | None = None) -> Any:
+def make_controller(name: str, policy_file: str | None = None, ablate: str = "") -> Any:
     """Build a registered controller (a `controllers.base.Controller`); ValueError naming the choices otherwise.
 
     policy_file: for a learned controller (`is_learned`), its policy file instead of the shipped
     checkpoint; must be None (or "") for the others. A missing or corrupt checkpoint raises
     `learning.policy.CheckpointError` (a ValueError) naming the file.
+    ablate: "" or a `types.RESIDUAL_ABLATIONS` channel that a learned controller zeroes at test time
+    (`learning.residual.ResidualPolicyController.set_ablation`); the others run as they are.
     """
     check_controller(name, policy_file)
     entry = REGISTRY[name]
     factory = entry.load()
     if entry.learned:
-        return factory(name, policy_file or None)
+        controller = factory(name, policy_file or None)
+        controller.set_ablation(ablate)
+        return controller
+    if ablate not in ("", *RESIDUAL_ABLATIONS):
+        raise ValueError(f"ablate must be one of {', '.join(RESIDUAL_ABLATIONS)} or empty, got {ablate!r}")
     return factory()
 
 

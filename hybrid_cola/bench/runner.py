@@ -78,7 +78,7 @@ def run_configured_episode(cfg: Any) -> Any:
     `cfg.controller` names (`registry.make_controller`, with `cfg.policy_file` if set)."""
     from hybrid_cola.sim.episode import run_episode
 
-    return run_episode(cfg, registry.make_controller(cfg.controller, cfg.policy_file or None))
+    return run_episode(cfg, registry.make_controller(cfg.controller, cfg.policy_file or None, cfg.ablate))
 
 
 def _run_task(task: tuple[int, Any, bool, EpisodeFn]) -> tuple[int, dict[str, Any], dict[str, np.ndarray] | None]:

@@ -15,7 +15,7 @@ from hybrid_cola import registry
 from hybrid_cola.sim.disturbance import ForceDisturbance
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS
-from hybrid_cola.types import STATE_MODES
+from hybrid_cola.types import RESIDUAL_ABLATIONS, STATE_MODES
 from hybrid_cola.validation import is_finite_positive, is_int
 
 SUITES = ("walk", "walk-wide", "carry", "collab", "collab-test", "lead", "force-ramp", "vertical-force", "push",
@@ -148,6 +148,8 @@ class SuiteSpec:
     policy_files: (controller, policy file) pairs: these learned controllers run the given file
         instead of their shipped checkpoint (EpisodeConfig.policy_file).
     state: what the controllers act on, EpisodeConfig.state ("estimated" or "true").
+    ablate: EpisodeConfig.ablate of the learned controllers ("" none, or a RESIDUAL_ABLATIONS
+        channel zeroed at test time); the other controllers run as they are.
     """
 
     name: str
@@ -160,8 +162,11 @@ class SuiteSpec:
     objects: tuple[str | None, ...] | None = None
     policy_files: tuple[tuple[str, str], ...] = ()
     state: str = "estimated"
+    ablate: str = ""
 
     def __post_init__(self) -> None:
+        if self.ablate not in ("", *RESIDUAL_ABLATIONS):
+            raise ValueError(f"ablate: must be one of {', '.join(RESIDUAL_ABLATIONS)}, got {self.ablate!r}")
         if self.state not in STATE_MODES:
             raise ValueError(f"state: must be one of {', '.join(STATE_MODES)}, got {self.state!r}")
         if self.name not in SUITES:
@@ -250,6 +255,8 @@ class SuiteSpec:
             draws = heldout_episode_configs(self.episodes, self.seed, self.duration_s)
             for controller in self.controllers:
                 extra = {"policy_file": policy_files[controller]} if controller in policy_files else {}
+                if self.ablate and registry.is_learned(controller):
+                    extra["ablate"] = self.ablate
                 configs += [config_cls(**{**{f.name: getattr(c, f.name) for f in dataclasses.fields(c)},
                                           "controller": controller, "suite": self.name, "state": self.state,
                                           **extra}) for c in draws]
@@ -261,6 +268,8 @@ class SuiteSpec:
                     extra: dict[str, Any] = {}
                     if cell.partner_mode != "scripted":
                         extra["partner_mode"] = cell.partner_mode
+                    if self.ablate and registry.is_learned(controller):
+                        extra["ablate"] = self.ablate
                     if cell.speeds_mps:
                         extra["speed_mps"] = cell.speeds_mps[k % len(cell.speeds_mps)]
                     if cell.randomize:

@@ -25,7 +25,7 @@ from hybrid_cola.controllers.admittance import EstimatedWrenchSource
 from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.mathutil import clip_array
 from hybrid_cola.robots.g1 import NUM_JOINTS
-from hybrid_cola.types import RobotCommand
+from hybrid_cola.types import RESIDUAL_ABLATIONS, RobotCommand
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 COMMAND_DIM = 4
@@ -93,17 +93,32 @@ class ResidualPolicyController:
 
     `action` holds the clipped action (33,) (zeros after `reset`). `last_estimate_world`: side ->
     (6,) the hand-wrench estimate of the last tick (logged by the episode against the F/T sensors).
+    ablate: "" or one of RESIDUAL_ABLATIONS: that channel is zeroed where the action is applied
+    ("joint-residual": a[:29], "command-residual": a[29:33]); `action`, which a policy observes as
+    its previous action, keeps what the policy chose.
     """
 
     needs_wrist_ft = False
     needs_privileged = False
 
     def __init__(self, role: str = "follower", cfg: ResidualActionConfig = ResidualActionConfig(),
-                 name: str = "residual"):
+                 name: str = "residual", ablate: str = ""):
         policy_goal(role, RobotCommand())  # validates the role
         self.name, self.role, self.cfg = name, role, cfg
         self.source = EstimatedWrenchSource()
+        self.set_ablation(ablate)
         self.reset()
+
+    def set_ablation(self, ablate: str) -> None:
+        """Zero the channel `ablate` ("" none, or one of RESIDUAL_ABLATIONS) where the action is applied."""
+        if ablate not in ("", *RESIDUAL_ABLATIONS):
+            raise ValueError(f"ablate must be one of {', '.join(RESIDUAL_ABLATIONS)} or empty, got {ablate!r}")
+        self.ablate = ablate
+        self._applied_mask = np.ones(ACTION_DIM)
+        if ablate == "joint-residual":
+            self._applied_mask[:NUM_JOINTS] = 0.0
+        elif ablate == "command-residual":
+            self._applied_mask[NUM_JOINTS:] = 0.0
 
     def reset(self) -> None:
         self.source.reset()
@@ -119,6 +134,7 @@ class ResidualPolicyController:
         loads = self.source.update(obs)
         self.last_estimate_world = loads.wrench_world
         goal = policy_goal(self.role, obs.goal)
-        return Action(command=residual_command(goal, self.action, self.cfg),
-                      dq_residual_rad=residual_joint_targets_rad(self.action, self.cfg),
+        applied = self.action * self._applied_mask if self.ablate else self.action
+        return Action(command=residual_command(goal, applied, self.cfg),
+                      dq_residual_rad=residual_joint_targets_rad(applied, self.cfg),
                       hand_wrench_world={s: w.copy() for s, w in loads.wrench_world.items()})

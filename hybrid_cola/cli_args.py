@@ -29,6 +29,7 @@ MAX_SUITE_EPISODES = 100_000  # bench: episodes of the whole suite, counted befo
 MAX_ITERATIONS = 10**7
 MAX_NUM_ENVS = 4096
 MAX_CHECKPOINT_EVERY_S = 86400.0
+MAX_HISTORY_FRAMES = 1000  # train student --history (20 s of 50 Hz frames)
 
 
 class UsageError(Exception):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from hybrid_cola.cli_args import (
     MAX_CHECKPOINT_EVERY_S,
+    MAX_HISTORY_FRAMES,
     MAX_ITERATIONS,
     MAX_NUM_ENVS,
     STATE_HELP,
@@ -24,7 +25,7 @@ from hybrid_cola.cli_args import (
     seconds_in,
     seed,
 )
-from hybrid_cola.types import STATE_MODES
+from hybrid_cola.types import NETWORK_KINDS, STATE_MODES
 
 EXIT_OK, EXIT_INTERRUPTED = 0, 130
 
@@ -39,6 +40,11 @@ def add_train_parsers(sub) -> None:
         if kind == "student":
             p.add_argument("--teacher", type=Path, default=None, metavar="POLICY.pt",
                            help="teacher policy file (a teacher run's policy.pt); required unless --resume")
+            p.add_argument("--network", choices=NETWORK_KINDS, default=None,
+                           help="the student's network: mlp (256, 128, 64; the default) or transformer (a 2-layer "
+                                "encoder over the history frames, docs/learning.md)")
+            p.add_argument("--history", type=int_in(1, MAX_HISTORY_FRAMES), default=None, metavar="FRAMES",
+                           help="frames of the student's observation history (default 25)")
         if kind == "teacher":
             p.add_argument("--bc-iterations", type=nonnegative_int, default=None,
                            help="first iterations that clone the privileged expert before PPO (default 500; 0: PPO only)")
@@ -88,7 +94,9 @@ def train_config_from_args(args: argparse.Namespace):
     cls = train.TeacherTrainConfig if args.kind == "teacher" else train.StudentTrainConfig
     top = {k: v for k, v in (("iterations", args.iterations), ("num_envs", args.num_envs), ("seed", args.seed),
                              ("checkpoint_every_s", args.checkpoint_every)) if v is not None}
-    env_fields = {k: v for k, v in (("role", args.role), ("seed", args.seed), ("state", args.state)) if v is not None}
+    env_fields = {k: v for k, v in (("role", args.role), ("seed", args.seed), ("state", args.state),
+                                    ("student_history", getattr(args, "history", None))) if v is not None}
+    network = getattr(args, "network", None)
     reward_overrides = parse_reward_weights(getattr(args, "reward_weight", []))
     if getattr(args, "bc_iterations", None) is not None:
         top["bc_iterations"] = args.bc_iterations
@@ -119,6 +127,8 @@ def train_config_from_args(args: argparse.Namespace):
             raise UsageError(f"--resume: training checkpoint {path}: bad config: {exc}") from None
         if regularisation is not None:
             top["bc"] = replace(base.bc, ppo_regularisation=regularisation)
+        if network is not None:  # a changed kind is refused by train()'s resume check, naming student.kind
+            top["student"] = replace(base.student, kind=network)
         if reward_overrides:
             env_fields["rewards"] = replace(base.env.rewards, **reward_overrides)
         return replace(base, **top, env=replace(base.env, **env_fields))
@@ -127,6 +137,8 @@ def train_config_from_args(args: argparse.Namespace):
     if args.kind == "student":
         if teacher is None:
             raise UsageError("train student: --teacher is required (unless --resume)")
+        if network is not None:
+            top["student"] = replace(train.STUDENT_NETWORK, kind=network)
         from hybrid_cola.learning.policy import load_policy_file
 
         try:

@@ -43,6 +43,12 @@ REGISTRY: dict[str, ControllerEntry] = {
     "student": ControllerEntry(_POLICY, learned=True),
     "student-leader": ControllerEntry(_POLICY, learned=True),
     "teacher-leader": ControllerEntry(_POLICY, learned=True),
+    # the student ablations (network kind, history length); their files: `learning.learned_controllers.LEARNED`
+    "student-transformer": ControllerEntry(_POLICY, learned=True),
+    "student-h10": ControllerEntry(_POLICY, learned=True),
+    "student-h50": ControllerEntry(_POLICY, learned=True),
+    "student-leader-h10": ControllerEntry(_POLICY, learned=True),
+    "student-leader-h50": ControllerEntry(_POLICY, learned=True),
 }
 CONTROLLERS = tuple(REGISTRY)
 

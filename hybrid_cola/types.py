@@ -21,6 +21,8 @@ NOMINAL_ROOT_HEIGHT_M = 0.72  # pelvis height the WBC stands and walks at by def
 # What the controllers act on: the state estimator's output from the simulated sensors, or the
 # simulator's true state (`sim.state_source`).
 STATE_MODES = ("estimated", "true")
+# The learned policies' network kinds (`learning.networks`).
+NETWORK_KINDS = ("mlp", "transformer")
 
 
 @dataclass(frozen=True)

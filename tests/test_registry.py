@@ -8,10 +8,17 @@ from hybrid_cola import registry
 
 
 def test_names_in_the_order_the_suites_run_them():
+    ablations = ("student-transformer", "student-h10", "student-h50", "student-leader-h10", "student-leader-h50")
     assert registry.CONTROLLERS == ("wbc", "locomotion", "admittance", "admittance-ft", "teacher", "student",
-                                    "student-leader", "teacher-leader")
+                                    "student-leader", "teacher-leader", *ablations)
     assert [c for c in registry.CONTROLLERS if registry.is_learned(c)] == ["teacher", "student", "student-leader",
-                                                                           "teacher-leader"]
+                                                                           "teacher-leader", *ablations]
+
+
+def test_the_learned_entries_are_the_learned_controllers_table():
+    from hybrid_cola.learning.learned_controllers import LEARNED
+
+    assert [c for c in registry.CONTROLLERS if registry.is_learned(c)] == list(LEARNED)
 
 
 def test_every_entry_resolves_to_a_callable():

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_cola.learning.observations import frame_dim
 from hybrid_cola.learning.policy import CheckpointError, PolicyMeta, UnsafeCheckpointError, load_plain_file, save_policy_file
 from hybrid_cola.learning.residual import ACTION_DIM
 from hybrid_cola.learning.train_config import KINDS, StudentTrainConfig, TeacherTrainConfig, config_from_dict
@@ -108,10 +109,12 @@ def policy_meta_of(ckpt: dict) -> tuple[PolicyMeta, dict]:
     net = cfg.actor if kind == "teacher" else cfg.student
     state = ckpt["runner"]["actor_state_dict" if kind == "teacher" else "student_state_dict"]
     history = cfg.env.teacher_history if kind == "teacher" else cfg.env.student_history
-    meta = PolicyMeta(obs_group=kind, obs_dim=int(state["mlp.0.weight"].shape[1]), action_dim=ACTION_DIM,
-                      hidden_dims=tuple(net.hidden_dims), activation=net.activation,
+    mlp = net.kind == "mlp"
+    meta = PolicyMeta(obs_group=kind, obs_dim=history * frame_dim(kind), action_dim=ACTION_DIM,
+                      hidden_dims=tuple(net.hidden_dims) if mlp else (), activation=net.activation,
                       obs_normalization=net.obs_normalization, role=cfg.env.role, history=history,
-                      policy_dt_s=cfg.env.policy_dt_s, action=cfg.env.action)
+                      policy_dt_s=cfg.env.policy_dt_s, action=cfg.env.action,
+                      transformer=None if mlp else net.transformer)
     return meta, state
 
 

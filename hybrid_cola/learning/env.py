@@ -23,7 +23,7 @@ import numpy as np
 from hybrid_cola.controllers.admittance import heading_yaw_rad
 from hybrid_cola.learning import rewards as rw
 from hybrid_cola.learning.expert import ExpertConfig, PrivilegedExpert
-from hybrid_cola.learning.observations import PolicyObserver
+from hybrid_cola.learning.observations import STUDENT_HISTORY, TEACHER_HISTORY, PolicyObserver
 from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
 from hybrid_cola.mathutil import yaw_rotation_2d
 from hybrid_cola.robots.g1 import JOINT_QPOS
@@ -73,8 +73,8 @@ class CollabEnvConfig:
     speed_range_mps: tuple[float, float] = (0.2, 0.5)
     randomize: bool = True
     state: str = "estimated"
-    student_history: int = 25
-    teacher_history: int = 10
+    student_history: int = STUDENT_HISTORY
+    teacher_history: int = TEACHER_HISTORY
     action: ResidualActionConfig = field(default_factory=ResidualActionConfig)
     rewards: rw.RewardWeights = field(default_factory=rw.RewardWeights)
     expert: ExpertConfig = field(default_factory=ExpertConfig)

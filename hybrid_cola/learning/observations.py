@@ -26,6 +26,8 @@ from hybrid_cola.controllers.admittance import heading_yaw_rad
 PROPRIO_FRAME_DIM = 29 + 29 + 3 + 3 + 33 + 4 + 6
 PRIVILEGED_FRAME_DIM = 3 + 3 + 6 + 3 + 1 + 4 + 2
 _PROPRIO_PART_SIZES = (29, 29, 3, 3, 33, 4, 6)
+STUDENT_HISTORY = 25  # frames of the student's history (the shipped students')
+TEACHER_HISTORY = 10  # frames of the teacher's and the critic's history
 
 
 def heading_rotation(yaw_rad: float) -> np.ndarray:
@@ -68,6 +70,11 @@ def privileged_frame(object_pos_world_m: np.ndarray, object_vel_world_mps: np.nd
     out[16:20] = partner_command
     out[20:22] = h[:2, 5]
     return out
+
+
+def frame_dim(group: str) -> int:
+    """Numbers per frame of an observation group: student PROPRIO_FRAME_DIM, teacher / critic + PRIVILEGED_FRAME_DIM."""
+    return PROPRIO_FRAME_DIM + (0 if group == "student" else PRIVILEGED_FRAME_DIM)
 
 
 class History:
@@ -153,13 +160,15 @@ OBS_GROUPS = ("student", "teacher", "critic")
 class PolicyObserver:
     """The observation groups of one policy, one frame per policy step, with their histories.
 
-    `student` = proprio frames, history `student_history` (25); `teacher` = `critic` = [proprio frame,
-    privileged frame], history `teacher_history` (10). `observe` pushes one frame (the first call
-    after `reset` fills the history) and returns group -> flat (length * frame_dim,) float32, oldest
-    frame first. `groups` limits what is computed (a deployed student needs no privileged frame).
+    `student` = proprio frames, history `student_history` (STUDENT_HISTORY = 25); `teacher` = `critic` =
+    [proprio frame, privileged frame], history `teacher_history` (TEACHER_HISTORY = 10). `observe`
+    pushes one frame (the first call after `reset` fills the history) and returns group -> flat
+    (length * frame_dim,) float32, oldest frame first. `groups` limits what is computed (a deployed
+    student needs no privileged frame).
     """
 
-    def __init__(self, nominal_joint_pos_rad: np.ndarray, student_history: int = 25, teacher_history: int = 10,
+    def __init__(self, nominal_joint_pos_rad: np.ndarray, student_history: int = STUDENT_HISTORY,
+                 teacher_history: int = TEACHER_HISTORY,
                  groups: tuple[str, ...] = OBS_GROUPS):
         unknown = set(groups) - set(OBS_GROUPS)
         if unknown or not groups:

@@ -5,16 +5,20 @@ loaded with `torch.load(weights_only=True)` (`torch_files.safe_torch_load`: a fi
 Python object other than tensors and plain data is refused, so that loading one runs no code):
 
     {"format": "hybrid-cola-policy-v1", "obs_group": "student" | "teacher", "obs_dim": int,
-     "action_dim": 33, "hidden_dims": [...], "activation": "elu", "obs_normalization": bool,
+     "action_dim": 33, "network": {"kind": "mlp", "hidden_dims": [...]}
+                                | {"kind": "transformer", "d_model", "num_heads", "num_layers", "ff_dim"},
+     "activation": "elu", "obs_normalization": bool,
      "role": "follower" | "leader", "history": frames of the observation history,
      "policy_dt_s": 0.02, "action_scale": {"joint_scale_rad", "cmd_scale", "clip"} (`ResidualActionConfig`),
-     "state_dict": the rsl_rl actor's state dict (observation normaliser, MLP, action-noise std)}
+     "state_dict": the rsl_rl actor's state dict (observation normaliser, network, action-noise std)}
 
+A file without "network" holds an MLP of its header field "hidden_dims" (the shipped files).
 `learning.checkpoints.export_policy_checkpoint` writes one from a training checkpoint. `PolicyNetwork` is the
-deterministic actor (normaliser + MLP, no noise). `PolicyController` runs it at the policy rate on
-top of the WBC (a `ResidualPolicyController`), building its observation with the same
-`observations.PolicyObserver` as the training env. The registered controllers `teacher`,
-`student`, `student-leader` load `hybrid_cola/checkpoints/{teacher,student,student_leader}.pt`.
+deterministic actor (normaliser + MLP or history transformer, `networks`; no noise). `PolicyController`
+runs it at the policy rate on top of the WBC (a `ResidualPolicyController`), building its
+observation with the same `observations.PolicyObserver` as the training env. The registered learned
+controllers (`LEARNED`: name -> shipped file in `hybrid_cola/checkpoints/`, and the observation
+group, role, network kind and history its file must hold) load them.
 """
 
 from __future__ import annotations
@@ -33,18 +37,18 @@ from rsl_rl.modules import MLP, EmpiricalNormalization
 
 from hybrid_cola.atomic_io import write_bytes_atomic
 from hybrid_cola.controllers.base import Action, Observation
-from hybrid_cola.learning.observations import PolicyObserver
+from hybrid_cola.learning.learned_controllers import LEARNED, SHIPPED, LearnedController
+from hybrid_cola.learning.networks import NETWORK_KINDS, HistoryEncoder, TransformerSizes, linear_head
+from hybrid_cola.learning.observations import PolicyObserver, frame_dim
 from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
 from hybrid_cola.learning.torch_files import UnreadableFileError, UnsafeFileError, atomic_torch_save, safe_torch_load
 
 POLICY_FORMAT = "hybrid-cola-policy-v1"
 CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
 POLICY_GROUPS = ("student", "teacher")
-SHIPPED = {"teacher": "teacher.pt", "student": "student.pt", "student-leader": "student_leader.pt",
-           "teacher-leader": "teacher_leader.pt"}
 
 __all__ = ["CheckpointError", "UnsafeCheckpointError", "PolicyMeta", "PolicyNetwork", "save_policy_file", "load_policy_file",
-           "export_onnx", "PolicyController", "make_policy_controller", "CHECKPOINT_DIR"]
+           "export_onnx", "PolicyController", "make_policy_controller", "CHECKPOINT_DIR", "LEARNED", "SHIPPED"]
 
 
 class CheckpointError(ValueError):
@@ -68,7 +72,11 @@ def load_plain_file(path: Path, what: str):
 
 @dataclass(frozen=True)
 class PolicyMeta:
-    """What a policy file says about its network (see the module docstring)."""
+    """What a policy file says about its network (see the module docstring).
+
+    hidden_dims: the MLP's hidden widths (() for a transformer). transformer: the history
+    transformer's sizes (`networks`); None: an MLP.
+    """
 
     obs_group: str
     obs_dim: int
@@ -80,11 +88,23 @@ class PolicyMeta:
     history: int
     policy_dt_s: float
     action: ResidualActionConfig
+    transformer: TransformerSizes | None = None
+
+    @property
+    def kind(self) -> str:
+        """The network kind, one of `networks.NETWORK_KINDS`."""
+        return "mlp" if self.transformer is None else "transformer"
+
+    def network(self) -> dict:
+        """The header field "network": the kind and its sizes."""
+        if self.transformer is None:
+            return {"kind": "mlp", "hidden_dims": [int(h) for h in self.hidden_dims]}
+        return {"kind": "transformer", **self.transformer.to_dict()}
 
     def to_dict(self) -> dict:
         """The file's header fields."""
         return {"obs_group": self.obs_group, "obs_dim": int(self.obs_dim), "action_dim": int(self.action_dim),
-                "hidden_dims": [int(h) for h in self.hidden_dims], "activation": self.activation,
+                "network": self.network(), "activation": self.activation,
                 "obs_normalization": bool(self.obs_normalization), "role": self.role, "history": int(self.history),
                 "policy_dt_s": float(self.policy_dt_s),
                 "action_scale": {"joint_scale_rad": float(self.action.joint_scale_rad),
@@ -92,16 +112,23 @@ class PolicyMeta:
 
 
 class PolicyNetwork(torch.nn.Module):
-    """Deterministic actor: obs (B, obs_dim) float32 -> action (B, action_dim) = MLP(normalise(obs))."""
+    """Deterministic actor: obs (B, obs_dim) float32 -> action (B, action_dim) = MLP(normalise(obs)), or
+    for a transformer head(encoder(normalise(obs))) (`networks.HistoryEncoder`, obs_dim = history x frame)."""
 
     def __init__(self, meta: PolicyMeta):
         super().__init__()
         self.meta = meta
         self.obs_normalizer = EmpiricalNormalization(meta.obs_dim) if meta.obs_normalization else torch.nn.Identity()
-        self.mlp = MLP(meta.obs_dim, meta.action_dim, list(meta.hidden_dims), meta.activation)
+        if meta.transformer is None:
+            self.encoder = None
+            self.mlp = MLP(meta.obs_dim, meta.action_dim, list(meta.hidden_dims), meta.activation)
+        else:
+            self.encoder = HistoryEncoder(meta.obs_dim // meta.history, meta.history, meta.transformer, meta.activation)
+            self.mlp = linear_head(meta.transformer.d_model, meta.action_dim)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.mlp(self.obs_normalizer(obs))
+        x = self.obs_normalizer(obs)
+        return self.mlp(x if self.encoder is None else self.encoder(x))
 
 
 def save_policy_file(path: str | Path, meta: PolicyMeta, actor_state_dict: dict) -> Path:
@@ -139,22 +166,54 @@ def _mlp_weight_shapes(state: dict) -> list[tuple[int, ...]]:
     return [shape for _, shape in sorted(found)]
 
 
+def _hidden_dims(hidden, path: Path, field: str) -> tuple[int, ...]:
+    if not isinstance(hidden, (list, tuple)) or not hidden:
+        raise CheckpointError(f"checkpoint {path}: header field {field} must be a non-empty list of layer "
+                              f"widths, got {hidden!r}")
+    return tuple(_int_field(h, path, field, 1, MAX_LAYER_WIDTH) for h in hidden)
+
+
+_NETWORK_FIELDS = {"mlp": ("kind", "hidden_dims"), "transformer": ("kind", "d_model", "num_heads", "num_layers", "ff_dim")}
+
+
+def _network_from(payload: dict, path: Path) -> tuple[tuple[int, ...], TransformerSizes | None]:
+    """(hidden_dims, transformer) of a header (`PolicyMeta`); no "network" field: an MLP of "hidden_dims"."""
+    if "network" not in payload:
+        if "hidden_dims" not in payload:
+            raise CheckpointError(f"checkpoint {path}: missing header field network")
+        return _hidden_dims(payload["hidden_dims"], path, "hidden_dims"), None
+    if "hidden_dims" in payload:
+        raise CheckpointError(f"checkpoint {path}: header fields network and hidden_dims: the sizes of the "
+                              f"network belong in network")
+    network = payload["network"]
+    kind = network.get("kind") if isinstance(network, dict) else None
+    if kind not in NETWORK_KINDS:
+        raise CheckpointError(f"checkpoint {path}: header field network must be a dict whose kind is one of "
+                              f"{', '.join(NETWORK_KINDS)}, got {network!r:.80}")
+    extra = sorted(str(k) for k in network if k not in _NETWORK_FIELDS[kind])
+    missing = [k for k in _NETWORK_FIELDS[kind] if k not in network]
+    if extra or missing:
+        raise CheckpointError(f"checkpoint {path}: header field network of kind {kind} has the fields "
+                              f"{', '.join(_NETWORK_FIELDS[kind])}, got {'unknown ' + extra[0] if extra else 'no ' + missing[0]}")
+    if kind == "mlp":
+        return _hidden_dims(network["hidden_dims"], path, "network.hidden_dims"), None
+    sizes = {k: _int_field(network[k], path, f"network.{k}", 1, MAX_LAYER_WIDTH) for k in _NETWORK_FIELDS[kind][1:]}
+    try:
+        return (), TransformerSizes(**sizes)
+    except ValueError as exc:
+        raise CheckpointError(f"checkpoint {path}: header field network: {exc}") from None
+
+
 def _meta_from(payload: dict, path: Path) -> PolicyMeta:
     """The header of a policy file, each field checked (type, range) and, where `payload["state_dict"]`
     is a dict of tensors, against its layer shapes; CheckpointError naming the file and the field."""
-    from hybrid_cola.learning.observations import PRIVILEGED_FRAME_DIM, PROPRIO_FRAME_DIM
-
-    missing = [k for k in ("obs_group", "obs_dim", "action_dim", "hidden_dims", "activation", "obs_normalization",
+    missing = [k for k in ("obs_group", "obs_dim", "action_dim", "activation", "obs_normalization",
                            "role", "history", "policy_dt_s", "action_scale") if k not in payload]
     if missing:
         raise CheckpointError(f"checkpoint {path}: missing header field {missing[0]}")
     obs_dim = _int_field(payload["obs_dim"], path, "obs_dim", 1, MAX_LAYER_WIDTH)
     action_dim = _int_field(payload["action_dim"], path, "action_dim", 1, MAX_LAYER_WIDTH)
-    hidden = payload["hidden_dims"]
-    if not isinstance(hidden, (list, tuple)) or not hidden:
-        raise CheckpointError(f"checkpoint {path}: header field hidden_dims must be a non-empty list of layer "
-                              f"widths, got {hidden!r}")
-    hidden_dims = tuple(_int_field(h, path, "hidden_dims", 1, MAX_LAYER_WIDTH) for h in hidden)
+    hidden_dims, transformer = _network_from(payload, path)
     history = _int_field(payload["history"], path, "history", 1, MAX_HISTORY)
     dt = payload["policy_dt_s"]
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0.0 < float(dt) <= MAX_POLICY_DT_S:
@@ -175,16 +234,17 @@ def _meta_from(payload: dict, path: Path) -> PolicyMeta:
         raise CheckpointError(f"checkpoint {path}: missing or bad header field action_scale ({exc})") from None
     meta = PolicyMeta(obs_group=str(payload["obs_group"]), obs_dim=obs_dim, action_dim=action_dim,
                       hidden_dims=hidden_dims, activation=activation, obs_normalization=payload["obs_normalization"],
-                      role=str(payload["role"]), history=history, policy_dt_s=float(dt), action=action)
+                      role=str(payload["role"]), history=history, policy_dt_s=float(dt), action=action,
+                      transformer=transformer)
     if meta.obs_group not in POLICY_GROUPS or meta.role not in ROLES or meta.action_dim != ACTION_DIM:
         raise CheckpointError(f"checkpoint {path}: unsupported obs_group {meta.obs_group!r}, role {meta.role!r} "
                               f"or action_dim {meta.action_dim}")
-    frame_dim = PROPRIO_FRAME_DIM + (PRIVILEGED_FRAME_DIM if meta.obs_group == "teacher" else 0)
-    if obs_dim != history * frame_dim:
+    frame = frame_dim(meta.obs_group)
+    if obs_dim != history * frame:
         raise CheckpointError(f"checkpoint {path}: header fields obs_dim {obs_dim} and history {history} disagree: "
-                              f"{history} {meta.obs_group} frames of {frame_dim} give {history * frame_dim}")
+                              f"{history} {meta.obs_group} frames of {frame} give {history * frame}")
     state = payload.get("state_dict")
-    if isinstance(state, dict) and all(isinstance(v, torch.Tensor) for v in state.values()):
+    if transformer is None and isinstance(state, dict) and all(isinstance(v, torch.Tensor) for v in state.values()):
         shapes = _mlp_weight_shapes(state)
         dims = (obs_dim, *hidden_dims, action_dim)
         want = [(dims[i + 1], dims[i]) for i in range(len(dims) - 1)]
@@ -213,7 +273,7 @@ def load_policy_file(path: str | Path) -> PolicyNetwork:
     raw = payload.get("state_dict")
     if not isinstance(raw, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in raw.items()):
         raise CheckpointError(f"checkpoint {path}: state_dict is not a dict of tensors")
-    state = {k: v for k, v in raw.items() if k.startswith(("obs_normalizer.", "mlp."))}
+    state = {k: v for k, v in raw.items() if k.startswith(("obs_normalizer.", "encoder.", "mlp."))}
     try:
         net.load_state_dict(state, strict=True)
     except RuntimeError as exc:
@@ -222,7 +282,8 @@ def load_policy_file(path: str | Path) -> PolicyNetwork:
 
 
 def export_onnx(policy_path: str | Path, out_path: str | Path) -> Path:
-    """Write the policy of a policy file as ONNX: input "obs" (batch, obs_dim), output "actions" (batch, 33).
+    """Write the policy of a policy file (either network kind) as ONNX: input "obs" (batch, obs_dim),
+    output "actions" (batch, 33).
 
     The file is written atomically and durably (`atomic_io.write_bytes_atomic`); an OSError with
     `filename` = the file if it cannot be written."""
@@ -297,15 +358,16 @@ class PolicyController(ResidualPolicyController):
 
 
 def make_policy_controller(name: str, path: str | Path | None = None) -> PolicyController:
-    """The registered controller `name` (teacher, student, student-leader, teacher-leader) from its
-    shipped checkpoint (or `path`); CheckpointError (a ValueError) naming the file if it is missing or bad."""
-    if name not in SHIPPED:
-        raise ValueError(f"no shipped checkpoint for {name!r}; choose from {', '.join(SHIPPED)}")
-    path = Path(path) if path is not None else CHECKPOINT_DIR / SHIPPED[name]
+    """The registered learned controller `name` (`LEARNED`) from its shipped checkpoint (or `path`);
+    CheckpointError (a ValueError) naming the file if it is missing or bad, or if its observation
+    group, role, network kind or history is not the one `LEARNED` gives for `name`."""
+    if name not in LEARNED:
+        raise ValueError(f"no shipped checkpoint for {name!r}; choose from {', '.join(LEARNED)}")
+    want = LEARNED[name]
+    path = Path(path) if path is not None else CHECKPOINT_DIR / want.file
     net = load_policy_file(path)
-    want_group = "teacher" if name.startswith("teacher") else "student"
-    want_role = "leader" if name.endswith("leader") else "follower"
-    if (net.meta.obs_group, net.meta.role) != (want_group, want_role):
-        raise CheckpointError(f"checkpoint {path}: holds a {net.meta.role} {net.meta.obs_group}, "
-                              f"{name!r} needs a {want_role} {want_group}")
+    meta = net.meta
+    have = LearnedController(want.file, meta.obs_group, meta.role, meta.kind, meta.history)
+    if have != want:
+        raise CheckpointError(f"checkpoint {path}: holds a {have.describe()}, {name!r} needs a {want.describe()}")
     return PolicyController(name, net)

@@ -117,7 +117,12 @@ def _flatten(d: dict, prefix: str = "") -> dict:
 
 
 def _check_resumable(saved: dict, cfg: TrainConfig, path: Path) -> None:
-    """ValueError naming the config fields (dotted) in which `cfg` differs from the run's `saved` one."""
+    """ValueError naming the config fields (dotted) in which `cfg` differs from the run's `saved` one
+    (a field the saved config lacks counts as its default, as `config_from_dict` reads it)."""
+    try:
+        saved = config_to_dict(config_from_dict(type(cfg), saved))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"cannot resume from {path}: bad config: {exc}") from None
     old, now = _flatten(saved), _flatten(config_to_dict(cfg))
     diff = sorted(k for k in set(old) | set(now) if k not in RESUMABLE_OVERRIDES and old.get(k) != now.get(k))
     if diff:
@@ -126,11 +131,11 @@ def _check_resumable(saved: dict, cfg: TrainConfig, path: Path) -> None:
 
 
 def check_teacher(cfg: StudentTrainConfig) -> PolicyMeta:
-    """The teacher policy file's header; CheckpointError unless it is a teacher of the student's role."""
+    """The teacher policy file's header; CheckpointError unless it is an MLP teacher of the student's role."""
     meta = load_policy_file(cfg.teacher).meta
-    if meta.obs_group != "teacher" or meta.role != cfg.env.role:
-        raise CheckpointError(f"teacher {cfg.teacher}: holds a {meta.role} {meta.obs_group}, "
-                              f"the student needs a {cfg.env.role} teacher")
+    if meta.obs_group != "teacher" or meta.role != cfg.env.role or meta.kind != "mlp":
+        raise CheckpointError(f"teacher {cfg.teacher}: holds a {meta.role} {meta.obs_group} ({meta.kind}), "
+                              f"the student needs a {cfg.env.role} teacher (mlp)")
     return meta
 
 

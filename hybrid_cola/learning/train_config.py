@@ -12,6 +12,7 @@ import numpy as np
 
 from hybrid_cola.learning.dataset import DatasetConfig
 from hybrid_cola.learning.env import CollabEnvConfig, default_num_envs
+from hybrid_cola.learning.networks import NETWORK_KINDS, TRANSFORMER_CLASS, TransformerSizes
 from hybrid_cola.learning.policy import PolicyMeta
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive, is_int
 
@@ -28,11 +29,13 @@ def _check_positive(owner: str, name: str, value, integer: bool = False) -> None
 
 @dataclass(frozen=True)
 class NetworkConfig:
-    """An rsl_rl `MLPModel`.
+    """An rsl_rl model: kind "mlp" (rsl_rl's `MLPModel` of `hidden_dims`) or "transformer" (the history
+    transformer of `networks`, of `transformer`'s sizes; hidden_dims unused).
 
-    init_std: initial action-noise std (stochastic actors only). output_init_scale: the last layer's
-    weights and bias are multiplied by this at initialisation (PPO actor), so that the initial
-    actions are ~0: the policy starts as the WBC alone.
+    activation: the MLP's, or the transformer's feed-forward layers'. init_std: initial action-noise
+    std (stochastic actors only). output_init_scale: the last layer's weights and bias are multiplied
+    by this at initialisation (PPO actor), so that the initial actions are ~0: the policy starts as
+    the WBC alone.
     """
 
     hidden_dims: tuple[int, ...] = (512, 256, 128)
@@ -40,6 +43,8 @@ class NetworkConfig:
     obs_normalization: bool = True
     init_std: float = 0.3
     output_init_scale: float = 0.01
+    kind: str = "mlp"
+    transformer: TransformerSizes = field(default_factory=TransformerSizes)
 
     def __post_init__(self) -> None:
         if not self.hidden_dims or not all(isinstance(h, int) and h > 0 for h in self.hidden_dims):
@@ -47,11 +52,19 @@ class NetworkConfig:
         _check_positive("NetworkConfig", "init_std", self.init_std)
         if not is_finite_nonnegative(self.output_init_scale):
             raise ValueError(f"NetworkConfig.output_init_scale must be finite and >= 0, got {self.output_init_scale}")
+        if self.kind not in NETWORK_KINDS:
+            raise ValueError(f"NetworkConfig.kind must be one of {', '.join(NETWORK_KINDS)}, got {self.kind!r}")
 
-    def rsl_rl(self, stochastic: bool) -> dict:
-        """The rsl_rl model dict (class MLPModel; Gaussian output with a learned scalar std if stochastic)."""
-        d = {"class_name": "MLPModel", "hidden_dims": list(self.hidden_dims), "activation": self.activation,
-             "obs_normalization": self.obs_normalization}
+    def rsl_rl(self, stochastic: bool, num_frames: int | None = None) -> dict:
+        """The rsl_rl model dict (class MLPModel, or `networks.TransformerModel` over `num_frames`
+        history frames; Gaussian output with a learned scalar std if stochastic)."""
+        if self.kind == "mlp":
+            d = {"class_name": "MLPModel", "hidden_dims": list(self.hidden_dims)}
+        elif num_frames is None:
+            raise ValueError("NetworkConfig.rsl_rl: a transformer needs the number of history frames")
+        else:
+            d = {"class_name": TRANSFORMER_CLASS, "num_frames": int(num_frames), **self.transformer.to_dict()}
+        d.update(activation=self.activation, obs_normalization=self.obs_normalization)
         if stochastic:
             d["distribution_cfg"] = {"class_name": "GaussianDistribution", "init_std": self.init_std, "std_type": "scalar"}
         return d
@@ -228,10 +241,17 @@ class TeacherTrainConfig(_RunConfig):
                 raise ValueError(f"TeacherTrainConfig.{name} must be an integer >= 0, got {value!r}")
         if self.joint_action_std is not None and not is_finite_positive(self.joint_action_std):
             raise ValueError(f"TeacherTrainConfig.joint_action_std must be finite and > 0, got {self.joint_action_std!r}")
+        for name in ("actor", "critic"):
+            if getattr(self, name).kind != "mlp":
+                raise ValueError(f"TeacherTrainConfig.{name}.kind must be 'mlp' (the transformer is a student "
+                                 f"network), got {getattr(self, name).kind!r}")
 
     def critic_only(self, iteration: int) -> bool:
         """True for the critic warm-up iterations (the first `critic_warmup_iterations` after BC)."""
         return self.bc_iterations <= iteration < self.bc_iterations + self.critic_warmup_iterations
+
+
+STUDENT_NETWORK = NetworkConfig(hidden_dims=(256, 128, 64), init_std=0.05)  # the shipped students'
 
 
 @dataclass(frozen=True)
@@ -244,12 +264,13 @@ class StudentTrainConfig(_RunConfig):
     Adam steps (`distillation.learning_rate`, `max_grad_norm`, `loss_type`) fit mini-batches of all
     of it (rsl_rl's `Distillation.update` sees only the newest 96 samples with 2 envs); rsl_rl's
     Distillation supplies the models, the acting, the teacher labels and the rollout storage.
+    student.kind: "mlp" or "transformer" (over the `env.student_history` frames of the observation).
     """
 
     iterations: int = 1500
     num_steps_per_env: int = 48
     teacher: str = ""
-    student: NetworkConfig = field(default_factory=lambda: NetworkConfig(hidden_dims=(256, 128, 64), init_std=0.05))
+    student: NetworkConfig = field(default_factory=lambda: STUDENT_NETWORK)
     distillation: DistillationConfig = field(default_factory=DistillationConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
 
@@ -318,7 +339,7 @@ def distillation_runner_cfg(cfg: StudentTrainConfig, teacher: PolicyMeta) -> dic
         "save_interval": cfg.iterations + 1,
         "obs_groups": {"student": ["student"], "teacher": ["teacher"]},
         "algorithm": {"class_name": "Distillation", **asdict(cfg.distillation)},
-        "student": cfg.student.rsl_rl(stochastic=True),
+        "student": cfg.student.rsl_rl(stochastic=True, num_frames=cfg.env.student_history),
         "teacher": teacher_net.rsl_rl(stochastic=True),  # its std is loaded (unused: the teacher labels with its mean)
         "check_for_nan": True,
         "logger": "tensorboard",

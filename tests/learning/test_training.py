@@ -7,6 +7,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -216,7 +217,8 @@ def test_export_policy_checkpoint_equals_the_run_policy(teacher_run, tmp_path):
     out = ck.export_policy_checkpoint(ck.latest_checkpoint(run_dir), tmp_path / "teacher.pt")
     a = torch.load(out, weights_only=True)
     b = torch.load(run_dir / "policy.pt", weights_only=True)
-    assert a["format"] == "hybrid-cola-policy-v1" and a["hidden_dims"] == [16] and a["obs_group"] == "teacher"
+    assert a["format"] == "hybrid-cola-policy-v1" and a["obs_group"] == "teacher"
+    assert a["network"] == {"kind": "mlp", "hidden_dims": [16]} and "hidden_dims" not in a
     assert a.keys() == b.keys() and all(torch.equal(v, b["state_dict"][k]) for k, v in a["state_dict"].items())
 
 
@@ -299,6 +301,81 @@ def test_two_iteration_distillation_clones_the_teacher(vec_env, teacher_run, tmp
     leader = replace(cfg, env=replace(ENV, role="leader"))
     with pytest.raises(policy_mod.CheckpointError, match="leader teacher"):
         tr.train(leader, tmp_path / "leader", env=None, progress=False)
+
+
+def test_a_transformer_student_on_10_frames_trains_runs_and_resumes_only_as_itself(teacher_run, tmp_path):
+    """`train student --network transformer --history 10` on the smallest settings: its policy file
+    holds the trained rsl_rl student and runs as a controller; a resume that changes either is refused."""
+    from hybrid_cola.learning.networks import TRANSFORMER_CLASS, TransformerSizes
+    from hybrid_cola.sim.episode import EpisodeConfig, EpisodeSim
+
+    teacher_file = teacher_run[0] / "policy.pt"
+    run_dir = tmp_path / "run"
+    parser = cli.build_parser()
+    args = parser.parse_args(["train", "student", "--teacher", str(teacher_file), "--network", "transformer",
+                              "--history", "10", "--run-dir", str(run_dir)])
+    cfg = cli.train_config_from_args(args)
+    assert (cfg.student.kind, cfg.student.transformer, cfg.env.student_history) == ("transformer", TransformerSizes(), 10)
+    sizes = TransformerSizes(d_model=16, num_heads=2, num_layers=2, ff_dim=32)
+    small = replace(cfg, iterations=2, num_envs=2, num_steps_per_env=4, checkpoint_every_s=0.0,
+                    env=replace(ENV, student_history=10), student=replace(cfg.student, transformer=sizes),
+                    distillation=tc.DistillationConfig(learning_rate=1e-2, gradient_length=4))
+    summary = tr.train(small, run_dir, env=None, progress=False, store_code_state=False)
+    assert all(np.isfinite(summary.losses[i]["behavior"]) for i in (0, 1))
+    rsl = json.loads((run_dir / "config.json").read_text())["rsl_rl"]["student"]
+    assert (rsl["class_name"], rsl["num_frames"], rsl["d_model"]) == (TRANSFORMER_CLASS, 10, 16)
+    header = torch.load(summary.policy_path, weights_only=True)
+    assert header["network"] == {"kind": "transformer", **sizes.to_dict()}
+    assert (header["history"], header["obs_dim"]) == (10, 1070)
+    # the policy file's network is the trained student (the rsl_rl model of the run's dict and checkpoint)
+    from rsl_rl.utils import resolve_class
+    from tensordict import TensorDict
+
+    x = torch.randn(4, 1070, generator=torch.Generator().manual_seed(0))
+    obs = TensorDict({"student": x}, batch_size=[4])
+    model_cls, model_cfg = resolve_class(rsl)
+    model = model_cls(obs, {"student": ["student"]}, "student", 33, **model_cfg)
+    model.load_state_dict(_state(run_dir)["runner"]["student_state_dict"], strict=True)
+    net = policy_mod.load_policy_file(summary.policy_path)
+    with torch.no_grad():
+        torch.testing.assert_close(net(x), model(obs), rtol=0, atol=0)
+    # it runs as a controller (the registered names want 25 transformer frames or an MLP)
+    ctrl = policy_mod.PolicyController("student", net)
+    sim = EpisodeSim(EpisodeConfig(controller="wbc", scenario="straight", object="box", seed=0, duration_s=0.2,
+                                   suite="collab"), controller=ctrl)
+    while not sim.physics_step():
+        pass
+    assert not sim.result().fell and ctrl.action.shape == (33,) and np.isfinite(ctrl.action).all()
+    for name, want in (("student-transformer", "(transformer, 25 frames)"), ("student-h10", "(mlp, 10 frames)")):
+        message = f"holds a follower student (transformer, 10 frames), '{name}' needs a follower student {want}"
+        with pytest.raises(policy_mod.CheckpointError, match=re.escape(message)):
+            policy_mod.make_policy_controller(name, summary.policy_path)
+    # resume: the run's config (kind, sizes, history) comes back; a changed kind or history is refused
+    args = parser.parse_args(["train", "student", "--run-dir", str(run_dir), "--resume"])
+    assert cli.train_config_from_args(args) == small
+    for flags, field in ((["--history", "25"], r"env\.student_history"), (["--network", "mlp"], r"student\.kind")):
+        args = parser.parse_args(["train", "student", "--run-dir", str(run_dir), "--resume", "--iterations", "3", *flags])
+        with pytest.raises(ValueError, match=f"the config differs in {field} "):
+            tr.train(cli.train_config_from_args(args), run_dir, resume=True, env=None, progress=False)
+
+
+def test_a_student_run_saved_without_the_network_kind_resumes_as_an_mlp(teacher_run, tmp_path):
+    teacher_file = str(teacher_run[0] / "policy.pt")
+    args = cli.build_parser().parse_args(["train", "student", "--teacher", teacher_file, "--run-dir", str(tmp_path)])
+    cfg = cli.train_config_from_args(args)
+    assert cfg.student == tc.STUDENT_NETWORK and cfg.student.kind == "mlp" and cfg.env.student_history == 25
+    # a run whose saved config predates NetworkConfig.kind resumes as the MLP it is
+    saved = tc.config_to_dict(replace(cfg, iterations=10))
+    del saved["student"]["kind"], saved["student"]["transformer"]
+    _fake_run(tmp_path / "old", "student", saved)
+    args = cli.build_parser().parse_args(["train", "student", "--run-dir", str(tmp_path / "old"), "--resume"])
+    old = cli.train_config_from_args(args)
+    assert old.student.kind == "mlp"
+    done = tr.train(old, tmp_path / "old", resume=True, env=None, progress=False)
+    assert (done.start_iteration, done.end_iteration) == (10, 10)  # nothing to do: the config matched
+    with pytest.raises(ValueError, match=r"the config differs in student\.kind"):
+        tr.train(replace(old, student=replace(old.student, kind="transformer")), tmp_path / "old", resume=True,
+                 env=None, progress=False)
 
 
 # -- policy files, the registry, the CLI -------------------------------------------------------------

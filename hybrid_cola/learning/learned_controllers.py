@@ -1,0 +1,45 @@
+"""The registered learned controllers: name -> the shipped policy file and what it must hold.
+
+`policy.make_policy_controller(name)` loads `CHECKPOINT_DIR / LEARNED[name].file` (or a given file)
+and refuses a file whose observation group, role, network kind (`networks.NETWORK_KINDS`) or
+history (frames) is not the entry's. A name whose shipped file is absent is left out of the
+suites' default controller set (`registry.available_controllers`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hybrid_cola.learning.observations import STUDENT_HISTORY, TEACHER_HISTORY
+
+__all__ = ["LearnedController", "LEARNED", "SHIPPED"]
+
+
+@dataclass(frozen=True)
+class LearnedController:
+    """A registered learned controller: its shipped file (in CHECKPOINT_DIR) and what the file must hold."""
+
+    file: str
+    obs_group: str
+    role: str
+    kind: str = "mlp"
+    history: int = STUDENT_HISTORY
+
+    def describe(self) -> str:
+        """E.g. "follower student (mlp, 25 frames)"."""
+        return f"{self.role} {self.obs_group} ({self.kind}, {self.history} frames)"
+
+
+LEARNED = {
+    "teacher": LearnedController("teacher.pt", "teacher", "follower", history=TEACHER_HISTORY),
+    "student": LearnedController("student.pt", "student", "follower"),
+    "student-leader": LearnedController("student_leader.pt", "student", "leader"),
+    "teacher-leader": LearnedController("teacher_leader.pt", "teacher", "leader", history=TEACHER_HISTORY),
+    # the student ablations of the paper's Table III (`train student --network / --history`)
+    "student-transformer": LearnedController("student_transformer.pt", "student", "follower", kind="transformer"),
+    "student-h10": LearnedController("student_h10.pt", "student", "follower", history=10),
+    "student-h50": LearnedController("student_h50.pt", "student", "follower", history=50),
+    "student-leader-h10": LearnedController("student_leader_h10.pt", "student", "leader", history=10),
+    "student-leader-h50": LearnedController("student_leader_h50.pt", "student", "leader", history=50),
+}
+SHIPPED = {name: entry.file for name, entry in LEARNED.items()}

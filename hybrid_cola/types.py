@@ -23,6 +23,8 @@ NOMINAL_ROOT_HEIGHT_M = 0.72  # pelvis height the WBC stands and walks at by def
 STATE_MODES = ("estimated", "true")
 # Test-time ablations of a learned residual (`learning.residual`): the channel that is zeroed when applied.
 RESIDUAL_ABLATIONS = ("joint-residual", "command-residual")
+# The learned policies' network kinds (`learning.networks`).
+NETWORK_KINDS = ("mlp", "transformer")
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from hybrid_cola.cli_args import (
     seconds_in,
     seed,
 )
-from hybrid_cola.types import NETWORK_KINDS, STATE_MODES
+from hybrid_cola.types import NETWORK_KINDS, STATE_MODES, TRAINING_ROLES
 
 EXIT_OK, EXIT_INTERRUPTED = 0, 130
 
@@ -57,9 +57,10 @@ def add_train_parsers(sub) -> None:
                            help="first N PPO iterations fit only the critic (default 0)")
             p.add_argument("--joint-action-std", type=positive_float, default=None, metavar="STD",
                            help="initial action std of the 29 joint-target dims (small: PPO explores the command channel only)")
-        p.add_argument("--role", choices=("follower", "leader"), default=None,
-                       help="COLA-F (zero goal command) or COLA-L (goal command); default follower "
-                            "(student: the teacher's role)")
+        p.add_argument("--role", choices=TRAINING_ROLES, default=None,
+                       help="COLA-F (zero goal command), COLA-L (goal command) or unified (one policy for both, "
+                            "roles drawn per episode and switched within some); default follower (student: the "
+                            "teacher's role)")
         p.add_argument("--iterations", type=int_in(1, MAX_ITERATIONS), default=None,
                        help="TOTAL learning iterations (a resumed run finishes the same total; default: teacher 500 = BC only, student 1500)")
         p.add_argument("--num-envs", type=int_in(1, MAX_NUM_ENVS), default=None,

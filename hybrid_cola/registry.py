@@ -52,6 +52,8 @@ REGISTRY: dict[str, ControllerEntry] = {
     "student-h50": ControllerEntry(_POLICY, learned=True),
     "student-leader-h10": ControllerEntry(_POLICY, learned=True),
     "student-leader-h50": ControllerEntry(_POLICY, learned=True),
+    "cola": ControllerEntry(_POLICY, learned=True),
+    "cola-leader": ControllerEntry(_POLICY, learned=True),
 }
 CONTROLLERS = tuple(REGISTRY)
 

@@ -23,6 +23,10 @@ NOMINAL_ROOT_HEIGHT_M = 0.72  # pelvis height the WBC stands and walks at by def
 STATE_MODES = ("estimated", "true")
 # Test-time ablations of a learned residual (`learning.residual`): the channel that is zeroed when applied.
 RESIDUAL_ABLATIONS = ("joint-residual", "command-residual")
+# The roles of a learned controller, and what a policy is trained for: one role, or "unified" (both,
+# told apart by the goal command: zero = follow, a command = lead), which a controller runs as one of ROLES.
+ROLES = ("follower", "leader")
+TRAINING_ROLES = (*ROLES, "unified")
 # The learned policies' network kinds (`learning.networks`).
 NETWORK_KINDS = ("mlp", "transformer")
 

@@ -24,13 +24,13 @@ from hybrid_cola.controllers.admittance import heading_yaw_rad
 from hybrid_cola.learning import rewards as rw
 from hybrid_cola.learning.expert import ExpertConfig, PrivilegedExpert
 from hybrid_cola.learning.observations import STUDENT_HISTORY, TEACHER_HISTORY, PolicyObserver
-from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
+from hybrid_cola.learning.residual import ACTION_DIM, TRAINING_ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
 from hybrid_cola.mathutil import yaw_rotation_2d
 from hybrid_cola.robots.g1 import JOINT_QPOS
 from hybrid_cola.robots.models import quat_wxyz_to_matrix
 from hybrid_cola.sim.episode_log import reference_velocity_world_mps
 from hybrid_cola.sim.objects import OBJECTS
-from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS, SCENARIOS
+from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS, SCENARIOS, SETTLE_S
 from hybrid_cola.types import POLICY_DT_S
 from hybrid_cola.validation import is_finite_positive, is_int
 
@@ -45,7 +45,7 @@ WIRE_GROUPS = ("student", "teacher", "expert")
 # layout of the scalars at the end of a worker row (wire_layout): [reward, terminated, time_out, has_episode, terms..., metrics...]
 STEP_SCALARS = 4 + len(REWARD_TERMS) + len(EPISODE_METRICS)
 
-__all__ = ["CollabEnvConfig", "CollabEnv", "StepResult", "episode_config", "reward_inputs", "safe_total_reward",
+__all__ = ["CollabEnvConfig", "CollabEnv", "StepResult", "episode_config", "role_schedule", "role_at", "reward_inputs", "safe_total_reward",
            "default_num_envs", "REWARD_TERMS", "EPISODE_METRICS", "WIRE_GROUPS", "STEP_SCALARS"]
 
 
@@ -53,8 +53,11 @@ __all__ = ["CollabEnvConfig", "CollabEnv", "StepResult", "episode_config", "rewa
 class CollabEnvConfig:
     """The training environment.
 
-    role: "follower" (COLA-F: the policy is given the zero goal command) or "leader" (COLA-L: the
-    oracle leader's goal command). seed: base seed of the episode draws. duration_s: episode
+    role: "follower" (COLA-F: the policy is given the zero goal command), "leader" (COLA-L: the
+    oracle leader's goal command) or "unified" (one policy for both: each episode starts as a
+    leader with probability leader_fraction, and with probability role_switch_fraction switches
+    role once, at a time drawn uniformly between SETTLE_S + 1 s and 1 s before the end; `role_schedule`).
+    seed: base seed of the episode draws. duration_s: episode
     length (timeout). policy_dt_s: policy period (a multiple of the physics and WBC periods).
     random_fraction: share of `random` (Table II) episodes; the others draw from carry_scenarios.
     objects: carried objects (uniform). speed_range_mps: partner speed of the carry scenarios
@@ -65,6 +68,8 @@ class CollabEnvConfig:
 
     role: str = "follower"
     seed: int = 0
+    leader_fraction: float = 0.5
+    role_switch_fraction: float = 0.5
     duration_s: float = 20.0
     policy_dt_s: float = POLICY_DT_S
     random_fraction: float = 0.5
@@ -80,8 +85,11 @@ class CollabEnvConfig:
     expert: ExpertConfig = field(default_factory=ExpertConfig)
 
     def __post_init__(self) -> None:
-        if self.role not in ROLES:
-            raise ValueError(f"CollabEnvConfig.role must be one of {ROLES}, got {self.role!r}")
+        if self.role not in TRAINING_ROLES:
+            raise ValueError(f"CollabEnvConfig.role must be one of {TRAINING_ROLES}, got {self.role!r}")
+        for name in ("leader_fraction", "role_switch_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"CollabEnvConfig.{name} must be in [0, 1], got {getattr(self, name)}")
         if not is_int(self.seed) or self.seed < 0:
             raise ValueError(f"CollabEnvConfig.seed must be an integer >= 0, got {self.seed!r}")
         for name in ("duration_s", "policy_dt_s"):
@@ -106,6 +114,30 @@ class CollabEnvConfig:
     def max_episode_length(self) -> int:
         """Policy steps of a full episode (1000 for 20 s at 50 Hz)."""
         return round(self.duration_s / self.policy_dt_s)
+
+
+ROLE_STREAM = 1  # the role schedule's draws: a stream of their own, so that the episode draws stay as they are
+
+
+def role_schedule(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: int) -> tuple[str, float | None]:
+    """(role at the start, switch time s or None) of an episode: (cfg.role, None) unless cfg.role is
+    "unified"; then drawn from numpy.random.default_rng([seed, env_index, epoch, episode, ROLE_STREAM])."""
+    if cfg.role != "unified":
+        return cfg.role, None
+    rng = np.random.default_rng([cfg.seed, env_index, epoch, episode, ROLE_STREAM])
+    first = "leader" if rng.uniform() < cfg.leader_fraction else "follower"
+    switch = rng.uniform() < cfg.role_switch_fraction
+    low_s, high_s = SETTLE_S + 1.0, cfg.duration_s - 1.0
+    switch_s = float(rng.uniform(low_s, high_s)) if switch and high_s > low_s else None
+    return first, switch_s
+
+
+def role_at(schedule: tuple[str, float | None], t_s: float) -> str:
+    """The role of `role_schedule`'s schedule at t_s: the first, the other one from the switch time on."""
+    first, switch_s = schedule
+    if switch_s is None or t_s < switch_s:
+        return first
+    return "follower" if first == "leader" else "leader"
 
 
 def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: int):
@@ -192,7 +224,8 @@ class CollabEnv:
         self.cfg, self.env_index = cfg, int(env_index)
         g1 = load_g1()
         self.joint_lower_rad, self.joint_upper_rad = g1.lower_limits_rad, g1.upper_limits_rad
-        self.controller = ResidualPolicyController(cfg.role, cfg.action)
+        self.roles: tuple[str, float | None] = role_schedule(cfg, self.env_index, 0, 0)
+        self.controller = ResidualPolicyController(role_at(self.roles, 0.0), cfg.action)
         self.observer = PolicyObserver(g1.nominal_joint_pos_rad(), cfg.student_history, cfg.teacher_history,
                                        groups=("student", "teacher"))
         self.expert = PrivilegedExpert(cfg.expert, cfg.action)
@@ -220,9 +253,11 @@ class CollabEnv:
         if epoch is not None:
             self.epoch, self.episode = int(epoch), 0
         ep_cfg = episode_config(self.cfg, self.env_index, self.epoch, self.episode)
+        self.roles = role_schedule(self.cfg, self.env_index, self.epoch, self.episode)
         self.episode += 1
         self.episodes_total += 1
         self.controller.reset()
+        self.controller.role = role_at(self.roles, 0.0)
         self.expert.reset()
         self.sim = EpisodeSim(ep_cfg, controller=self.controller, monitor=False)
         if self._physics_per_policy is None:
@@ -246,7 +281,7 @@ class CollabEnv:
         t = sim.t_s
         ref = sim.partner_reference(t)
         oracle = sim.goal_command(t, ref)
-        goal = policy_goal(self.cfg.role, oracle)
+        goal = policy_goal(role_at(self.roles, t), oracle)
         proprio = sim.proprioception(t)
         obs = self.observer.observe(proprio, sim.privileged(ref), self.previous_action, goal.as_array(),
                                     self.controller.last_estimate_world)
@@ -264,6 +299,7 @@ class CollabEnv:
         """
         a = self.controller.set_action(action)
         sim = self.sim
+        self.controller.role = role_at(self.roles, sim.t_s)  # the role the observation was made in
         for _ in range(self._physics_per_policy):
             if sim.physics_step():
                 break

@@ -24,6 +24,16 @@ class LearnedController:
     role: str
     kind: str = "mlp"
     history: int = STUDENT_HISTORY
+    acts_as: str = ""  # a unified file's controller role ("follower" / "leader"); "" = the file's role
+
+    def file_contents(self) -> tuple[str, str, str, int]:
+        """(observation group, role, network kind, history) the file must hold."""
+        return self.obs_group, self.role, self.kind, self.history
+
+    @property
+    def controller_role(self) -> str:
+        """The role the controller runs the policy as (`residual.ROLES`)."""
+        return self.acts_as or self.role
 
     def describe(self) -> str:
         """E.g. "follower student (mlp, 25 frames)"."""
@@ -41,5 +51,8 @@ LEARNED = {
     "student-h50": LearnedController("student_h50.pt", "student", "follower", history=50),
     "student-leader-h10": LearnedController("student_leader_h10.pt", "student", "leader", history=10),
     "student-leader-h50": LearnedController("student_leader_h50.pt", "student", "leader", history=50),
+    # one student for both roles (`train ... --role unified`), run as COLA-F (zero goal) or COLA-L (the goal)
+    "cola": LearnedController("cola.pt", "student", "unified", acts_as="follower"),
+    "cola-leader": LearnedController("cola.pt", "student", "unified", acts_as="leader"),
 }
 SHIPPED = {name: entry.file for name, entry in LEARNED.items()}

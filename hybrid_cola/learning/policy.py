@@ -40,7 +40,7 @@ from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.learning.learned_controllers import LEARNED, SHIPPED, LearnedController
 from hybrid_cola.learning.networks import NETWORK_KINDS, HistoryEncoder, TransformerSizes, linear_head
 from hybrid_cola.learning.observations import PolicyObserver, frame_dim
-from hybrid_cola.learning.residual import ACTION_DIM, ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
+from hybrid_cola.learning.residual import ACTION_DIM, TRAINING_ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
 from hybrid_cola.learning.torch_files import UnreadableFileError, UnsafeFileError, atomic_torch_save, safe_torch_load
 
 POLICY_FORMAT = "hybrid-cola-policy-v1"
@@ -236,7 +236,7 @@ def _meta_from(payload: dict, path: Path) -> PolicyMeta:
                       hidden_dims=hidden_dims, activation=activation, obs_normalization=payload["obs_normalization"],
                       role=str(payload["role"]), history=history, policy_dt_s=float(dt), action=action,
                       transformer=transformer)
-    if meta.obs_group not in POLICY_GROUPS or meta.role not in ROLES or meta.action_dim != ACTION_DIM:
+    if meta.obs_group not in POLICY_GROUPS or meta.role not in TRAINING_ROLES or meta.action_dim != ACTION_DIM:
         raise CheckpointError(f"checkpoint {path}: unsupported obs_group {meta.obs_group!r}, role {meta.role!r} "
                               f"or action_dim {meta.action_dim}")
     frame = frame_dim(meta.obs_group)
@@ -313,7 +313,7 @@ class PolicyController(ResidualPolicyController):
     teacher also reads `Observation.privileged` (zeros without an object).
     """
 
-    def __init__(self, name: str, net: PolicyNetwork, control_dt_s: float | None = None):
+    def __init__(self, name: str, net: PolicyNetwork, control_dt_s: float | None = None, role: str = ""):
         from hybrid_cola.controllers.wbc.config import WBCConfig
         from hybrid_cola.robots.g1 import load_g1
 
@@ -330,7 +330,7 @@ class PolicyController(ResidualPolicyController):
         if self.observer.dims[group] != meta.obs_dim:
             raise ValueError(f"{name}: the network expects {meta.obs_dim} observations, the {group} history of "
                              f"{meta.history} frames gives {self.observer.dims[group]}")
-        super().__init__(meta.role, meta.action, name=name)
+        super().__init__(role or meta.role, meta.action, name=name)
 
     def reset(self) -> None:
         super().reset()
@@ -368,6 +368,6 @@ def make_policy_controller(name: str, path: str | Path | None = None) -> PolicyC
     net = load_policy_file(path)
     meta = net.meta
     have = LearnedController(want.file, meta.obs_group, meta.role, meta.kind, meta.history)
-    if have != want:
+    if have.file_contents() != want.file_contents():
         raise CheckpointError(f"checkpoint {path}: holds a {have.describe()}, {name!r} needs a {want.describe()}")
-    return PolicyController(name, net)
+    return PolicyController(name, net, role=want.controller_role)

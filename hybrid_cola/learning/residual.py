@@ -10,7 +10,8 @@ A policy action a (33,) in [-1, 1] (clipped) is two corrections on top of the WB
 
 goal: the follower (COLA-F) gets the zero command (`RobotCommand()`: zero velocity, nominal root
 height), the leader (COLA-L) the goal command of the episode (the partner's commanded motion as an
-oracle leader would give it, `Observation.goal`). A zero action is the WBC alone with that goal.
+oracle leader would give it, `Observation.goal`). A zero action is the WBC alone with that goal. A
+unified policy (`TRAINING_ROLES`) is trained on both and run as either: the goal tells it which.
 The hand load the WBC is told is the proprioceptive estimate (`HandWrenchEstimator`), as for
 `admittance` and `locomotion`.
 """
@@ -25,14 +26,13 @@ from hybrid_cola.controllers.admittance import EstimatedWrenchSource
 from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.mathutil import clip_array
 from hybrid_cola.robots.g1 import NUM_JOINTS
-from hybrid_cola.types import RESIDUAL_ABLATIONS, RobotCommand
+from hybrid_cola.types import RESIDUAL_ABLATIONS, ROLES, TRAINING_ROLES, RobotCommand
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 COMMAND_DIM = 4
 ACTION_DIM = NUM_JOINTS + COMMAND_DIM
-ROLES = ("follower", "leader")
 
-__all__ = ["ACTION_DIM", "ROLES", "ResidualActionConfig", "residual_command", "residual_joint_targets_rad",
+__all__ = ["ACTION_DIM", "ROLES", "TRAINING_ROLES", "ResidualActionConfig", "residual_command", "residual_joint_targets_rad",
            "policy_goal", "ResidualPolicyController"]
 
 

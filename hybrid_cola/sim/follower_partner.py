@@ -53,7 +53,7 @@ class FollowerParams:
     damping_Nspm: float = 60.0
     yaw_inertia_kgm2: float = 2.0
     yaw_damping_Nmsprad: float = 10.0
-    end_height_range_m: tuple[float, float] = (0.5, 0.9)
+    end_height_range_m: tuple[float, float] = (0.35, 1.0)
     level_time_constant_s: float = 0.5
     mass_range_kg: tuple[float, float] = (12.0, 18.0)
     damping_range_Nspm: tuple[float, float] = (50.0, 70.0)

@@ -25,7 +25,7 @@ from hybrid_cola.cli_args import (
     seconds_in,
     seed,
 )
-from hybrid_cola.types import NETWORK_KINDS, STATE_MODES, TRAINING_ROLES
+from hybrid_cola.types import ACTION_KINDS, NETWORK_KINDS, STATE_MODES, TRAINING_ROLES
 
 EXIT_OK, EXIT_INTERRUPTED = 0, 130
 
@@ -57,6 +57,10 @@ def add_train_parsers(sub) -> None:
                            help="first N PPO iterations fit only the critic (default 0)")
             p.add_argument("--joint-action-std", type=positive_float, default=None, metavar="STD",
                            help="initial action std of the 29 joint-target dims (small: PPO explores the command channel only)")
+            p.add_argument("--action", choices=ACTION_KINDS, default=None,
+                           help="residual (joint targets + command correction, default) or goal (Explicit Goal "
+                                "Estimation: the WBC command alone, cloned from the oracle command without the "
+                                "expert's force term)")
         p.add_argument("--role", choices=TRAINING_ROLES, default=None,
                        help="COLA-F (zero goal command), COLA-L (goal command) or unified (one policy for both, "
                             "roles drawn per episode and switched within some); default follower (student: the "
@@ -117,6 +121,11 @@ def train_config_from_args(args: argparse.Namespace):
         top["teacher"] = str(teacher)
     if getattr(args, "restart_every", None) is not None:
         top["restart_every_iterations"] = args.restart_every
+    if getattr(args, "action", None) == "goal":  # Explicit Goal Estimation: clone the oracle command alone
+        from hybrid_cola.learning.expert import ExpertConfig
+        from hybrid_cola.learning.residual import goal_action_config
+
+        env_fields.update(action=goal_action_config(), expert=ExpertConfig(force_gain=0.0))
     if args.resume:  # the newest intact checkpoint (train() warns about skipped ones); CheckpointError otherwise
         path, ckpt = checkpoints.resume_checkpoint(args.run_dir, warn=False)
         if ckpt.get("kind") != args.kind:
@@ -143,9 +152,11 @@ def train_config_from_args(args: argparse.Namespace):
         from hybrid_cola.learning.policy import load_policy_file
 
         try:
-            env_fields.setdefault("role", load_policy_file(teacher).meta.role)
+            teacher_meta = load_policy_file(teacher).meta
         except ValueError as exc:  # CheckpointError: missing, corrupt or refused, naming the file
             raise UsageError(f"--teacher: {exc}") from None
+        env_fields.setdefault("role", teacher_meta.role)
+        env_fields.setdefault("action", teacher_meta.action)  # the student acts in its teacher's action space
     from hybrid_cola.learning.env import CollabEnvConfig
     from hybrid_cola.learning.rewards import RewardWeights
 

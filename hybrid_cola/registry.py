@@ -54,6 +54,7 @@ REGISTRY: dict[str, ControllerEntry] = {
     "student-leader-h50": ControllerEntry(_POLICY, learned=True),
     "cola": ControllerEntry(_POLICY, learned=True),
     "cola-leader": ControllerEntry(_POLICY, learned=True),
+    "goal-estimation": ControllerEntry(_POLICY, learned=True),
 }
 CONTROLLERS = tuple(REGISTRY)
 

@@ -27,6 +27,9 @@ RESIDUAL_ABLATIONS = ("joint-residual", "command-residual")
 # told apart by the goal command: zero = follow, a command = lead), which a controller runs as one of ROLES.
 ROLES = ("follower", "leader")
 TRAINING_ROLES = (*ROLES, "unified")
+# What a learned policy outputs (`learning.residual.action_kind`): the residual on the WBC (joint
+# targets + command correction), or the WBC command alone ("goal": Explicit Goal Estimation).
+ACTION_KINDS = ("residual", "goal")
 # The learned policies' network kinds (`learning.networks`).
 NETWORK_KINDS = ("mlp", "transformer")
 

@@ -25,10 +25,11 @@ class LearnedController:
     kind: str = "mlp"
     history: int = STUDENT_HISTORY
     acts_as: str = ""  # a unified file's controller role ("follower" / "leader"); "" = the file's role
+    action: str = "residual"  # `types.ACTION_KINDS`: "goal" = the WBC command alone (no joint channel)
 
-    def file_contents(self) -> tuple[str, str, str, int]:
-        """(observation group, role, network kind, history) the file must hold."""
-        return self.obs_group, self.role, self.kind, self.history
+    def file_contents(self) -> tuple[str, str, str, int, str]:
+        """(observation group, role, network kind, history, action kind) the file must hold."""
+        return self.obs_group, self.role, self.kind, self.history, self.action
 
     @property
     def controller_role(self) -> str:
@@ -36,8 +37,9 @@ class LearnedController:
         return self.acts_as or self.role
 
     def describe(self) -> str:
-        """E.g. "follower student (mlp, 25 frames)"."""
-        return f"{self.role} {self.obs_group} ({self.kind}, {self.history} frames)"
+        """E.g. "follower student (mlp, 25 frames)"; "..., goal action)" for the action kind "goal"."""
+        action = ", goal action" if self.action == "goal" else ""
+        return f"{self.role} {self.obs_group} ({self.kind}, {self.history} frames{action})"
 
 
 LEARNED = {
@@ -54,5 +56,8 @@ LEARNED = {
     # one student for both roles (`train ... --role unified`), run as COLA-F (zero goal) or COLA-L (the goal)
     "cola": LearnedController("cola.pt", "student", "unified", acts_as="follower"),
     "cola-leader": LearnedController("cola.pt", "student", "unified", acts_as="leader"),
+    # Explicit Goal Estimation: a teacher cloned from the oracle command alone (`train teacher --action goal`)
+    # and its student, both giving the WBC command with no joint-target channel
+    "goal-estimation": LearnedController("goal_estimation.pt", "student", "follower", action="goal"),
 }
 SHIPPED = {name: entry.file for name, entry in LEARNED.items()}

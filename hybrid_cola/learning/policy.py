@@ -40,7 +40,14 @@ from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.learning.learned_controllers import LEARNED, SHIPPED, LearnedController
 from hybrid_cola.learning.networks import NETWORK_KINDS, HistoryEncoder, TransformerSizes, linear_head
 from hybrid_cola.learning.observations import PolicyObserver, frame_dim
-from hybrid_cola.learning.residual import ACTION_DIM, TRAINING_ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
+from hybrid_cola.learning.residual import (
+    ACTION_DIM,
+    TRAINING_ROLES,
+    ResidualActionConfig,
+    ResidualPolicyController,
+    action_kind,
+    policy_goal,
+)
 from hybrid_cola.learning.torch_files import UnreadableFileError, UnsafeFileError, atomic_torch_save, safe_torch_load
 
 POLICY_FORMAT = "hybrid-cola-policy-v1"
@@ -367,7 +374,8 @@ def make_policy_controller(name: str, path: str | Path | None = None) -> PolicyC
     path = Path(path) if path is not None else CHECKPOINT_DIR / want.file
     net = load_policy_file(path)
     meta = net.meta
-    have = LearnedController(want.file, meta.obs_group, meta.role, meta.kind, meta.history)
+    have = LearnedController(want.file, meta.obs_group, meta.role, meta.kind, meta.history,
+                             action=action_kind(meta.action))
     if have.file_contents() != want.file_contents():
         raise CheckpointError(f"checkpoint {path}: holds a {have.describe()}, {name!r} needs a {want.describe()}")
     return PolicyController(name, net, role=want.controller_role)

@@ -26,13 +26,13 @@ from hybrid_cola.controllers.admittance import EstimatedWrenchSource
 from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.mathutil import clip_array
 from hybrid_cola.robots.g1 import NUM_JOINTS
-from hybrid_cola.types import RESIDUAL_ABLATIONS, ROLES, TRAINING_ROLES, RobotCommand
+from hybrid_cola.types import ACTION_KINDS, RESIDUAL_ABLATIONS, ROLES, TRAINING_ROLES, RobotCommand
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 COMMAND_DIM = 4
 ACTION_DIM = NUM_JOINTS + COMMAND_DIM
 
-__all__ = ["ACTION_DIM", "ROLES", "TRAINING_ROLES", "ResidualActionConfig", "residual_command", "residual_joint_targets_rad",
+__all__ = ["ACTION_DIM", "ROLES", "TRAINING_ROLES", "action_kind", "goal_action_config", "ResidualActionConfig", "residual_command", "residual_joint_targets_rad",
            "policy_goal", "ResidualPolicyController"]
 
 
@@ -56,6 +56,17 @@ class ResidualActionConfig:
             raise ValueError(f"ResidualActionConfig.cmd_scale must be 4 finite values >= 0, got {self.cmd_scale}")
         if not is_finite_positive(self.clip):
             raise ValueError(f"ResidualActionConfig.clip must be finite and > 0, got {self.clip}")
+
+
+def action_kind(cfg: ResidualActionConfig) -> str:
+    """"goal" when the joint-target channel is off (joint_scale_rad 0: the policy gives the WBC
+    command alone), else "residual" (`types.ACTION_KINDS`)."""
+    return ACTION_KINDS[1] if cfg.joint_scale_rad == 0.0 else ACTION_KINDS[0]
+
+
+def goal_action_config(cfg: ResidualActionConfig = ResidualActionConfig()) -> ResidualActionConfig:
+    """`cfg` with the joint-target channel off: the action kind "goal"."""
+    return ResidualActionConfig(joint_scale_rad=0.0, cmd_scale=cfg.cmd_scale, clip=cfg.clip)
 
 
 def clip_action(action: np.ndarray, cfg: ResidualActionConfig) -> np.ndarray:

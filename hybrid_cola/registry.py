@@ -55,6 +55,7 @@ REGISTRY: dict[str, ControllerEntry] = {
     "cola": ControllerEntry(_POLICY, learned=True),
     "cola-leader": ControllerEntry(_POLICY, learned=True),
     "goal-estimation": ControllerEntry(_POLICY, learned=True),
+    "vanilla-mlp": ControllerEntry(_POLICY, learned=True),
 }
 CONTROLLERS = tuple(REGISTRY)
 

@@ -9,7 +9,7 @@ from hybrid_cola import registry
 
 def test_names_in_the_order_the_suites_run_them():
     ablations = ("student-transformer", "student-h10", "student-h50", "student-leader-h10", "student-leader-h50", "cola",
-                 "cola-leader", "goal-estimation")
+                 "cola-leader", "goal-estimation", "vanilla-mlp")
     assert registry.CONTROLLERS == ("wbc", "locomotion", "admittance", "admittance-ft", "admittance-leader", "teacher",
                                     "student", "student-leader", "teacher-leader", *ablations)
     assert [c for c in registry.CONTROLLERS if registry.is_learned(c)] == ["teacher", "student", "student-leader",

@@ -108,9 +108,10 @@ def policy_meta_of(ckpt: dict) -> tuple[PolicyMeta, dict]:
     cfg = config_from_dict(cls, ckpt["config"])
     net = cfg.actor if kind == "teacher" else cfg.student
     state = ckpt["runner"]["actor_state_dict" if kind == "teacher" else "student_state_dict"]
-    history = cfg.env.teacher_history if kind == "teacher" else cfg.env.student_history
+    group = cfg.actor_group if kind == "teacher" else "student"
+    history = cfg.env.teacher_history if group == "teacher" else cfg.env.student_history
     mlp = net.kind == "mlp"
-    meta = PolicyMeta(obs_group=kind, obs_dim=history * frame_dim(kind), action_dim=ACTION_DIM,
+    meta = PolicyMeta(obs_group=group, obs_dim=history * frame_dim(group), action_dim=ACTION_DIM,
                       hidden_dims=tuple(net.hidden_dims) if mlp else (), activation=net.activation,
                       obs_normalization=net.obs_normalization, role=cfg.env.role, history=history,
                       policy_dt_s=cfg.env.policy_dt_s, action=cfg.env.action,

@@ -59,5 +59,7 @@ LEARNED = {
     # Explicit Goal Estimation: a teacher cloned from the oracle command alone (`train teacher --action goal`)
     # and its student, both giving the WBC command with no joint-target channel
     "goal-estimation": LearnedController("goal_estimation.pt", "student", "follower", action="goal"),
+    # Vanilla MLP: a proprioceptive actor trained by PPO alone (`train teacher --actor-group student --bc-iterations 0`)
+    "vanilla-mlp": LearnedController("vanilla_mlp.pt", "student", "follower"),
 }
 SHIPPED = {name: entry.file for name, entry in LEARNED.items()}

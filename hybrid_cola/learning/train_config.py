@@ -17,6 +17,7 @@ from hybrid_cola.learning.policy import PolicyMeta
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive, is_int
 
 KINDS = ("teacher", "student")
+ACTOR_GROUPS = ("teacher", "student")  # what a PPO-trained actor observes (`TeacherTrainConfig.actor_group`)
 # config fields a resumed run may change (the others must match the run's)
 RESUMABLE_OVERRIDES = ("iterations", "checkpoint_every_s", "keep_checkpoints")
 
@@ -216,6 +217,9 @@ class TeacherTrainConfig(_RunConfig):
     critic_warmup_iterations: the first PPO iterations (after bc_iterations) fit only the critic
     (value regression on the rollouts' GAE returns, PPO's epochs x mini-batches; the actor is
     untouched), so that PPO's first policy gradients use a critic of the policy it starts from.
+    actor_group: the observation group of the actor: "teacher" (privileged, the residual teacher) or
+    "student" (proprioceptive: the Vanilla MLP baseline, PPO alone, so bc_iterations 0 and no
+    init_from); the critic reads the privileged `critic` group either way.
     joint_action_std: if set, the actor's action std of the 29 joint-target dims at the start
     (after `init_from`; the command dims keep `actor.init_std` or the loaded std): a small value
     makes PPO explore in the command channel only (joint noise of std 0.1 x 0.05 rad makes the
@@ -232,9 +236,15 @@ class TeacherTrainConfig(_RunConfig):
     init_from: str = ""
     critic_warmup_iterations: int = 0
     joint_action_std: float | None = None
+    actor_group: str = "teacher"
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.actor_group not in ACTOR_GROUPS:
+            raise ValueError(f"TeacherTrainConfig.actor_group must be one of {ACTOR_GROUPS}, got {self.actor_group!r}")
+        if self.actor_group == "student" and (self.bc_iterations or self.init_from):
+            raise ValueError("TeacherTrainConfig.actor_group 'student' (--actor-group student) is PPO alone: it needs "
+                             "bc_iterations 0 (--bc-iterations 0) and no init_from (the expert is cloned on the teacher group)")
         for name in ("bc_iterations", "critic_warmup_iterations"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
@@ -321,7 +331,7 @@ def ppo_runner_cfg(cfg: TeacherTrainConfig) -> dict:
     return {
         "num_steps_per_env": cfg.num_steps_per_env,
         "save_interval": cfg.iterations + 1,  # unused: this module checkpoints
-        "obs_groups": {"actor": ["teacher"], "critic": ["critic"]},
+        "obs_groups": {"actor": [cfg.actor_group], "critic": ["critic"]},
         "algorithm": {"class_name": "PPO", **asdict(cfg.ppo), "rnd_cfg": None, "symmetry_cfg": None},
         "actor": cfg.actor.rsl_rl(stochastic=True),
         "critic": cfg.critic.rsl_rl(stochastic=False),

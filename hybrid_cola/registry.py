@@ -23,10 +23,13 @@ class ControllerEntry:
         is called `factory(name, policy_file)` (policy_file None: the shipped checkpoint), the
         others' `factory()`.
     learned: the controller runs a policy file (teacher, student, ...).
+    core: in the default controller set of the suites (`CORE_CONTROLLERS`); the Table III
+        ablations and the leader baseline of the lead suite are run where asked for (and by collab-test).
     """
 
     factory: str
     learned: bool = False
+    core: bool = True
 
     def load(self) -> Any:
         """The factory callable (imports its module)."""
@@ -41,23 +44,24 @@ REGISTRY: dict[str, ControllerEntry] = {
     "locomotion": ControllerEntry(f"{_ADMITTANCE}:make_locomotion"),
     "admittance": ControllerEntry(f"{_ADMITTANCE}:make_admittance"),
     "admittance-ft": ControllerEntry(f"{_ADMITTANCE}:make_admittance_ft"),
-    "admittance-leader": ControllerEntry(f"{_ADMITTANCE}:make_admittance_leader"),
+    "admittance-leader": ControllerEntry(f"{_ADMITTANCE}:make_admittance_leader", core=False),
     "teacher": ControllerEntry(_POLICY, learned=True),
     "student": ControllerEntry(_POLICY, learned=True),
     "student-leader": ControllerEntry(_POLICY, learned=True),
     "teacher-leader": ControllerEntry(_POLICY, learned=True),
     # the student ablations (network kind, history length); their files: `learning.learned_controllers.LEARNED`
-    "student-transformer": ControllerEntry(_POLICY, learned=True),
-    "student-h10": ControllerEntry(_POLICY, learned=True),
-    "student-h50": ControllerEntry(_POLICY, learned=True),
-    "student-leader-h10": ControllerEntry(_POLICY, learned=True),
-    "student-leader-h50": ControllerEntry(_POLICY, learned=True),
-    "cola": ControllerEntry(_POLICY, learned=True),
-    "cola-leader": ControllerEntry(_POLICY, learned=True),
-    "goal-estimation": ControllerEntry(_POLICY, learned=True),
-    "vanilla-mlp": ControllerEntry(_POLICY, learned=True),
+    "student-transformer": ControllerEntry(_POLICY, learned=True, core=False),
+    "student-h10": ControllerEntry(_POLICY, learned=True, core=False),
+    "student-h50": ControllerEntry(_POLICY, learned=True, core=False),
+    "student-leader-h10": ControllerEntry(_POLICY, learned=True, core=False),
+    "student-leader-h50": ControllerEntry(_POLICY, learned=True, core=False),
+    "cola": ControllerEntry(_POLICY, learned=True, core=False),
+    "cola-leader": ControllerEntry(_POLICY, learned=True, core=False),
+    "goal-estimation": ControllerEntry(_POLICY, learned=True, core=False),
+    "vanilla-mlp": ControllerEntry(_POLICY, learned=True, core=False),
 }
 CONTROLLERS = tuple(REGISTRY)
+CORE_CONTROLLERS = tuple(name for name, entry in REGISTRY.items() if entry.core)
 
 
 def is_learned(name: str) -> bool:

@@ -22,6 +22,20 @@ def test_the_learned_entries_are_the_learned_controllers_table():
     assert [c for c in registry.CONTROLLERS if registry.is_learned(c)] == list(LEARNED)
 
 
+def test_the_core_set_is_the_baselines_and_the_shipped_policies():
+    assert registry.CORE_CONTROLLERS == ("wbc", "locomotion", "admittance", "admittance-ft", "teacher", "student",
+                                         "student-leader", "teacher-leader")
+
+
+def test_collab_test_defaults_to_every_buildable_controller_the_others_to_the_core(monkeypatch):
+    from hybrid_cola.bench.suites import SuiteSpec
+
+    monkeypatch.setattr(registry, "available_controllers", lambda: ("wbc", "admittance", "student-h10", "cola"))
+    assert SuiteSpec("collab").controllers == ("wbc", "admittance")
+    assert SuiteSpec("heldout").controllers == ("wbc", "admittance")
+    assert SuiteSpec("collab-test").controllers == ("wbc", "admittance", "student-h10", "cola")
+
+
 def test_every_entry_resolves_to_a_callable():
     for name, entry in registry.REGISTRY.items():
         assert callable(entry.load()), name

@@ -136,9 +136,10 @@ class SuiteSpec:
         "heldout": held-out episodes of the learning env's training distribution
             (`heldout_episode_configs`): how a policy does on what it was trained for.
     controllers: controller names, each gets every episode (same seeds: paired comparison);
-        None = the suite default (`SUITE_DEFAULTS`: wbc for walk / carry, every registered
-        controller, `registry.available_controllers()` (those that can be built here: the
-        learned ones need their checkpoint) for the others).
+        None = the suite default (`SUITE_DEFAULTS`: wbc for walk / carry, `LEAD_CONTROLLERS` for
+        lead, every registered controller that can be built here (`registry.available_controllers`:
+        the learned ones need their checkpoint) for collab-test, the full Table III, and those of
+        them in `registry.CORE_CONTROLLERS` for the others).
     episodes: episodes (seeds) per controller (walk, heldout) or per cell, >= 1; None = suite default.
     seed: first seed.
     duration_s: episode length (s), > 0; None = suite default. The disturbance suites keep their
@@ -175,7 +176,8 @@ class SuiteSpec:
         if self.controllers is None:
             if not default_controllers:
                 buildable = registry.available_controllers()
-                default_controllers = tuple(c for c in registry.CONTROLLERS if c in buildable)
+                names = registry.CONTROLLERS if self.name == "collab-test" else registry.CORE_CONTROLLERS
+                default_controllers = tuple(c for c in names if c in buildable)
             object.__setattr__(self, "controllers", tuple(default_controllers))
         if self.episodes is None:
             object.__setattr__(self, "episodes", default_episodes)

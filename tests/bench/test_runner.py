@@ -263,7 +263,7 @@ def test_heldout_suite_is_the_training_distribution_at_an_unused_epoch():
         assert [dataclasses.replace(c, controller="wbc", suite="carry", policy_file="") for c in mine] == draws
     assert len({(c.scenario, c.object, c.seed) for c in configs}) == 7  # distinct draws, shared by both
     assert suites.SUITE_DEFAULTS["heldout"][1:] == (40, 20.0)
-    with pytest.raises(ValueError, match="only the carry and collab suites can be narrowed"):
+    with pytest.raises(ValueError, match="only the carry, collab, collab-test, lead suites can be narrowed"):
         suites.SuiteSpec("heldout", ("wbc",), objects=("box",))
 
 

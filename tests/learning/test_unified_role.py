@@ -83,3 +83,38 @@ def test_one_unified_file_runs_as_cola_follower_and_cola_leader(tmp_path):
     single, _ = _save(tmp_path / "student.pt", _meta(25, role="follower"))
     with pytest.raises(policy_mod.CheckpointError, match="'cola' needs a unified student"):
         policy_mod.make_policy_controller("cola", single)
+
+
+def test_shipped_unified_policy_follows_then_leads_when_its_role_switches():
+    """A 3.5 s lead episode (straight, box, the goal ramping to 0.4 m/s from 1 s on) with the shipped cola.pt run as
+    a follower until 2 s and as a leader after: as a follower it does not walk off (the partner does
+    not pull), as a leader it commands the goal's speed."""
+    from hybrid_cola.sim.episode import EpisodeConfig, EpisodeSim
+
+    ctrl = policy_mod.make_policy_controller("cola")
+    switch_s = 2.0
+
+    class Switching:
+        name, needs_wrist_ft, needs_privileged = "cola", False, False
+        last_estimate_world = ctrl.last_estimate_world
+
+        commands: list[tuple[float, float]] = []  # (t s, the vx the policy commands the WBC)
+
+        def act(self, obs):
+            ctrl.role = "follower" if obs.proprio.t_s < switch_s else "leader"
+            action = ctrl.act(obs)
+            self.last_estimate_world = ctrl.last_estimate_world
+            self.commands.append((float(obs.proprio.t_s), action.command.vx_mps))
+            return action
+
+    cfg = EpisodeConfig(controller="cola", scenario="straight", object="box", seed=5, duration_s=3.5, suite="lead",
+                        speed_mps=0.4, randomize=True, partner_mode="follower", state="true")
+    switching = Switching()
+    result = EpisodeSim(cfg, switching).run()
+    assert not result.fell, result.failure_reason
+    t, vx_cmd = np.array(switching.commands).T
+    following = vx_cmd[(t > 1.5) & (t < switch_s)]
+    leading = vx_cmd[t > switch_s + 0.5]
+    # measured: 0.11 m/s while following, 0.28 m/s while leading towards the goal's 0.4 m/s
+    assert np.abs(following).mean() < 0.2 and leading.mean() > 0.2, (np.abs(following).mean(), leading.mean())
+    assert leading.mean() - np.abs(following).mean() > 0.1

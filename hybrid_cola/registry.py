@@ -12,7 +12,7 @@ import importlib
 from dataclasses import dataclass
 from typing import Any
 
-from hybrid_cola.types import RESIDUAL_ABLATIONS
+from hybrid_cola.types import check_ablation
 
 
 @dataclass(frozen=True)
@@ -89,14 +89,13 @@ def make_controller(name: str, policy_file: str | None = None, ablate: str = "")
     (`learning.residual.ResidualPolicyController.set_ablation`); the others run as they are.
     """
     check_controller(name, policy_file)
+    check_ablation(ablate)
     entry = REGISTRY[name]
     factory = entry.load()
     if entry.learned:
         controller = factory(name, policy_file or None)
         controller.set_ablation(ablate)
         return controller
-    if ablate not in ("", *RESIDUAL_ABLATIONS):
-        raise ValueError(f"ablate must be one of {', '.join(RESIDUAL_ABLATIONS)} or empty, got {ablate!r}")
     return factory()
 
 

@@ -23,6 +23,14 @@ NOMINAL_ROOT_HEIGHT_M = 0.72  # pelvis height the WBC stands and walks at by def
 STATE_MODES = ("estimated", "true")
 # Test-time ablations of a learned residual (`learning.residual`): the channel that is zeroed when applied.
 RESIDUAL_ABLATIONS = ("joint-residual", "command-residual")
+
+
+def check_ablation(ablate: str, label: str = "ablate") -> None:
+    """ValueError starting with `label` unless `ablate` is "" (none) or one of RESIDUAL_ABLATIONS."""
+    if ablate not in ("", *RESIDUAL_ABLATIONS):
+        raise ValueError(f"{label} must be one of {', '.join(RESIDUAL_ABLATIONS)} or empty, got {ablate!r}")
+
+
 # The roles of a learned controller, and what a policy is trained for: one role, or "unified" (both,
 # told apart by the goal command: zero = follow, a command = lead), which a controller runs as one of ROLES.
 ROLES = ("follower", "leader")

@@ -15,7 +15,7 @@ from hybrid_cola import registry
 from hybrid_cola.sim.disturbance import ForceDisturbance
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS
-from hybrid_cola.types import RESIDUAL_ABLATIONS, STATE_MODES
+from hybrid_cola.types import STATE_MODES, check_ablation
 from hybrid_cola.validation import is_finite_positive, is_int
 
 SUITES = ("walk", "walk-wide", "carry", "collab", "collab-test", "lead", "force-ramp", "vertical-force", "push",
@@ -166,8 +166,7 @@ class SuiteSpec:
     ablate: str = ""
 
     def __post_init__(self) -> None:
-        if self.ablate not in ("", *RESIDUAL_ABLATIONS):
-            raise ValueError(f"ablate: must be one of {', '.join(RESIDUAL_ABLATIONS)}, got {self.ablate!r}")
+        check_ablation(self.ablate, "ablate:")
         if self.state not in STATE_MODES:
             raise ValueError(f"state: must be one of {', '.join(STATE_MODES)}, got {self.state!r}")
         if self.name not in SUITES:
@@ -252,34 +251,34 @@ class SuiteSpec:
             registry.check_controller(controller)
             if controller in policy_files and not registry.is_learned(controller):
                 raise ValueError(f"policy_file is for a learned controller, not {controller!r}")
+        # what a controller's episodes add: its policy file, and the ablation of a learned controller
+        per_controller: dict[str, dict[str, Any]] = {c: {} for c in self.controllers}
+        for controller, fields in per_controller.items():
+            if controller in policy_files:
+                fields["policy_file"] = policy_files[controller]
+            if self.ablate and registry.is_learned(controller):
+                fields["ablate"] = self.ablate
         configs = []
         if self.name == "heldout":
             draws = heldout_episode_configs(self.episodes, self.seed, self.duration_s)
             for controller in self.controllers:
-                extra = {"policy_file": policy_files[controller]} if controller in policy_files else {}
-                if self.ablate and registry.is_learned(controller):
-                    extra["ablate"] = self.ablate
                 configs += [config_cls(**{**{f.name: getattr(c, f.name) for f in dataclasses.fields(c)},
                                           "controller": controller, "suite": self.name, "state": self.state,
-                                          **extra}) for c in draws]
+                                          **per_controller[controller]}) for c in draws]
             return configs
         seed0 = self.seed + (COLLAB_TEST_SEED_OFFSET if self.name == "collab-test" else 0)
         for controller in self.controllers:
             for c, cell in enumerate(self.episode_cells()):
                 for k in range(cell.episodes or self.episodes):
-                    extra: dict[str, Any] = {}
+                    extra: dict[str, Any] = dict(per_controller[controller])
                     if cell.partner_mode != "scripted":
                         extra["partner_mode"] = cell.partner_mode
-                    if self.ablate and registry.is_learned(controller):
-                        extra["ablate"] = self.ablate
                     if cell.speeds_mps:
                         extra["speed_mps"] = cell.speeds_mps[k % len(cell.speeds_mps)]
                     if cell.randomize:
                         extra["randomize"] = True
                     if cell.disturbance is not None:
                         extra["disturbance"] = cell.disturbance
-                    if controller in policy_files:
-                        extra["policy_file"] = policy_files[controller]
                     configs.append(config_cls(
                         controller=controller, scenario=cell.scenario, object=cell.object,
                         seed=seed0 + c * self.episodes + k, duration_s=cell.duration_s, suite=self.name,

@@ -1,8 +1,9 @@
 """The registered learned controllers: name -> the shipped policy file and what it must hold.
 
 `policy.make_policy_controller(name)` loads `CHECKPOINT_DIR / LEARNED[name].file` (or a given file)
-and refuses a file whose observation group, role, network kind (`networks.NETWORK_KINDS`) or
-history (frames) is not the entry's. A name whose shipped file is absent is left out of the
+and refuses a file whose observation group, role, network kind (`networks.NETWORK_KINDS`),
+history (frames) or action kind (`types.ACTION_KINDS`) is not the entry's; `acts_as` is the role a
+controller runs a unified file as. A name whose shipped file is absent is left out of the
 suites' default controller set (`registry.available_controllers`).
 """
 

@@ -26,7 +26,7 @@ from hybrid_cola.controllers.admittance import EstimatedWrenchSource
 from hybrid_cola.controllers.base import Action, Observation
 from hybrid_cola.mathutil import clip_array
 from hybrid_cola.robots.g1 import NUM_JOINTS
-from hybrid_cola.types import ACTION_KINDS, RESIDUAL_ABLATIONS, ROLES, TRAINING_ROLES, RobotCommand
+from hybrid_cola.types import ACTION_KINDS, ROLES, TRAINING_ROLES, RobotCommand, check_ablation
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 COMMAND_DIM = 4
@@ -122,8 +122,7 @@ class ResidualPolicyController:
 
     def set_ablation(self, ablate: str) -> None:
         """Zero the channel `ablate` ("" none, or one of RESIDUAL_ABLATIONS) where the action is applied."""
-        if ablate not in ("", *RESIDUAL_ABLATIONS):
-            raise ValueError(f"ablate must be one of {', '.join(RESIDUAL_ABLATIONS)} or empty, got {ablate!r}")
+        check_ablation(ablate)
         self.ablate = ablate
         self._applied_mask = np.ones(ACTION_DIM)
         if ablate == "joint-residual":

@@ -16,7 +16,7 @@ from hybrid_cola.sim.partner import PartnerGains
 from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES
 from hybrid_cola.sim.sensor_noise import SensorNoiseConfig
 from hybrid_cola.sim.termination import FallCriteria
-from hybrid_cola.types import LOG_DT_S, RESIDUAL_ABLATIONS, STATE_MODES
+from hybrid_cola.types import LOG_DT_S, STATE_MODES, check_ablation
 from hybrid_cola.validation import is_finite_positive, is_int
 
 __all__ = ["EpisodeConfig", "EpisodeResult", "PARTNER_MODES"]
@@ -44,7 +44,7 @@ class EpisodeConfig:
         command only, and the partner is the admittance `follower` (its M and D drawn per seed);
         the velocity metrics compare the robot with the goal, the partner force is the force the
         partner receives.
-    ablate: "" or a RESIDUAL_ABLATIONS channel that a learned controller zeroes (recorded; the
+    ablate: "" or a `types.RESIDUAL_ABLATIONS` channel that a learned controller zeroes (recorded; the
         registry builds the controller with it).
     controller, suite and policy_file are recorded with the result; the episode runs the controller
     object it is given (`registry.make_controller` builds it from these names).
@@ -77,8 +77,7 @@ class EpisodeConfig:
     def __post_init__(self) -> None:
         if self.state not in STATE_MODES:
             raise ValueError(f"state must be one of {', '.join(STATE_MODES)}, got {self.state!r}")
-        if self.ablate not in ("", *RESIDUAL_ABLATIONS):
-            raise ValueError(f"ablate must be one of {', '.join(RESIDUAL_ABLATIONS)} or empty, got {self.ablate!r}")
+        check_ablation(self.ablate)
         if self.partner_mode not in PARTNER_MODES:
             raise ValueError(f"partner_mode must be one of {', '.join(PARTNER_MODES)}, got {self.partner_mode!r}")
         if self.partner_mode == "follower" and self.object is None:

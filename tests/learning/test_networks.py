@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import re
 
-import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
+from test_onnx import assert_onnx_reproduces
 
-from hybrid_cola import cli
 from hybrid_cola.learning import policy as policy_mod
 from hybrid_cola.learning import train_config as tc
 from hybrid_cola.learning.learned_controllers import LEARNED
@@ -110,22 +109,7 @@ def test_the_encoder_is_multi_head_attention_over_all_frames():
 
 @pytest.mark.slow  # the ONNX exporter: seconds
 def test_onnx_runtime_reproduces_the_transformer(tmp_path, capsys):
-    import onnxruntime as ort
-
-    path, net = _save(tmp_path / "student_transformer.pt", _meta(25, TransformerSizes()))
-    out = tmp_path / "policy.onnx"
-    assert cli.main(["export-onnx", "--checkpoint", str(path), "--out", str(out)]) == cli.EXIT_OK
-    assert f"ONNX policy {out}" in capsys.readouterr().out
-    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
-    rng = np.random.default_rng(0)
-    for batch in (1, 64):  # the batch dimension is dynamic
-        x = rng.normal(0.0, 2.0, size=(batch, 2675)).astype(np.float32)
-        got = session.run(None, {"obs": x})[0]
-        with torch.no_grad():
-            want = net(torch.from_numpy(x)).numpy()
-        assert got.shape == (batch, 33)
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
-        assert np.abs(want).max() > 0.1  # a non-trivial output
+    assert_onnx_reproduces(*_save(tmp_path / "student_transformer.pt", _meta(25, TransformerSizes())), tmp_path, capsys)
 
 
 def test_a_file_without_network_is_an_mlp_with_the_same_actions(tmp_path):

@@ -58,10 +58,11 @@ def test_policy_file_round_trip_and_registered_role_checks(student, tmp_path):
         policy_mod.load_policy_file(wrong)
 
 
-def test_onnx_runtime_reproduces_the_torch_actions(student, tmp_path, capsys):
+def assert_onnx_reproduces(path, net, tmp_path, capsys):
+    """`export-onnx` of the policy file `path`: ONNX Runtime gives `net`'s actions within 1e-5 at batch
+    1 and 64 (input `obs` (batch, 2675), output `actions` (batch, 33))."""
     import onnxruntime as ort
 
-    path, net = student
     out = tmp_path / "policy.onnx"
     assert cli.main(["export-onnx", "--checkpoint", str(path), "--out", str(out)]) == cli.EXIT_OK
     assert f"ONNX policy {out}" in capsys.readouterr().out
@@ -76,6 +77,10 @@ def test_onnx_runtime_reproduces_the_torch_actions(student, tmp_path, capsys):
         assert got.shape == (batch, 33)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)
         assert np.abs(want).max() > 0.1  # a non-trivial output
+
+
+def test_onnx_runtime_reproduces_the_torch_actions(student, tmp_path, capsys):
+    assert_onnx_reproduces(*student, tmp_path, capsys)
 
 
 def test_export_onnx_of_a_corrupt_file_is_a_usage_error(tmp_path, capsys):

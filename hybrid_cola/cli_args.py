@@ -28,6 +28,7 @@ MAX_EPISODES = 10_000  # bench --episodes: per cell (per controller for walk / h
 MAX_SUITE_EPISODES = 100_000  # bench: episodes of the whole suite, counted before any config is built
 MAX_ITERATIONS = 10**7
 MAX_NUM_ENVS = 4096
+MAX_STEPS_PER_ENV = 100_000  # train --steps-per-env (100 episodes of 20 s at 50 Hz)
 MAX_CHECKPOINT_EVERY_S = 86400.0
 MAX_HISTORY_FRAMES = 1000  # train student --history (20 s of 50 Hz frames)
 

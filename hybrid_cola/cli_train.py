@@ -11,6 +11,7 @@ from hybrid_cola.cli_args import (
     MAX_HISTORY_FRAMES,
     MAX_ITERATIONS,
     MAX_NUM_ENVS,
+    MAX_STEPS_PER_ENV,
     STATE_HELP,
     UsageError,
     add_backend_arguments,
@@ -50,6 +51,13 @@ def add_train_parsers(sub) -> None:
                            help="first iterations that clone the privileged expert before PPO (default 500; 0: PPO only)")
             p.add_argument("--ppo-regularisation", type=nonnegative_float, default=None, metavar="COEF",
                            help="after each PPO update, BC steps towards the expert with this weight (default 0)")
+            p.add_argument("--ppo-regularisation-decay", type=nonnegative_int, default=None, metavar="N",
+                           help="decay the --ppo-regularisation weight linearly to 0 over the first N PPO updates "
+                                "(default 0: constant)")
+            p.add_argument("--curriculum", action="store_true", default=None,
+                           help="a curriculum over the random (Table II) partner's speed and yaw-rate caps: from "
+                                "0.3 m/s, 0.2 rad/s up to 1.0 m/s, 0.8 rad/s as the training success rises "
+                                "(docs/learning.md)")
             p.add_argument("--init-from", type=Path, default=None, metavar="CHECKPOINT.pt",
                            help="start from a teacher run's training checkpoint (actor, critic, DAgger dataset), "
                                 "e.g. PPO fine-tuning of a clone with --bc-iterations 0")
@@ -70,6 +78,8 @@ def add_train_parsers(sub) -> None:
                             "teacher's role)")
         p.add_argument("--iterations", type=int_in(1, MAX_ITERATIONS), default=None,
                        help="TOTAL learning iterations (a resumed run finishes the same total; default: teacher 500 = BC only, student 1500)")
+        p.add_argument("--steps-per-env", type=int_in(1, MAX_STEPS_PER_ENV), default=None, metavar="N",
+                       help="policy steps per env and iteration (default 48): a PPO batch is num-envs x N samples")
         p.add_argument("--num-envs", type=int_in(1, MAX_NUM_ENVS), default=None,
                        help="envs (default: CPU count), stepped in min(envs, CPU count) worker processes "
                             "(--backend ray: min(envs, the cluster's CPUs) actors)")
@@ -101,7 +111,8 @@ def train_config_from_args(args: argparse.Namespace):
 
     cls = train.TeacherTrainConfig if args.kind == "teacher" else train.StudentTrainConfig
     top = {k: v for k, v in (("iterations", args.iterations), ("num_envs", args.num_envs), ("seed", args.seed),
-                             ("checkpoint_every_s", args.checkpoint_every)) if v is not None}
+                             ("checkpoint_every_s", args.checkpoint_every),
+                             ("num_steps_per_env", args.steps_per_env)) if v is not None}
     env_fields = {k: v for k, v in (("role", args.role), ("seed", args.seed), ("state", args.state),
                                     ("student_history", getattr(args, "history", None))) if v is not None}
     network = getattr(args, "network", None)
@@ -120,7 +131,13 @@ def train_config_from_args(args: argparse.Namespace):
         if not args.init_from.is_file():
             raise UsageError(f"--init-from: training checkpoint {str(args.init_from)!r} not found")
         top["init_from"] = str(args.init_from)
-    regularisation = getattr(args, "ppo_regularisation", None)
+    bc_fields = {k: v for k, v in (("ppo_regularisation", getattr(args, "ppo_regularisation", None)),
+                                   ("ppo_regularisation_decay_iterations",
+                                    getattr(args, "ppo_regularisation_decay", None))) if v is not None}
+    if getattr(args, "curriculum", None):
+        from hybrid_cola.learning.curriculum import CurriculumConfig
+
+        env_fields["curriculum"] = CurriculumConfig(enabled=True)
     teacher = getattr(args, "teacher", None)
     if teacher is not None:
         top["teacher"] = str(teacher)
@@ -140,15 +157,15 @@ def train_config_from_args(args: argparse.Namespace):
             base = train.config_from_dict(cls, ckpt["config"])
         except (ValueError, TypeError, KeyError) as exc:
             raise UsageError(f"--resume: training checkpoint {path}: bad config: {exc}") from None
-        if regularisation is not None:
-            top["bc"] = replace(base.bc, ppo_regularisation=regularisation)
+        if bc_fields:
+            top["bc"] = replace(base.bc, **bc_fields)
         if network is not None:  # a changed kind is refused by train()'s resume check, naming student.kind
             top["student"] = replace(base.student, kind=network)
         if reward_overrides:
             env_fields["rewards"] = replace(base.env.rewards, **reward_overrides)
         return replace(base, **top, env=replace(base.env, **env_fields))
-    if regularisation is not None:
-        top["bc"] = train.BCConfig(ppo_regularisation=regularisation)
+    if bc_fields:
+        top["bc"] = train.BCConfig(**bc_fields)
     if args.kind == "student":
         if teacher is None:
             raise UsageError("train student: --teacher is required (unless --resume)")

@@ -22,6 +22,7 @@ import numpy as np
 
 from hybrid_cola.controllers.admittance import heading_yaw_rad
 from hybrid_cola.learning import rewards as rw
+from hybrid_cola.learning.curriculum import CurriculumConfig
 from hybrid_cola.learning.expert import ExpertConfig, PrivilegedExpert
 from hybrid_cola.learning.observations import STUDENT_HISTORY, TEACHER_HISTORY, PolicyObserver
 from hybrid_cola.learning.residual import ACTION_DIM, TRAINING_ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
@@ -64,6 +65,8 @@ class CollabEnvConfig:
     (uniform). randomize: domain randomisation of `EpisodeConfig`. state: `EpisodeConfig.state`. student_history,
     teacher_history: frames of the observation histories. action, rewards: see `residual`, `rewards`.
     expert: the privileged expert whose action every step reports (`expert`, obs group "expert").
+    curriculum: the range curriculum of the `random` partner (`curriculum.CurriculumConfig`; the
+    level of an episode is the env's `curriculum_level` when it starts).
     """
 
     role: str = "follower"
@@ -83,6 +86,7 @@ class CollabEnvConfig:
     action: ResidualActionConfig = field(default_factory=ResidualActionConfig)
     rewards: rw.RewardWeights = field(default_factory=rw.RewardWeights)
     expert: ExpertConfig = field(default_factory=ExpertConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
 
     def __post_init__(self) -> None:
         if self.role not in TRAINING_ROLES:
@@ -140,8 +144,12 @@ def role_at(schedule: tuple[str, float | None], t_s: float) -> str:
     return "follower" if first == "leader" else "leader"
 
 
-def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: int):
-    """The `EpisodeConfig` of episode `episode` of env `env_index` after reset epoch `epoch` (deterministic)."""
+def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: int, level: float | None = None):
+    """The `EpisodeConfig` of episode `episode` of env `env_index` after reset epoch `epoch` (deterministic).
+
+    level: the curriculum level (default `cfg.curriculum.start_level`); with `cfg.curriculum.enabled`
+    it sets the `random` partner's caps (`CurriculumConfig.caps`), else the episode keeps its defaults.
+    """
     from hybrid_cola.sim.episode import EpisodeConfig
 
     rng = np.random.default_rng([cfg.seed, env_index, epoch, episode])
@@ -149,9 +157,13 @@ def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: in
     obj = str(rng.choice(cfg.objects))
     speed = float(rng.uniform(*cfg.speed_range_mps))
     seed = int(rng.integers(0, 2**31 - 1))
+    caps = {}
+    if cfg.curriculum.enabled:
+        speed_cap, yaw_cap = cfg.curriculum.caps(cfg.curriculum.start_level if level is None else level)
+        caps = {"random_max_speed_mps": speed_cap, "random_max_yaw_rate_radps": yaw_cap}
     # controller "wbc" is a placeholder: EpisodeSim gets the ResidualPolicyController
     return EpisodeConfig(controller="wbc", scenario=scenario, object=obj, seed=seed, duration_s=cfg.duration_s,
-                         suite="carry", speed_mps=speed, randomize=cfg.randomize, state=cfg.state)
+                         suite="carry", speed_mps=speed, randomize=cfg.randomize, state=cfg.state, **caps)
 
 
 
@@ -215,7 +227,8 @@ class CollabEnv:
     """One training environment: an `EpisodeSim` stepped at the policy rate, auto-reset on done.
 
     Counters: `epoch` (set by `reset(epoch)`), `episode` (episodes started in this epoch),
-    `episodes_total` (all episodes started, for logging).
+    `episodes_total` (all episodes started, for logging). `curriculum_level`: the curriculum level
+    of the episodes it starts (`episode_config`; set by the trainer, effective at the next start).
     """
 
     def __init__(self, cfg: CollabEnvConfig, env_index: int = 0):
@@ -230,6 +243,7 @@ class CollabEnv:
                                        groups=("student", "teacher"))
         self.expert = PrivilegedExpert(cfg.expert, cfg.action)
         self.epoch, self.episode, self.episodes_total = 0, 0, 0
+        self.curriculum_level = cfg.curriculum.start_level
         self.sim = None
         self._physics_per_policy: int | None = None
 
@@ -252,7 +266,7 @@ class CollabEnv:
 
         if epoch is not None:
             self.epoch, self.episode = int(epoch), 0
-        ep_cfg = episode_config(self.cfg, self.env_index, self.epoch, self.episode)
+        ep_cfg = episode_config(self.cfg, self.env_index, self.epoch, self.episode, self.curriculum_level)
         self.roles = role_schedule(self.cfg, self.env_index, self.epoch, self.episode)
         self.episode += 1
         self.episodes_total += 1

@@ -79,7 +79,8 @@ class EnvBlock:
     first request, so that a failure to build one is that request's error reply.
     Requests (cmd, arg) -> reply: ("reset", epoch) -> writes the observations, ("ok",);
     ("step", None) -> reads the actions, writes observations and scalars, ("ok",);
-    ("get_counters", None) -> ("ok", counters (k, 3)); ("set_counters", counters (k, 3)) -> ("ok",).
+    ("get_counters", None) -> ("ok", counters (k, 3)); ("set_counters", counters (k, 3)) -> ("ok",);
+    ("set_curriculum_level", level) -> ("ok",) (every env's `curriculum_level`, from its next episode).
     Any exception is the reply ("error", env_index, "Type: message", traceback).
     """
 
@@ -121,6 +122,10 @@ class EnvBlock:
                 return ("ok",)
             if cmd == "get_counters":
                 return ("ok", np.stack([env.counters() for env in self.envs]))
+            if cmd == "set_curriculum_level":
+                for env in self.envs:
+                    env.curriculum_level = float(arg)
+                return ("ok",)
             if cmd == "set_counters":
                 for j, (env, c) in enumerate(zip(self.envs, arg)):
                     i = self.env_indices[j]

@@ -17,8 +17,12 @@
   `run_dir/checkpoints/model_<iteration>.pt` (the last `keep_checkpoints` kept): runner state
   (models with their observation normalisers, optimiser), iteration, torch / numpy / python RNG
   states, the envs' episode counters, the DAgger dataset; plus `run_dir/policy.pt`, the policy
-  file of the trained actor (`policy.save_policy_file`, what `hybrid_cola/checkpoints/` ships), and
-  at the switch `run_dir/policy_bc.pt` (the cloned teacher). A killed run loses at most
+  file of the trained actor (`policy.save_policy_file`, what `hybrid_cola/checkpoints/` ships), a
+  copy of it kept as `run_dir/policies/policy_<iteration>.pt` (learning curves are scored on
+  them), and at the switch `run_dir/policy_bc.pt` (the cloned teacher).
+- the range curriculum (`env.curriculum`, `learning.curriculum`): its level is updated at each
+  boundary from the falls of the episodes that ended in the segment, before the envs restart, and
+  is part of the checkpoint. A killed run loses at most
   `checkpoint_every_s` of wall time plus one segment.
 
 A checkpoint holds tensors and plain Python data only (the numpy and python RNG states and the
@@ -65,23 +69,21 @@ from hybrid_cola.atomic_io import write_text_atomic
 from hybrid_cola.learning.checkpoints import (
     TRAIN_FORMAT,
     checkpoint_files,
-    load_training_checkpoint,
     policy_meta_of,
     resume_checkpoint,
     rng_state,
     set_rng_state,
 )
 from hybrid_cola.learning.dataset import AggregateDataset
-from hybrid_cola.learning.policy import CheckpointError, PolicyMeta, load_plain_file, load_policy_file, save_policy_file
+from hybrid_cola.learning.policy import CheckpointError, load_plain_file, save_policy_file
 from hybrid_cola.learning.residual import ACTION_DIM
+from hybrid_cola.learning.run_checks import check_resumable, check_teacher, init_from_checkpoint
 from hybrid_cola.learning.run_files import naming_run_files, open_train_log
 from hybrid_cola.learning.torch_files import atomic_torch_save
 from hybrid_cola.learning.train_config import (
-    RESUMABLE_OVERRIDES,
     StudentTrainConfig,
     TeacherTrainConfig,
     TrainConfig,
-    config_from_dict,
     config_to_dict,
     distillation_runner_cfg,
     kind_of,
@@ -104,39 +106,6 @@ class TrainSummary:
     checkpoints: list[Path]
     losses: dict[int, dict[str, float]]
     policy_path: Path
-
-
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
-def _check_resumable(saved: dict, cfg: TrainConfig, path: Path) -> None:
-    """ValueError naming the config fields (dotted) in which `cfg` differs from the run's `saved` one
-    (a field the saved config lacks counts as its default, as `config_from_dict` reads it)."""
-    try:
-        saved = config_to_dict(config_from_dict(type(cfg), saved))
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"cannot resume from {path}: bad config: {exc}") from None
-    old, now = _flatten(saved), _flatten(config_to_dict(cfg))
-    diff = sorted(k for k in set(old) | set(now) if k not in RESUMABLE_OVERRIDES and old.get(k) != now.get(k))
-    if diff:
-        raise ValueError(f"cannot resume from {path}: the config differs in {', '.join(diff)} "
-                         f"(only {', '.join(RESUMABLE_OVERRIDES)} may change)")
-
-
-def check_teacher(cfg: StudentTrainConfig) -> PolicyMeta:
-    """The teacher policy file's header; CheckpointError unless it is an MLP teacher of the student's role."""
-    meta = load_policy_file(cfg.teacher).meta
-    if meta.obs_group != "teacher" or meta.role != cfg.env.role or meta.kind != "mlp":
-        raise CheckpointError(f"teacher {cfg.teacher}: holds a {meta.role} {meta.obs_group} ({meta.kind}), "
-                              f"the student needs a {cfg.env.role} teacher (mlp)")
-    return meta
 
 
 class _Run(UpdateRules):
@@ -166,6 +135,9 @@ class _Run(UpdateRules):
             for warning in caught:  # e.g. rsl_rl's note on gradient_length: in the log, not on stderr
                 print(f"warning: {warning.category.__name__}: {warning.message}")
         self.alg = self.runner.alg
+        self.curriculum = cfg.env.curriculum
+        self.curriculum_level = self.curriculum.start_level
+        self.segment_fell: list[bool] = []  # falls of the episodes that ended in the current segment
         self.dataset = None
         if self.kind == "student" or cfg.bc_iterations > 0 or cfg.init_from:
             group = "student" if self.kind == "student" else "teacher"
@@ -213,6 +185,7 @@ class _Run(UpdateRules):
             if "ppo_learning_rate" in ckpt:  # rsl_rl's load reads it off the optimiser, which BC iterations set to theirs
                 self.alg.learning_rate = float(ckpt["ppo_learning_rate"])
             self.env.set_counters(ckpt["env_counters"].numpy())
+            self.curriculum_level = float(ckpt.get("curriculum_level", self.curriculum.start_level))
             self.runner.logger.tot_timesteps = int(ckpt["logger"]["tot_timesteps"])
             self.runner.logger.tot_time = float(ckpt["logger"]["tot_time"])
             set_rng_state(ckpt["rng"])
@@ -238,20 +211,42 @@ class _Run(UpdateRules):
                            "tot_time": float(self.runner.logger.tot_time)}}
         if self.kind == "teacher":
             ckpt["ppo_learning_rate"] = float(self.alg.learning_rate)
+        if self.curriculum.enabled:
+            ckpt["curriculum_level"] = float(self.curriculum_level)
         if self.dataset is not None:
             ckpt["dataset"] = self.dataset.state_dict()
         path = self.ckpt_dir / f"model_{iteration:06d}.pt"
         atomic_torch_save(ckpt, path)
         meta, state = policy_meta_of(ckpt)
         save_policy_file(self.run_dir / "policy.pt", meta, state)
+        save_policy_file(self.run_dir / "policies" / f"policy_{iteration:06d}.pt", meta, state)
         if bc_copy:
             save_policy_file(self.run_dir / "policy_bc.pt", meta, state)
         for _, old in checkpoint_files(self.run_dir)[:-self.cfg.keep_checkpoints]:
             old.unlink()
         return path
 
+    def advance_curriculum(self, iteration: int, log_file) -> None:
+        """At a segment boundary (after `iteration` iterations): the curriculum's next level from the
+        segment's finished episodes (`CurriculumConfig.next_level`), logged; the segment's record cleared."""
+        fell, self.segment_fell = self.segment_fell, []
+        if not self.curriculum.enabled:
+            return
+        self.curriculum_level = self.curriculum.next_level(self.curriculum_level, fell)
+        success = 1.0 - sum(fell) / len(fell) if fell else float("nan")
+        speed_cap, yaw_cap = self.curriculum.caps(self.curriculum_level)
+        print(f"curriculum after iteration {iteration}: {len(fell)} episodes, success {success:.2f} -> level "
+              f"{self.curriculum_level:.2f} (random partner <= {speed_cap:.2f} m/s, {yaw_cap:.2f} rad/s)", file=log_file)
+        writer = self.runner.logger.writer
+        if writer is not None and hasattr(writer, "add_scalar"):
+            writer.add_scalar("Curriculum/level", self.curriculum_level, iteration)
+            writer.add_scalar("Curriculum/segment_success", success, iteration)
+
     def restart_envs(self, epoch: int):
-        """Deterministic reset of every env (reset epoch = `epoch`) and of the logger's running sums."""
+        """Deterministic reset of every env (reset epoch = `epoch`, at the curriculum's level) and of
+        the logger's running sums."""
+        if self.curriculum.enabled:
+            self.env.set_curriculum_level(self.curriculum_level)
         obs = self.env.reset_all(epoch)
         self.runner.logger.cur_reward_sum.zero_()
         self.runner.logger.cur_episode_length.zero_()
@@ -277,6 +272,8 @@ class _Run(UpdateRules):
                     actions = torch.where(use_expert, obs["expert"].to(actions.dtype), actions)
                 obs, rewards, dones, extras = env.step(actions)
                 check_nan(obs, rewards, dones)
+                if "/episode/fell" in extras["log"]:
+                    self.segment_fell.extend(bool(f > 0.5) for f in extras["log"]["/episode/fell"].tolist())
                 alg.process_env_step(obs, rewards, dones, extras)
                 logger.process_env_step(rewards, dones, extras, None)
             collect_s = time.time() - t0
@@ -289,12 +286,13 @@ class _Run(UpdateRules):
         elif self.kind == "student":
             losses = self._student_update()
         else:
-            expert_obs = alg.storage.observations.flatten(0, 1).clone() if self._regularised else None
+            weight = self.cfg.bc.regularisation_weight(self.cfg.ppo_update_index(it)) if self._regularised else 0.0
+            expert_obs = alg.storage.observations.flatten(0, 1).clone() if weight > 0.0 else None
             losses = alg.update()
             if expert_obs is not None:
                 self.dataset.add(expert_obs["teacher"], expert_obs["expert"])
-                losses["expert_regularisation"] = self._fit_dataset(alg.actor, self.cfg.bc.dataset,
-                                                                    scale=self.cfg.bc.ppo_regularisation)
+                losses["expert_regularisation"] = self._fit_dataset(alg.actor, self.cfg.bc.dataset, scale=weight)
+                losses["expert_regularisation_weight"] = weight
         learn_s = time.time() - t1
         self.runner.current_learning_iteration = it
         with contextlib.redirect_stdout(log_file):
@@ -308,27 +306,6 @@ def _progress_bar(total: int, initial: int, enabled: bool, kind: str):
     from tqdm import tqdm
 
     return tqdm(total=total, initial=initial, disable=not enabled, desc=f"train {kind}", unit="it", dynamic_ncols=True)
-
-
-def _init_from_checkpoint(cfg: TeacherTrainConfig) -> tuple[Path, dict]:
-    """(path, checkpoint) of `cfg.init_from`: a teacher training checkpoint whose networks, role and
-    observation sizes are this config's; CheckpointError naming the file otherwise."""
-    path = Path(cfg.init_from)
-    ckpt = load_training_checkpoint(path)
-    if ckpt["kind"] != "teacher":
-        raise CheckpointError(f"init_from {path}: a {ckpt['kind']} checkpoint, not a teacher's")
-    try:
-        saved = config_from_dict(TeacherTrainConfig, ckpt["config"])
-    except (TypeError, ValueError, KeyError) as exc:
-        raise CheckpointError(f"init_from {path}: bad config: {exc}") from None
-    mismatch = [name for name, a, b in (("actor", saved.actor.hidden_dims, cfg.actor.hidden_dims),
-                                          ("critic", saved.critic.hidden_dims, cfg.critic.hidden_dims),
-                                          ("env.role", saved.env.role, cfg.env.role),
-                                          ("env.teacher_history", saved.env.teacher_history, cfg.env.teacher_history),
-                                          ("env.action", saved.env.action, cfg.env.action)) if a != b]
-    if mismatch:
-        raise CheckpointError(f"init_from {path}: its config differs in {', '.join(mismatch)}")
-    return path, ckpt
 
 
 def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=None, progress: bool = True,
@@ -354,7 +331,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
         path, ckpt = resume_checkpoint(run_dir)
         if ckpt["kind"] != kind_of(cfg):
             raise ValueError(f"cannot resume from {path}: it is a {ckpt['kind']} run")
-        _check_resumable(ckpt["config"], cfg, path)
+        check_resumable(ckpt["config"], cfg, path)
         done = int(ckpt["iteration"])
         if cfg.iterations < done:
             raise ValueError(f"--iterations {cfg.iterations} is below the iteration {done} of {path}: "
@@ -362,7 +339,7 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
         if cfg.iterations == done:
             return TrainSummary(run_dir, done, done, [], {}, run_dir / "policy.pt")
     elif isinstance(cfg, TeacherTrainConfig) and cfg.init_from:
-        init_ckpt = _init_from_checkpoint(cfg)
+        init_ckpt = init_from_checkpoint(cfg)
     if isinstance(cfg, StudentTrainConfig):
         check_teacher(cfg)
     if env is not None and (env.num_envs != cfg.num_envs or env.env_cfg != cfg.env):
@@ -402,6 +379,8 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
                     done_it = it + 1
                     switch = run.kind == "teacher" and done_it == cfg.bc_iterations  # BC ends: keep the clone
                     boundary = run.is_boundary(done_it)
+                    if boundary:
+                        run.advance_curriculum(done_it, log_file)
                     due = boundary and time.monotonic() - last_ckpt_s >= cfg.checkpoint_every_s
                     if switch or done_it == cfg.iterations or due:
                         checkpoints.append(run.save(done_it, bc_copy=switch))

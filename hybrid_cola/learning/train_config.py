@@ -132,6 +132,9 @@ class BCConfig:
     PPO's learning rate) on ppo_regularisation x ||actor mean - expert action||^2 over dataset
     mini-batches, the PPO rollouts' states joining the dataset with the expert's labels (a DAPG-
     style pull towards the expert that keeps PPO from drifting off it); 0: plain PPO.
+    ppo_regularisation_decay_iterations: 0 keeps that weight constant; N > 0 decays it linearly
+    from ppo_regularisation at the first PPO update to 0 after N PPO updates
+    (`regularisation_weight`), so that PPO starts near the expert and is free of it later.
     """
 
     learning_rate: float = 1e-3
@@ -140,9 +143,13 @@ class BCConfig:
     expert_fraction_zero_at: float = 0.5
     value_loss_coef: float = 1.0
     ppo_regularisation: float = 0.0
+    ppo_regularisation_decay_iterations: int = 0
 
     def __post_init__(self) -> None:
         _check_positive("BCConfig", "learning_rate", self.learning_rate)
+        n = self.ppo_regularisation_decay_iterations
+        if not is_int(n) or n < 0:
+            raise ValueError(f"BCConfig.ppo_regularisation_decay_iterations must be an integer >= 0, got {n!r}")
         if not is_finite_nonnegative(self.ppo_regularisation):
             raise ValueError(f"BCConfig.ppo_regularisation must be finite and >= 0, got {self.ppo_regularisation}")
         if not 0.0 <= self.expert_fraction_start <= 1.0:
@@ -151,6 +158,13 @@ class BCConfig:
             raise ValueError(f"BCConfig.expert_fraction_zero_at must be in (0, 1], got {self.expert_fraction_zero_at}")
         if not is_finite_nonnegative(self.value_loss_coef):
             raise ValueError(f"BCConfig.value_loss_coef must be finite and >= 0, got {self.value_loss_coef}")
+
+    def regularisation_weight(self, ppo_update: int) -> float:
+        """The expert-regularisation weight of PPO update `ppo_update` (0 = the first one)."""
+        n = self.ppo_regularisation_decay_iterations
+        if n == 0:
+            return float(self.ppo_regularisation)
+        return float(self.ppo_regularisation * max(0.0, 1.0 - ppo_update / n))
 
     def expert_fraction(self, iteration: int, bc_iterations: int) -> float:
         """Share of env steps that execute the expert's action in BC iteration `iteration`."""
@@ -255,6 +269,10 @@ class TeacherTrainConfig(_RunConfig):
             if getattr(self, name).kind != "mlp":
                 raise ValueError(f"TeacherTrainConfig.{name}.kind must be 'mlp' (the transformer is a student "
                                  f"network), got {getattr(self, name).kind!r}")
+
+    def ppo_update_index(self, iteration: int) -> int:
+        """The index of iteration `iteration` among the PPO updates (0 = the first after BC and the critic warm-up)."""
+        return iteration - self.bc_iterations - self.critic_warmup_iterations
 
     def critic_only(self, iteration: int) -> bool:
         """True for the critic warm-up iterations (the first `critic_warmup_iterations` after BC)."""

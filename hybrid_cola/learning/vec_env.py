@@ -319,6 +319,10 @@ class CollabVecEnv(VecEnv):
             raise ValueError(f"counters must have shape ({self.num_envs}, 3), got {counters.shape}")
         self._request([("set_counters", counters[list(envs)]) for envs in self.worker_envs])
 
+    def set_curriculum_level(self, level: float) -> None:
+        """Every env's curriculum level (`CollabEnv.curriculum_level`), effective from its next episode start."""
+        self._request([("set_curriculum_level", float(level))] * self.num_workers)
+
     def close(self) -> None:
         """Stop the workers (idempotent): ask them to exit, then terminate any that did not (Ray: kill
         the actors, and end the Ray session the env started)."""

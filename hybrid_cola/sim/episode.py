@@ -90,7 +90,9 @@ class EpisodeSim:
             self.lever_end_m = float(obj0.pos_partner_end_world_m[0] - obj0.pos_robot_end_world_m[0])
             self.lever_root_m = float(obj0.pos_partner_end_world_m[0] - d.qpos[0])
             self.scenario = make_scenario(cfg.scenario, cfg.seed, cfg.speed_mps, cfg.duration_s,
-                                          nominal_end_height_m=self.nominal_end_m, turn_lever_arm_m=self.lever_end_m)
+                                          nominal_end_height_m=self.nominal_end_m, turn_lever_arm_m=self.lever_end_m,
+                                          max_speed_mps=cfg.random_max_speed_mps,
+                                          max_yaw_rate_radps=cfg.random_max_yaw_rate_radps)
             self.partner = PartnerController(gains, m.opt.timestep, self.scene.supported_mass_kg)
             self.follower = None
             if cfg.partner_mode == "follower":

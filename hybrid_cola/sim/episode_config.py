@@ -13,7 +13,7 @@ from hybrid_cola.sim.disturbance import ForceDisturbance
 from hybrid_cola.sim.follower_partner import FollowerParams
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerGains
-from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES
+from hybrid_cola.sim.scenarios import RANDOM_MAX_SPEED_MPS, RANDOM_MAX_YAW_RATE_RADPS, SCENARIOS, WALK_COMMAND_RANGES
 from hybrid_cola.sim.sensor_noise import SensorNoiseConfig
 from hybrid_cola.sim.termination import FallCriteria
 from hybrid_cola.types import LOG_DT_S, STATE_MODES, check_ablation
@@ -31,7 +31,9 @@ class EpisodeConfig:
     """One episode. The walk scenarios (`WALK_COMMAND_RANGES`: "walk", "walk-wide") have no object
     and a random command schedule.
 
-    speed_mps: partner speed of the carry scenarios. log_dt_s: logging period.
+    speed_mps: partner speed of the carry scenarios. random_max_speed_mps, random_max_yaw_rate_radps:
+    caps of the `random` partner's velocity norm (m/s) and |yaw rate| (rad/s) (`make_scenario`;
+    Table II's ranges reach 1.0 m/s and 0.8 rad/s). log_dt_s: logging period.
     settle_s: metrics skip the first settle_s seconds. velocity_window_s: robot and reference
     velocities are averaged over this window (one gait cycle) before comparing, so that the
     step-to-step sway of a walking pelvis is not counted as tracking error.
@@ -57,6 +59,8 @@ class EpisodeConfig:
     duration_s: float = 20.0
     suite: str = "carry"
     speed_mps: float = 0.3
+    random_max_speed_mps: float = RANDOM_MAX_SPEED_MPS
+    random_max_yaw_rate_radps: float = RANDOM_MAX_YAW_RATE_RADPS
     log_dt_s: float = LOG_DT_S
     settle_s: float = 1.0
     velocity_window_s: float = 0.96
@@ -95,6 +99,10 @@ class EpisodeConfig:
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         if not 0.0 <= self.speed_mps <= 1.0:
             raise ValueError(f"speed_mps must be in [0, 1] m/s, got {self.speed_mps}")
+        if not 0.0 <= self.random_max_speed_mps <= 1.0:
+            raise ValueError(f"random_max_speed_mps must be in [0, 1] m/s, got {self.random_max_speed_mps}")
+        if not 0.0 <= self.random_max_yaw_rate_radps <= 1.2:
+            raise ValueError(f"random_max_yaw_rate_radps must be in [0, 1.2] rad/s, got {self.random_max_yaw_rate_radps}")
         if self.scenario in WALK_COMMAND_RANGES and self.object is not None:
             raise ValueError(f"the {self.scenario} scenario has no object: use object=None")
 

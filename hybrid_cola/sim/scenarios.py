@@ -33,6 +33,10 @@ ORACLE_ROOT_HEIGHT_RANGE_M = (0.55, 0.76)
 TURN_YAW_RATE_RADPS = 0.3
 SQUAT_DEPTH_M = 0.20  # squat goes from the nominal 0.75 m end height down to 0.55 m
 SQUAT_HALF_PERIOD_S = 4.0
+# caps of the `random` partner (norm of its velocity, |yaw rate|) unless an episode sets its own
+# (`EpisodeConfig.random_max_speed_mps`): below Table II's 1.0 m/s and 0.8 rad/s, which the WBC does not track
+RANDOM_MAX_SPEED_MPS = 0.5
+RANDOM_MAX_YAW_RATE_RADPS = 0.4
 
 
 @dataclass(frozen=True)
@@ -207,8 +211,8 @@ def make_scenario(
     duration_s: float = 20.0,
     *,
     nominal_end_height_m: float = NOMINAL_END_HEIGHT_M,
-    max_speed_mps: float = 0.5,
-    max_yaw_rate_radps: float = 0.4,
+    max_speed_mps: float = RANDOM_MAX_SPEED_MPS,
+    max_yaw_rate_radps: float = RANDOM_MAX_YAW_RATE_RADPS,
     random_ranges: RandomPartnerRanges = RandomPartnerRanges(),
     turn_lever_arm_m: float = 0.0,
 ) -> Scenario:

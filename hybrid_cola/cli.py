@@ -1,5 +1,5 @@
 """`hybrid-cola` command line: `run` one episode, `bench` a suite, `bench-env` the training env's
-throughput, `train` a policy, `export-onnx`.
+throughput, `train` a policy, `learning-curve` of a training run, `export-onnx`.
 
 Exit codes: 0 success (`run`: the robot did not fall), 1 the `run` episode fell, 2 bad input
 (unknown name, bad number, unwritable output, missing robot description), 3 unexpected error,
@@ -44,7 +44,13 @@ from hybrid_cola.cli_args import (
     seconds_in,
     seed,
 )
-from hybrid_cola.cli_train import add_train_parsers, cmd_export_onnx, train_config_from_args, train_os_error
+from hybrid_cola.cli_train import (
+    add_learning_curve_parser,
+    add_train_parsers,
+    cmd_export_onnx,
+    train_config_from_args,
+    train_os_error,
+)
 from hybrid_cola.types import RESIDUAL_ABLATIONS, STATE_MODES
 
 __all__ = ["main", "build_parser", "UsageError", "train_config_from_args", "train_os_error", "MAX_SEED"]
@@ -126,6 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     env_throughput.add_arguments(bench_env)
     bench_env.set_defaults(handler=_cmd_bench_env)
     add_train_parsers(sub)
+    add_learning_curve_parser(sub)
 
     export = sub.add_parser("export-onnx", help="write a policy file (e.g. a student) as ONNX")
     export.add_argument("--checkpoint", type=Path, required=True, metavar="POLICY.pt",

@@ -1,4 +1,4 @@
-"""`hybrid-cola train teacher|student` and `export-onnx`: their arguments and handlers."""
+"""`hybrid-cola train teacher|student`, `learning-curve` and `export-onnx`: their arguments and handlers."""
 
 from __future__ import annotations
 
@@ -8,17 +8,21 @@ from pathlib import Path
 
 from hybrid_cola.cli_args import (
     MAX_CHECKPOINT_EVERY_S,
+    MAX_EPISODES,
     MAX_HISTORY_FRAMES,
     MAX_ITERATIONS,
     MAX_NUM_ENVS,
     MAX_STEPS_PER_ENV,
+    MAX_WORKERS,
     STATE_HELP,
     UsageError,
     add_backend_arguments,
     check_backend_args,
+    check_policy_files,
     ensure_writable_dir,
     error_line,
     int_in,
+    name_list,
     nonnegative_float,
     nonnegative_int,
     out_path,
@@ -260,4 +264,54 @@ def cmd_export_onnx(args: argparse.Namespace) -> int:
     except OSError as exc:  # a full disk, a read-only folder: name the file
         raise UsageError(train_os_error(exc)) from None
     print(f"ONNX policy {out}")
+    return EXIT_OK
+
+
+def add_learning_curve_parser(sub) -> None:
+    """`learning-curve`: score a run's kept policy files on one evaluation set, write CSV + PNG."""
+    p = sub.add_parser("learning-curve", help="score a training run's kept policies (policies/policy_<it>.pt) on "
+                                              "a fixed evaluation set and plot its learning curves")
+    p.add_argument("--run-dir", type=Path, required=True, metavar="DIR", help="a training run folder")
+    p.add_argument("--controller", default="teacher",
+                   help="the learned controller that runs the policy files (default teacher)")
+    p.add_argument("--suite", default="heldout", help="the evaluation set: a bench suite (default heldout)")
+    p.add_argument("--episodes", type=int_in(1, MAX_EPISODES), default=None,
+                   help="episodes per controller (heldout) or per cell (default: the suite's)")
+    p.add_argument("--scenarios", type=name_list, default=None, help="collab / carry: only these scenarios")
+    p.add_argument("--seed", type=seed, default=0, help="first seed (default 0)")
+    p.add_argument("--state", choices=STATE_MODES, default="estimated", help=STATE_HELP)
+    p.add_argument("--workers", type=int_in(1, MAX_WORKERS), default=None, help="episodes run at once (default: CPU count)")
+    p.add_argument("--out", type=out_path, required=True, metavar="DIR",
+                   help="output folder: one bench folder per policy, learning_curve.csv and .png")
+    p.add_argument("--resume", action="store_true", help="continue a scoring that was killed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=cmd_learning_curve)
+
+
+def cmd_learning_curve(args: argparse.Namespace) -> int:
+    from hybrid_cola.bench import learning_curve, suites
+    from hybrid_cola.bench.records import BenchOutputError
+
+    if not args.run_dir.is_dir():
+        raise UsageError(f"--run-dir: {str(args.run_dir)!r} is not a folder")
+    files = learning_curve.policy_files(args.run_dir)
+    if not files:
+        raise UsageError(f"--run-dir: {args.run_dir / 'policies'} holds no policy_<iteration>.pt")
+    try:  # the suite, its numbers and the controller name; every file must load as that controller
+        spec = suites.SuiteSpec(args.suite, (args.controller,), args.episodes, args.seed, scenarios=args.scenarios,
+                                state=args.state)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    check_policy_files((args.controller, str(path)) for _, path in files)
+    ensure_writable_dir(args.out, "--out")
+    try:
+        scores = learning_curve.score_policies(args.run_dir, args.out, spec, workers=args.workers,
+                                               resume=args.resume, progress=not args.no_progress)
+    except (ValueError, BenchOutputError) as exc:
+        raise UsageError(str(exc)) from None
+    paths = learning_curve.write_learning_curves(args.run_dir, scores, args.out)
+    for iteration, s in sorted(scores.items()):
+        print(f"iteration {iteration}: success {s['success_rate']:.2f} of {s['episodes']}, "
+              f"partner force {s['partner_force_N'] or float('nan'):.2f} N")
+    print(f"learning curves {paths['csv']}, {paths['png']}")
     return EXIT_OK

@@ -63,8 +63,8 @@ def add_train_parsers(sub) -> None:
                                 "0.3 m/s, 0.2 rad/s up to 1.0 m/s, 0.8 rad/s as the training success rises "
                                 "(docs/learning.md)")
             p.add_argument("--init-from", type=Path, default=None, metavar="CHECKPOINT.pt",
-                           help="start from a teacher run's training checkpoint (actor, critic, DAgger dataset), "
-                                "e.g. PPO fine-tuning of a clone with --bc-iterations 0")
+                           help="start from a teacher run's training checkpoint (actor, critic, DAgger dataset) or a "
+                                "teacher policy file (its actor), e.g. PPO fine-tuning of a clone with --bc-iterations 0")
             p.add_argument("--critic-warmup-iterations", type=nonnegative_int, default=None, metavar="N",
                            help="first N PPO iterations fit only the critic (default 0)")
             p.add_argument("--joint-action-std", type=positive_float, default=None, metavar="STD",
@@ -133,7 +133,7 @@ def train_config_from_args(args: argparse.Namespace):
         if args.resume:
             raise UsageError("train teacher: --init-from starts a new run; it cannot be combined with --resume")
         if not args.init_from.is_file():
-            raise UsageError(f"--init-from: training checkpoint {str(args.init_from)!r} not found")
+            raise UsageError(f"--init-from: training checkpoint or policy file {str(args.init_from)!r} not found")
         top["init_from"] = str(args.init_from)
     bc_fields = {k: v for k, v in (("ppo_regularisation", getattr(args, "ppo_regularisation", None)),
                                    ("ppo_regularisation_decay_iterations",

@@ -1,13 +1,13 @@
 """The checks a training run makes before it builds an env: that a resumed run's config is the
 checkpoint's (`check_resumable`), that a student's teacher file fits it (`check_teacher`) and that
-an `init_from` checkpoint fits the teacher config (`init_from_checkpoint`)."""
+an `init_from` checkpoint or policy file fits the teacher config (`init_from_checkpoint`)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from hybrid_cola.learning.checkpoints import load_training_checkpoint
-from hybrid_cola.learning.policy import CheckpointError, PolicyMeta, load_policy_file
+from hybrid_cola.learning.policy import POLICY_FORMAT, CheckpointError, PolicyMeta, load_plain_file, load_policy_file
 from hybrid_cola.learning.train_config import (
     RESUMABLE_OVERRIDES,
     StudentTrainConfig,
@@ -54,9 +54,21 @@ def check_teacher(cfg: StudentTrainConfig) -> PolicyMeta:
 
 
 def init_from_checkpoint(cfg: TeacherTrainConfig) -> tuple[Path, dict]:
-    """(path, checkpoint) of `cfg.init_from`: a teacher training checkpoint whose networks, role and
+    """(path, checkpoint) of `cfg.init_from`: a teacher training checkpoint, or a teacher policy file
+    (then the checkpoint is {"policy_state_dict": its actor state}), whose networks, role and
     observation sizes are this config's; CheckpointError naming the file otherwise."""
     path = Path(cfg.init_from)
+    payload = load_plain_file(path, "init_from")
+    if isinstance(payload, dict) and payload.get("format") == POLICY_FORMAT:
+        meta = load_policy_file(path).meta
+        mismatch = [name for name, a, b in (("obs_group", meta.obs_group, cfg.actor_group),
+                                              ("actor", tuple(meta.hidden_dims), cfg.actor.hidden_dims),
+                                              ("env.role", meta.role, cfg.env.role),
+                                              ("env.teacher_history", meta.history, cfg.env.teacher_history),
+                                              ("env.action", meta.action, cfg.env.action)) if a != b]
+        if mismatch:
+            raise CheckpointError(f"init_from {path}: the policy file differs from the run in {', '.join(mismatch)}")
+        return path, {"policy_state_dict": payload["state_dict"]}
     ckpt = load_training_checkpoint(path)
     if ckpt["kind"] != "teacher":
         raise CheckpointError(f"init_from {path}: a {ckpt['kind']} checkpoint, not a teacher's")

@@ -167,8 +167,12 @@ class _Run(UpdateRules):
             scale_output_layer(self.alg.student, self.cfg.student.output_init_scale)
 
     def _load_init_from(self, path: Path, ckpt: dict) -> None:
-        """Actor, critic (with normalisers) and DAgger dataset of a teacher training checkpoint (`init_from`)."""
+        """Actor, critic (with normalisers) and DAgger dataset of a teacher training checkpoint, or the
+        actor alone (with its normaliser and action std) of a policy file (`init_from`)."""
         try:
+            if "policy_state_dict" in ckpt:
+                self.alg.load({"actor_state_dict": ckpt["policy_state_dict"]}, {"actor": True}, strict=True)
+                return
             self.alg.load(ckpt["runner"], {"actor": True, "critic": True}, strict=True)
             if "dataset" in ckpt:
                 self.dataset.load_state_dict(ckpt["dataset"])

@@ -226,8 +226,10 @@ class TeacherTrainConfig(_RunConfig):
     init_from: a teacher run's training checkpoint (`checkpoints/model_<it>.pt`) to start from: its
     actor and critic (observation normalisers included) and its aggregated DAgger dataset (the
     expert labels of `BCConfig.ppo_regularisation`), with a fresh optimiser, at iteration 0 of this
-    run (e.g. PPO fine-tuning of a finished clone with bc_iterations = 0). Its networks, role and
-    observation sizes must be this config's. "": start from scratch.
+    run (e.g. PPO fine-tuning of a finished clone with bc_iterations = 0); or a teacher policy file
+    (e.g. the shipped `teacher.pt`): its actor alone (normaliser and action std included), the
+    critic and the dataset start empty (a critic warm-up fits the critic first). Its networks,
+    role and observation sizes must be this config's. "": start from scratch.
     critic_warmup_iterations: the first PPO iterations (after bc_iterations) fit only the critic
     (value regression on the rollouts' GAE returns, PPO's epochs x mini-batches; the actor is
     untouched), so that PPO's first policy gradients use a critic of the policy it starts from.

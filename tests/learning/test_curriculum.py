@@ -146,3 +146,22 @@ def test_the_curriculum_rises_at_the_boundaries_and_resumes_exactly(tmp_path, mo
         resumed = tr.train(RUN, tmp_path / "cut", env=env, resume=True, progress=False, store_code_state=False)
         assert resumed.losses[2] == full.losses[2] and resumed.losses[3] == full.losses[3]
         assert ck.load_training_checkpoint(ck.latest_checkpoint(tmp_path / "cut"))["curriculum_level"] == pytest.approx(0.7)
+
+
+@pytest.mark.slow
+def test_ppo_starts_from_a_teacher_policy_file_with_its_actor_as_it_is(tmp_path):
+    """init_from a policy file: its actor (normaliser and std included); a critic warm-up leaves it so."""
+    from hybrid_cola.learning.policy import CheckpointError, load_plain_file
+
+    base = replace(RUN, iterations=2, env=CollabEnvConfig(duration_s=0.3))
+    tr.train(base, tmp_path / "clone", progress=False, store_code_state=False)
+    policy = tmp_path / "clone" / "policy.pt"
+    warm = replace(base, iterations=1, init_from=str(policy), critic_warmup_iterations=1)
+    tr.train(warm, tmp_path / "ppo", progress=False, store_code_state=False)
+    loaded = load_plain_file(policy, "policy")["state_dict"]
+    actor = ck.load_training_checkpoint(ck.latest_checkpoint(tmp_path / "ppo"))["runner"]["actor_state_dict"]
+    assert set(actor) == set(loaded)
+    assert all(torch.equal(actor[k], loaded[k]) for k in loaded)
+    with pytest.raises(CheckpointError, match=r"policy file differs from the run in env\.role"):
+        tr.train(replace(warm, env=replace(warm.env, role="leader")), tmp_path / "bad", progress=False,
+                 store_code_state=False)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hybrid_cola.learning import policy as policy_mod
+from hybrid_cola.learning.learned_controllers import LEARNED
 from hybrid_cola.learning.observations import PRIVILEGED_FRAME_DIM, PROPRIO_FRAME_DIM
 
 
@@ -44,3 +45,14 @@ def test_shipped_student_walks_with_the_partner(name, walks):
         assert 0.15 < speed < 0.5  # the partner walks at 0.3 m/s from ~1.5 s; the robot moves with it
     else:
         assert abs(speed) < 0.1
+
+
+@pytest.mark.parametrize("name", [n for n, e in LEARNED.items() if (policy_mod.CHECKPOINT_DIR / e.file).is_file()])
+def test_every_shipped_file_holds_what_its_entry_says(name):
+    """Each shipped file loads as its controller: group, role, network kind, history, action kind."""
+    entry = LEARNED[name]
+    meta = policy_mod.make_policy_controller(name).net.meta
+    frame = PROPRIO_FRAME_DIM + (PRIVILEGED_FRAME_DIM if entry.obs_group == "teacher" else 0)
+    assert (meta.obs_group, meta.role, meta.kind, meta.history) == (entry.obs_group, entry.role, entry.kind, entry.history)
+    assert meta.obs_dim == frame * meta.history and meta.action.joint_scale_rad == (0.0 if entry.action == "goal" else 0.05)
+    assert (policy_mod.CHECKPOINT_DIR / entry.file).stat().st_size < 4_000_000

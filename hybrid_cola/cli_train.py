@@ -29,6 +29,7 @@ from hybrid_cola.cli_args import (
     positive_float,
     seconds_in,
     seed,
+    unit_float,
 )
 from hybrid_cola.types import ACTION_KINDS, NETWORK_KINDS, STATE_MODES, TRAINING_ROLES
 
@@ -62,6 +63,11 @@ def add_train_parsers(sub) -> None:
                            help="a curriculum over the random (Table II) partner's speed and yaw-rate caps: from "
                                 "0.3 m/s, 0.2 rad/s up to 1.0 m/s, 0.8 rad/s as the training success rises "
                                 "(docs/learning.md)")
+            p.add_argument("--curriculum-promote", type=unit_float, default=None, metavar="SUCCESS",
+                           help="with --curriculum: widen the ranges after a segment whose success rate is above "
+                                "this (default 0.8)")
+            p.add_argument("--curriculum-demote", type=unit_float, default=None, metavar="SUCCESS",
+                           help="with --curriculum: narrow them after one below this (default 0.5)")
             p.add_argument("--init-from", type=Path, default=None, metavar="CHECKPOINT.pt",
                            help="start from a teacher run's training checkpoint (actor, critic, DAgger dataset) or a "
                                 "teacher policy file (its actor), e.g. PPO fine-tuning of a clone with --bc-iterations 0")
@@ -138,10 +144,14 @@ def train_config_from_args(args: argparse.Namespace):
     bc_fields = {k: v for k, v in (("ppo_regularisation", getattr(args, "ppo_regularisation", None)),
                                    ("ppo_regularisation_decay_iterations",
                                     getattr(args, "ppo_regularisation_decay", None))) if v is not None}
+    thresholds = {k: v for k, v in (("promote_above", getattr(args, "curriculum_promote", None)),
+                                    ("demote_below", getattr(args, "curriculum_demote", None))) if v is not None}
+    if thresholds and not getattr(args, "curriculum", None):
+        raise UsageError("--curriculum-promote / --curriculum-demote need --curriculum")
     if getattr(args, "curriculum", None):
         from hybrid_cola.learning.curriculum import CurriculumConfig
 
-        env_fields["curriculum"] = CurriculumConfig(enabled=True)
+        env_fields["curriculum"] = CurriculumConfig(enabled=True, **thresholds)
     teacher = getattr(args, "teacher", None)
     if teacher is not None:
         top["teacher"] = str(teacher)
@@ -289,19 +299,23 @@ def add_learning_curve_parser(sub) -> None:
 
 
 def cmd_learning_curve(args: argparse.Namespace) -> int:
+    from hybrid_cola import registry
     from hybrid_cola.bench import learning_curve, suites
     from hybrid_cola.bench.records import BenchOutputError
 
+    learned = [c for c in registry.CONTROLLERS if registry.is_learned(c)]
+    if args.controller not in learned:
+        raise UsageError(f"--controller: {args.controller!r} is not a learned controller; choose from {', '.join(learned)}")
+    try:  # the suite and its numbers; every file must load as the controller
+        spec = suites.SuiteSpec(args.suite, (args.controller,), args.episodes, args.seed, scenarios=args.scenarios,
+                                state=args.state)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     if not args.run_dir.is_dir():
         raise UsageError(f"--run-dir: {str(args.run_dir)!r} is not a folder")
     files = learning_curve.policy_files(args.run_dir)
     if not files:
         raise UsageError(f"--run-dir: {args.run_dir / 'policies'} holds no policy_<iteration>.pt")
-    try:  # the suite, its numbers and the controller name; every file must load as that controller
-        spec = suites.SuiteSpec(args.suite, (args.controller,), args.episodes, args.seed, scenarios=args.scenarios,
-                                state=args.state)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
     check_policy_files((args.controller, str(path)) for _, path in files)
     ensure_writable_dir(args.out, "--out")
     try:

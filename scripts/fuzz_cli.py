@@ -593,6 +593,7 @@ def build_cases(fx: Fixtures) -> list[Case]:
         values(g, base, "--seed", ["-1", "nan", "2147483648"])
         values(g, base, "--checkpoint-every", ["0", "-1", "nan", "inf", "86401", "", "abc", "1e-400"])
         values(g, base, "--restart-every", ["0", "-1", "nan", ""])
+        values(g, base, "--steps-per-env", ["0", "-1", "nan", "100001", "", HUGE_INT])
         values(g, base, "--role", ["boss", "", "FOLLOWER"])
         for value in ["nope=1", "partner_force=abc", "partner_force=nan", "partner_force=inf", "partner_force", "=1", ""]:
             add(Case(f"{g} --reward-weight {value!r}", g, [*base, f"--reward-weight={value}"], ("--reward-weight",)))
@@ -609,6 +610,24 @@ def build_cases(fx: Fixtures) -> list[Case]:
     values(g, TEACHER, "--ppo-regularisation", ["-1", "nan", "inf", "abc", ""])
     values(g, TEACHER, "--critic-warmup-iterations", ["-1", "abc"])
     values(g, TEACHER, "--joint-action-std", ["0", "-1", "nan", "inf", "abc"])
+    values(g, TEACHER, "--ppo-regularisation-decay", ["-1", "nan", "1.5", "abc", ""])
+    values(g, [*TEACHER, "--curriculum"], "--curriculum-promote", ["-0.1", "1.5", "nan", "inf", "abc", ""])
+    values(g, [*TEACHER, "--curriculum"], "--curriculum-demote", ["-0.1", "1.5", "nan", ""])
+    add(Case("train teacher --curriculum-promote without --curriculum", g, [*TEACHER, "--curriculum-promote=0.6"],
+             ("--curriculum",)))
+    add(Case("train teacher --curriculum with demote above promote", g,
+             [*TEACHER, "--curriculum", "--curriculum-promote=0.4", "--curriculum-demote=0.6"], ("demote_below",)))
+    # learning-curve: names, numbers and folders
+    g = "learning-curve"
+    CURVE = ["learning-curve", "--run-dir=run", "--out=curve", "--no-progress"]
+    add(Case("learning-curve without --run-dir", g, ["learning-curve", "--out=curve"], ("--run-dir",)))
+    add(Case("learning-curve without --out", g, ["learning-curve", "--run-dir=run"], ("--out",)))
+    add(Case("learning-curve --run-dir missing", g, CURVE, ("--run-dir", "run")))
+    add(Case("learning-curve --run-dir without policies", g, CURVE, ("--run-dir", "policies"), setup=dirs("run")))
+    for flag, bad in (("--episodes", ["0", "-1", "nan", "10001", ""]), ("--seed", ["-1", "nan", "2147483648"]),
+                      ("--workers", ["0", "257", "nan"]), ("--suite", ["nope", ""]), ("--controller", ["nope", ""])):
+        values(g, CURVE, flag, bad, (flag.lstrip("-") if flag in ("--suite", "--controller") else flag,),
+               setup=dirs("run"))
     add(Case("train student without --teacher", "train student",
              ["train", "student", "--iterations=1", "--num-envs=1", "--run-dir=run"], ("--teacher",)))
     add(Case("train student --teacher <a student file>", "train student", [*STUDENT, "--teacher", student],

@@ -165,3 +165,18 @@ def test_ppo_starts_from_a_teacher_policy_file_with_its_actor_as_it_is(tmp_path)
     with pytest.raises(CheckpointError, match=r"policy file differs from the run in env\.role"):
         tr.train(replace(warm, env=replace(warm.env, role="leader")), tmp_path / "bad", progress=False,
                  store_code_state=False)
+
+
+def test_the_recipe_flags_reach_the_train_config(tmp_path):
+    from hybrid_cola import cli
+
+    args = cli.build_parser().parse_args(
+        ["train", "teacher", "--bc-iterations", "0", "--curriculum", "--curriculum-promote", "0.6", "--curriculum-demote",
+         "0.4", "--ppo-regularisation", "1.5", "--ppo-regularisation-decay", "300", "--steps-per-env", "128",
+         "--num-envs", "8", "--run-dir", str(tmp_path / "r")])
+    cfg = cli.train_config_from_args(args)
+    assert cfg.env.curriculum == CurriculumConfig(enabled=True, promote_above=0.6, demote_below=0.4)
+    assert (cfg.bc.ppo_regularisation, cfg.bc.ppo_regularisation_decay_iterations) == (1.5, 300)
+    assert (cfg.num_envs, cfg.num_steps_per_env) == (8, 128)
+    plain = cli.train_config_from_args(cli.build_parser().parse_args(["train", "teacher", "--run-dir", str(tmp_path)]))
+    assert not plain.env.curriculum.enabled and plain.num_steps_per_env == 48

@@ -91,8 +91,22 @@ def score_policies(run_dir: str | Path, out_dir: str | Path, spec: SuiteSpec, *,
     return scores
 
 
+FALLS_WINDOW = 20  # iterations of the running mean of the training falls (a few episodes end per iteration)
+
+
 def _mean_per_iteration(points: Sequence[tuple[int, float]]) -> tuple[list[int], list[float]]:
     return [p[0] for p in points], [p[1] for p in points]
+
+
+def running_mean(values: Sequence[float], window: int) -> list[float]:
+    """Mean of each value and the window - 1 before it (fewer at the start)."""
+    out, total = [], 0.0
+    for i, v in enumerate(values):
+        total += v
+        if i >= window:
+            total -= values[i - window]
+        out.append(total / min(i + 1, window))
+    return out
 
 
 def write_learning_curves(run_dir: str | Path, scores: dict[int, dict[str, Any]], out_dir: str | Path) -> dict[str, Path]:
@@ -112,15 +126,20 @@ def write_learning_curves(run_dir: str | Path, scores: dict[int, dict[str, Any]]
     plt = _pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     panels = ((axes[0, 0], "mean_reward", "training return (noisy actions)"),
-              (axes[0, 1], "mean_episode_length", "training episode length (policy steps)"),
-              (axes[1, 0], "train_fell", "falls in training (share of ended episodes)"))
+              (axes[0, 1], "mean_episode_length", "training episode length (policy steps)"))
     for ax, column, title in panels:
         if column in train:
             ax.plot(*_mean_per_iteration(train[column]), lw=0.8)
         ax.set_title(title, fontsize=9)
+    ax = axes[1, 0]
+    ax.set_title(f"training: falls (share of ended episodes, mean of {FALLS_WINDOW} iterations)", fontsize=9)
+    if "train_fell" in train:
+        its, fell = _mean_per_iteration(train["train_fell"])
+        ax.plot(its, running_mean(fell, FALLS_WINDOW), lw=1.0, label="falls")
     if "curriculum_level" in train:
-        axes[1, 0].plot(*_mean_per_iteration(train["curriculum_level"]), lw=1.2, label="curriculum level")
-        axes[1, 0].legend(fontsize=8)
+        ax.plot(*_mean_per_iteration(train["curriculum_level"]), lw=1.2, drawstyle="steps-post", label="curriculum level")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=8, loc="upper right")
     its = [r["iteration"] for r in rows]
 
     def column(name: str) -> list[float]:  # undefined values (an episode without metrics) as gaps

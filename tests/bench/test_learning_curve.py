@@ -75,3 +75,8 @@ def test_the_scoring_needs_one_learned_controller_and_policy_files(run_dir, tmp_
                      "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--policy student" in err
+
+
+def test_the_running_mean_of_the_training_falls():
+    assert lc.running_mean([1.0, 0.0, 1.0, 1.0], 2) == [1.0, 0.5, 0.5, 1.0]
+    assert lc.running_mean([0.0, 1.0, 1.0], 5) == pytest.approx([0.0, 0.5, 2 / 3])

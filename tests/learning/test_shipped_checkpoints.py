@@ -55,4 +55,5 @@ def test_every_shipped_file_holds_what_its_entry_says(name):
     frame = PROPRIO_FRAME_DIM + (PRIVILEGED_FRAME_DIM if entry.obs_group == "teacher" else 0)
     assert (meta.obs_group, meta.role, meta.kind, meta.history) == (entry.obs_group, entry.role, entry.kind, entry.history)
     assert meta.obs_dim == frame * meta.history and meta.action.joint_scale_rad == (0.0 if entry.action == "goal" else 0.05)
-    assert (policy_mod.CHECKPOINT_DIR / entry.file).stat().st_size < 4_000_000
+    # small files: the largest is the 50-frame MLP (its first layer 5350 x 256), 5.7 MB
+    assert (policy_mod.CHECKPOINT_DIR / entry.file).stat().st_size < 6_000_000

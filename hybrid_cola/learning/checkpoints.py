@@ -75,18 +75,29 @@ def load_training_checkpoint(path: str | Path) -> dict:
     """A training checkpoint written by `train`, loaded with weights_only (tensors and plain data: the
     file runs no code); CheckpointError naming the file if it is missing, unreadable or not one
     (UnsafeCheckpointError if it asks for a Python object)."""
-    import torch
-
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"training checkpoint {path} not found")
+    return training_checkpoint_from(load_checkpoint_payload(path, "training checkpoint"), path)
+
+
+def load_checkpoint_payload(path: Path, what: str):
+    """`load_plain_file(path, what)`, with the hint that a refused numpy-holding file is an old-format
+    training checkpoint (UnsafeCheckpointError naming the file)."""
     try:
-        ckpt = load_plain_file(path, "training checkpoint")
+        return load_plain_file(path, what)
     except UnsafeCheckpointError as exc:
         if "numpy" not in str(exc):
             raise
         raise UnsafeCheckpointError(f"{exc}; training checkpoints of format 'hybrid-cola-train-v1' hold numpy "
                                     f"arrays and are not loaded (start a new run)") from None
+
+
+def training_checkpoint_from(ckpt, path: Path) -> dict:
+    """The loaded contents `ckpt` of the file `path` as a training checkpoint; CheckpointError naming
+    the file if they are not one."""
+    import torch
+
     if not isinstance(ckpt, dict) or ckpt.get("format") != TRAIN_FORMAT:
         found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise CheckpointError(f"training checkpoint {path}: not a {TRAIN_FORMAT!r} file (format {found!r})")

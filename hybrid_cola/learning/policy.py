@@ -54,7 +54,7 @@ POLICY_FORMAT = "hybrid-cola-policy-v1"
 CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
 POLICY_GROUPS = ("student", "teacher")
 
-__all__ = ["CheckpointError", "UnsafeCheckpointError", "PolicyMeta", "PolicyNetwork", "save_policy_file", "load_policy_file",
+__all__ = ["CheckpointError", "UnsafeCheckpointError", "PolicyMeta", "PolicyNetwork", "save_policy_file", "load_policy_file", "policy_network_from",
            "export_onnx", "PolicyController", "make_policy_controller", "CHECKPOINT_DIR", "LEARNED", "SHIPPED"]
 
 
@@ -271,7 +271,12 @@ def load_policy_file(path: str | Path) -> PolicyNetwork:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} not found (train one: see docs/learning.md)")
-    payload = load_plain_file(path, "checkpoint")
+    return policy_network_from(load_plain_file(path, "checkpoint"), path)
+
+
+def policy_network_from(payload, path: Path) -> PolicyNetwork:
+    """The loaded contents `payload` of the policy file `path` as an eval-mode `PolicyNetwork`;
+    CheckpointError naming the file if they are not a policy file that fits its header."""
     if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise CheckpointError(f"checkpoint {path}: expected format {POLICY_FORMAT!r}, got {found!r}")

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hybrid_cola.learning.checkpoints import load_training_checkpoint
-from hybrid_cola.learning.policy import POLICY_FORMAT, CheckpointError, PolicyMeta, load_plain_file, load_policy_file
+from hybrid_cola.learning.checkpoints import load_checkpoint_payload, training_checkpoint_from
+from hybrid_cola.learning.policy import POLICY_FORMAT, CheckpointError, PolicyMeta, load_policy_file, policy_network_from
 from hybrid_cola.learning.train_config import (
     RESUMABLE_OVERRIDES,
     StudentTrainConfig,
@@ -58,9 +58,11 @@ def init_from_checkpoint(cfg: TeacherTrainConfig) -> tuple[Path, dict]:
     (then the checkpoint is {"policy_state_dict": its actor state}), whose networks, role and
     observation sizes are this config's; CheckpointError naming the file otherwise."""
     path = Path(cfg.init_from)
-    payload = load_plain_file(path, "init_from")
+    if not path.is_file():
+        raise CheckpointError(f"init_from {path} not found")
+    payload = load_checkpoint_payload(path, "init_from")  # read once, whichever kind of file it is
     if isinstance(payload, dict) and payload.get("format") == POLICY_FORMAT:
-        meta = load_policy_file(path).meta
+        meta = policy_network_from(payload, path).meta
         mismatch = [name for name, a, b in (("obs_group", meta.obs_group, cfg.actor_group),
                                               ("actor", tuple(meta.hidden_dims), cfg.actor.hidden_dims),
                                               ("env.role", meta.role, cfg.env.role),
@@ -69,7 +71,7 @@ def init_from_checkpoint(cfg: TeacherTrainConfig) -> tuple[Path, dict]:
         if mismatch:
             raise CheckpointError(f"init_from {path}: the policy file differs from the run in {', '.join(mismatch)}")
         return path, {"policy_state_dict": payload["state_dict"]}
-    ckpt = load_training_checkpoint(path)
+    ckpt = training_checkpoint_from(payload, path)
     if ckpt["kind"] != "teacher":
         raise CheckpointError(f"init_from {path}: a {ckpt['kind']} checkpoint, not a teacher's")
     try:

@@ -276,7 +276,7 @@ class _Run(UpdateRules):
                     actions = torch.where(use_expert, obs["expert"].to(actions.dtype), actions)
                 obs, rewards, dones, extras = env.step(actions)
                 check_nan(obs, rewards, dones)
-                if "/episode/fell" in extras["log"]:
+                if self.curriculum.enabled and "/episode/fell" in extras["log"]:
                     self.segment_fell.extend(bool(f > 0.5) for f in extras["log"]["/episode/fell"].tolist())
                 alg.process_env_step(obs, rewards, dones, extras)
                 logger.process_env_step(rewards, dones, extras, None)

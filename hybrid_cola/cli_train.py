@@ -303,9 +303,10 @@ def cmd_learning_curve(args: argparse.Namespace) -> int:
     from hybrid_cola.bench import learning_curve, suites
     from hybrid_cola.bench.records import BenchOutputError
 
-    learned = [c for c in registry.CONTROLLERS if registry.is_learned(c)]
-    if args.controller not in learned:
-        raise UsageError(f"--controller: {args.controller!r} is not a learned controller; choose from {', '.join(learned)}")
+    try:  # a known controller that runs policy files
+        registry.check_controller(args.controller, policy_file=str(args.run_dir / "policies"))
+    except ValueError as exc:
+        raise UsageError(f"--controller: {exc}") from None
     try:  # the suite and its numbers; every file must load as the controller
         spec = suites.SuiteSpec(args.suite, (args.controller,), args.episodes, args.seed, scenarios=args.scenarios,
                                 state=args.state)

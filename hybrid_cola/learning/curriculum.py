@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_cola.sim.scenarios import RANDOM_SPEED_CAP_LIMIT_MPS, RANDOM_YAW_RATE_CAP_LIMIT_RADPS
+
 __all__ = ["CurriculumConfig"]
 
 
@@ -48,7 +50,8 @@ class CurriculumConfig:
                              f"{self.demote_below}, {self.promote_above}")
         if not isinstance(self.min_episodes, int) or self.min_episodes < 1:
             raise ValueError(f"CurriculumConfig.min_episodes must be an integer >= 1, got {self.min_episodes!r}")
-        for name, top in (("speed_caps_mps", 1.0), ("yaw_rate_caps_radps", 1.2)):
+        for name, top in (("speed_caps_mps", RANDOM_SPEED_CAP_LIMIT_MPS),
+                          ("yaw_rate_caps_radps", RANDOM_YAW_RATE_CAP_LIMIT_RADPS)):
             lo, hi = getattr(self, name)
             if not 0.0 <= lo <= hi <= top:
                 raise ValueError(f"CurriculumConfig.{name} must satisfy 0 <= level-0 cap <= level-1 cap <= {top}, "

@@ -13,7 +13,14 @@ from hybrid_cola.sim.disturbance import ForceDisturbance
 from hybrid_cola.sim.follower_partner import FollowerParams
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerGains
-from hybrid_cola.sim.scenarios import RANDOM_MAX_SPEED_MPS, RANDOM_MAX_YAW_RATE_RADPS, SCENARIOS, WALK_COMMAND_RANGES
+from hybrid_cola.sim.scenarios import (
+    RANDOM_MAX_SPEED_MPS,
+    RANDOM_MAX_YAW_RATE_RADPS,
+    RANDOM_SPEED_CAP_LIMIT_MPS,
+    RANDOM_YAW_RATE_CAP_LIMIT_RADPS,
+    SCENARIOS,
+    WALK_COMMAND_RANGES,
+)
 from hybrid_cola.sim.sensor_noise import SensorNoiseConfig
 from hybrid_cola.sim.termination import FallCriteria
 from hybrid_cola.types import LOG_DT_S, STATE_MODES, check_ablation
@@ -99,10 +106,10 @@ class EpisodeConfig:
             raise ValueError(f"seed must be an integer, got {self.seed!r}")
         if not 0.0 <= self.speed_mps <= 1.0:
             raise ValueError(f"speed_mps must be in [0, 1] m/s, got {self.speed_mps}")
-        if not 0.0 <= self.random_max_speed_mps <= 1.0:
-            raise ValueError(f"random_max_speed_mps must be in [0, 1] m/s, got {self.random_max_speed_mps}")
-        if not 0.0 <= self.random_max_yaw_rate_radps <= 1.2:
-            raise ValueError(f"random_max_yaw_rate_radps must be in [0, 1.2] rad/s, got {self.random_max_yaw_rate_radps}")
+        for name, top, unit in (("random_max_speed_mps", RANDOM_SPEED_CAP_LIMIT_MPS, "m/s"),
+                                ("random_max_yaw_rate_radps", RANDOM_YAW_RATE_CAP_LIMIT_RADPS, "rad/s")):
+            if not 0.0 <= getattr(self, name) <= top:
+                raise ValueError(f"{name} must be in [0, {top:g}] {unit}, got {getattr(self, name)}")
         if self.scenario in WALK_COMMAND_RANGES and self.object is not None:
             raise ValueError(f"the {self.scenario} scenario has no object: use object=None")
 

@@ -37,6 +37,9 @@ SQUAT_HALF_PERIOD_S = 4.0
 # (`EpisodeConfig.random_max_speed_mps`): below Table II's 1.0 m/s and 0.8 rad/s, which the WBC does not track
 RANDOM_MAX_SPEED_MPS = 0.5
 RANDOM_MAX_YAW_RATE_RADPS = 0.4
+# the largest caps an episode may set (the paper's WBC command range reaches 1.2 rad/s)
+RANDOM_SPEED_CAP_LIMIT_MPS = 1.0
+RANDOM_YAW_RATE_CAP_LIMIT_RADPS = 1.2
 
 
 @dataclass(frozen=True)

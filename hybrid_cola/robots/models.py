@@ -26,16 +26,35 @@ from hybrid_cola.types import PHYSICS_DT_S
 HAND_BODIES = {"left": "left_rubber_hand", "right": "right_rubber_hand"}
 FOOT_BODIES = {"left": "left_ankle_roll_link", "right": "right_ankle_roll_link"}
 JOINT_DAMPING_NMS_PER_RAD = 0.1  # small viscous friction in every joint (MuJoCo side only)
+FRICTION_CONES = ("elliptic", "pyramidal")
+_MJ_CONES = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
 
 
 @dataclass(frozen=True)
 class MujocoRobotConfig:
-    """Physics options of the robot model."""
+    """Physics options of the robot model.
+
+    friction_cone, impratio: MuJoCo's friction cone and the ratio of its frictional to normal
+    constraint impedance. MuJoCo's contacts are soft: a friction force below its cone's limit
+    still lets the contact creep at a speed proportional to that force. With the pyramidal cone
+    and impratio 1 (MuJoCo's defaults) a G1 stance foot creeps at ~1 cm/s under its walking
+    loads, which a rubber sole on a floor does not, and which leg odometry reads as pelvis
+    velocity; the elliptic cone with impratio 100 holds it to ~3 mm/s (docs/state-estimation.md
+    "Foot creep") without changing the friction limit itself.
+    """
 
     timestep_s: float = PHYSICS_DT_S
     joint_damping: float = JOINT_DAMPING_NMS_PER_RAD
     foot_friction: float = 1.0
     keep_visual_meshes: bool = True
+    friction_cone: str = "elliptic"
+    impratio: float = 100.0
+
+    def __post_init__(self) -> None:
+        if self.friction_cone not in FRICTION_CONES:
+            raise ValueError(f"MujocoRobotConfig.friction_cone must be one of {FRICTION_CONES}, got {self.friction_cone!r}")
+        if not (np.isfinite(self.impratio) and self.impratio >= 1.0):
+            raise ValueError(f"MujocoRobotConfig.impratio must be finite and >= 1, got {self.impratio!r}")
 
 
 def g1_mjspec(desc: G1Description | None = None, cfg: MujocoRobotConfig = MujocoRobotConfig()) -> mujoco.MjSpec:
@@ -59,6 +78,8 @@ def g1_mjspec(desc: G1Description | None = None, cfg: MujocoRobotConfig = Mujoco
     spec.modelname = "g1_29dof"
     spec.option.timestep = cfg.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = _MJ_CONES[cfg.friction_cone]
+    spec.option.impratio = cfg.impratio
 
     pelvis = spec.body("pelvis")
     pelvis.add_freejoint(name="floating_base")

@@ -72,6 +72,10 @@ class EstimationMonitor:
         self._contact_est.append([bool(contact_est[s]) for s in SIDES])
         self._contact_true.append([foot_force_true_N[s] > self.contact_threshold_N for s in SIDES])
 
+    def velocity_errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t_s (n,), estimated minus true pelvis velocity (n, 3) m/s, world axes) of the samples so far."""
+        return np.asarray(self._t), np.asarray(self._v_err).reshape(-1, 3)
+
     def metrics(self, settle_s: float) -> dict[str, float | None]:
         """The ESTIMATION_METRIC_NAMES over the samples at t >= settle_s (None where undefined)."""
         out: dict[str, float | None] = {name: None for name in ESTIMATION_METRIC_NAMES}

@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 
 from hybrid_cola.robots import g1
-from hybrid_cola.robots.models import HAND_BODIES, MujocoRobotConfig, g1_mjspec
+from hybrid_cola.robots.models import FRICTION_CONES, HAND_BODIES, MujocoRobotConfig, g1_mjspec
 from hybrid_cola.sim.objects import ObjectSpec, get_object
 from hybrid_cola.types import GRAVITY_MPS2, PHYSICS_DT_S
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
@@ -63,6 +63,8 @@ class SceneConfig:
     object_name: key of `sim.objects.OBJECTS`, or None for the robot alone (no partner, no object).
     terrain: "flat" or "slope" (flat for x < slope_start_x_m, then an up-slope of slope_deg along +x).
     friction: sliding friction of the ground and of the foot spheres.
+    friction_cone, impratio: MuJoCo's friction cone and frictional-to-normal impedance ratio of
+        the contacts (`robots.models.MujocoRobotConfig`: the defaults keep a stance foot from creeping).
     object_mass_scale: multiplies the registry mass of the object (domain randomisation).
     base_mass_offset_kg: added to the pelvis mass (domain randomisation).
     partner_mass_kg: mass of the partner's support body.
@@ -79,6 +81,8 @@ class SceneConfig:
     slope_start_x_m: float = 1.0
     timestep_s: float = PHYSICS_DT_S  # 200 Hz (COLA's release: 400 Hz; docs/results.md "Rates"), the partner wrench at 200 Hz too
     friction: float = 1.0
+    friction_cone: str = MujocoRobotConfig.friction_cone
+    impratio: float = MujocoRobotConfig.impratio
     object_mass_scale: float = 1.0
     base_mass_offset_kg: float = 0.0
     partner_mass_kg: float = 1.0
@@ -99,6 +103,10 @@ class SceneConfig:
             raise ValueError(f"SceneConfig.terrain must be one of {TERRAINS}, got {self.terrain!r}")
         if not 0.0 <= self.slope_deg < 45.0:
             raise ValueError(f"SceneConfig.slope_deg must be in [0, 45), got {self.slope_deg}")
+        if self.friction_cone not in FRICTION_CONES:
+            raise ValueError(f"SceneConfig.friction_cone must be one of {FRICTION_CONES}, got {self.friction_cone!r}")
+        if not (np.isfinite(self.impratio) and self.impratio >= 1.0):
+            raise ValueError(f"SceneConfig.impratio must be finite and >= 1, got {self.impratio!r}")
         positive = ("timestep_s", "friction", "object_mass_scale", "partner_mass_kg", "weld_timeconst_s",
                     "weld_dampratio", "hinge_limit_deg", "partner_slide_force_max_N", "partner_yaw_torque_max_Nm")
         for name in positive:
@@ -278,7 +286,8 @@ def build_scene(cfg: SceneConfig = SceneConfig(), q_init_joints_rad: np.ndarray 
     q_init = desc.nominal_joint_pos_rad() if q_init_joints_rad is None else np.asarray(q_init_joints_rad, float)
     if q_init.shape != (NUM_ROBOT_CTRL,):
         raise ValueError(f"q_init_joints_rad must have shape (29,), got {q_init.shape}")
-    robot_cfg = MujocoRobotConfig(timestep_s=cfg.timestep_s, foot_friction=cfg.friction,
+    robot_cfg = MujocoRobotConfig(timestep_s=cfg.timestep_s, foot_friction=cfg.friction, friction_cone=cfg.friction_cone,
+                                  impratio=cfg.impratio,
                                   keep_visual_meshes=cfg.keep_visual_meshes)
     spec = g1_mjspec(desc, robot_cfg)
     spec.modelname = "hybrid_cola_scene"

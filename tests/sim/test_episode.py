@@ -7,7 +7,9 @@ import pytest
 
 from hybrid_cola import registry
 from hybrid_cola.sim import episode as episode_mod
+from hybrid_cola.sim.disturbance import ForceDisturbance
 from hybrid_cola.sim.episode import EpisodeConfig, run_episode
+from hybrid_cola.sim.scene import SceneConfig
 from hybrid_cola.sim.scoring import moving_average, score
 from hybrid_cola.sim.termination import CheckedStepper
 
@@ -171,3 +173,24 @@ def test_registry_names_the_choices_and_the_episode_needs_a_built_learned_contro
     assert registry.is_learned("student") and not registry.is_learned("admittance")
     with pytest.raises(ValueError, match="controller 'student': pass the built controller"):
         episode_mod.EpisodeSim(EpisodeConfig(controller="student", scenario="stand", object=None, duration_s=1.0))
+
+
+@pytest.mark.parametrize("cone, impratio, creeps", [("elliptic", 100.0, False), ("pyramidal", 1.0, True)])
+def test_stance_feet_hold_under_a_steady_push_without_creeping(cone, impratio, creeps):
+    """A standing robot leaning into a 15 N torso push: with the default contact options its feet
+    stay within 0.5 mm over 1.5 s; MuJoCo's own defaults let them creep by over 1 mm (~1.4 mm/s)."""
+    cfg = EpisodeConfig(controller="wbc", scenario="stand", object=None, seed=0, duration_s=3.0, suite="push", state="true",
+                        scene=SceneConfig(object_name=None, friction_cone=cone, impratio=impratio),
+                        disturbance=ForceDisturbance(target="torso", end_N=15.0, ramp_start_s=1.0, ramp_duration_s=0.5))
+    sim = episode_mod.EpisodeSim(cfg)
+    feet = sim.sensors.foot_bodies
+    start_m = None
+    while not sim.physics_step():
+        if sim.step_index == int(round(1.5 / sim.scene.model.opt.timestep)):  # push at full force from here
+            start_m = {s: sim.scene.data.xpos[b][:2].copy() for s, b in feet.items()}
+    assert sim.reason is None and start_m is not None
+    creep_m = max(float(np.linalg.norm(sim.scene.data.xpos[b][:2] - start_m[s])) for s, b in feet.items())
+    if creeps:
+        assert creep_m > 1e-3
+    else:
+        assert creep_m < 5e-4

@@ -74,6 +74,9 @@ def test_object_registry_numbers():
     ({"object_mass_scale": -1.0}, "object_mass_scale"),
     ({"grasp_inset_m": 0.3}, "grasp_inset_m"),  # box is 0.6 m long
     ({"weld_timeconst_s": 0.003}, "weld_timeconst_s"),  # < 2 timesteps
+    ({"friction_cone": "round"}, "friction_cone"),
+    ({"impratio": 0.5}, "impratio"),
+    ({"impratio": float("nan")}, "impratio"),
 ])
 def test_scene_config_rejects_bad_fields(kwargs, field):
     with pytest.raises(ValueError, match=field):
@@ -174,6 +177,9 @@ def test_randomised_quantities_reach_the_model():
     assert m.geom("floor").friction[0] == pytest.approx(0.7)
     foot_geoms = np.nonzero((m.geom_contype == 1) & (m.geom_conaffinity == 0))[0]  # the foot spheres
     assert len(foot_geoms) == 8 and np.allclose(m.geom_friction[foot_geoms, 0], 0.7)
+    assert (m.opt.cone, m.opt.impratio) == (mujoco.mjtCone.mjCONE_ELLIPTIC, 100.0)  # the defaults
+    pyramidal = sc.build_scene(sc.SceneConfig(object_name=None, friction_cone="pyramidal", impratio=1.0)).model
+    assert (pyramidal.opt.cone, pyramidal.opt.impratio) == (mujoco.mjtCone.mjCONE_PYRAMIDAL, 1.0)
 
 
 def test_robot_only_scene():

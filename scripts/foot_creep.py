@@ -28,8 +28,9 @@ STANCE_FORCE_N = 20.0
 BINS_TICKS = ((1, 3), (3, 6), (6, 12), (12, 25), (25, 10 ** 9))
 
 
-def contact_centroid_velocity_mps(sim: EpisodeSim, side: str) -> tuple[float, np.ndarray] | None:
-    """(normal force N, horizontal velocity (2,) m/s of the foot at its contact centroid), None in swing."""
+def contact_centroid_velocity_mps(sim: EpisodeSim, side: str) -> np.ndarray | None:
+    """Horizontal velocity (2,) m/s of the foot at its contact centroid; None in swing (normal force
+    at most STANCE_FORCE_N)."""
     m, d = sim.scene.model, sim.scene.data
     body = sim.sensors.foot_bodies[side]
     f6 = np.zeros(6)
@@ -47,7 +48,7 @@ def contact_centroid_velocity_mps(sim: EpisodeSim, side: str) -> tuple[float, np
     twist = np.zeros(6)  # (angular, linear) at the body's frame origin, world axes
     mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, body, twist, 0)
     v = twist[3:] + np.cross(twist[:3], centroid - d.xpos[body])
-    return total_N, v[:2]
+    return v[:2]
 
 
 def main() -> None:
@@ -74,7 +75,7 @@ def main() -> None:
             sample = contact_centroid_velocity_mps(sim, s)
             since[s] = since[s] + 1 if sample is not None else 0
             if sample is not None:
-                speeds[s].append((since[s], float(np.linalg.norm(sample[1]))))
+                speeds[s].append((since[s], float(np.linalg.norm(sample))))
     print(f"{args.suite} seed {args.seed} {args.controller}: cone {args.cone}, impratio {args.impratio}; "
           f"end: {sim.reason or 'no fall'}")
     for s in SIDES:

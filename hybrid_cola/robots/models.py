@@ -51,10 +51,16 @@ class MujocoRobotConfig:
     impratio: float = 100.0
 
     def __post_init__(self) -> None:
-        if self.friction_cone not in FRICTION_CONES:
-            raise ValueError(f"MujocoRobotConfig.friction_cone must be one of {FRICTION_CONES}, got {self.friction_cone!r}")
-        if not (np.isfinite(self.impratio) and self.impratio >= 1.0):
-            raise ValueError(f"MujocoRobotConfig.impratio must be finite and >= 1, got {self.impratio!r}")
+        check_contact_options("MujocoRobotConfig", self.friction_cone, self.impratio)
+
+
+def check_contact_options(owner: str, friction_cone: str, impratio: float) -> None:
+    """ValueError naming `owner`'s field unless friction_cone is one of FRICTION_CONES and impratio
+    is finite and >= 1."""
+    if friction_cone not in FRICTION_CONES:
+        raise ValueError(f"{owner}.friction_cone must be one of {FRICTION_CONES}, got {friction_cone!r}")
+    if not (np.isfinite(impratio) and impratio >= 1.0):
+        raise ValueError(f"{owner}.impratio must be finite and >= 1, got {impratio!r}")
 
 
 def g1_mjspec(desc: G1Description | None = None, cfg: MujocoRobotConfig = MujocoRobotConfig()) -> mujoco.MjSpec:

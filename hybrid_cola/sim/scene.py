@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 
 from hybrid_cola.robots import g1
-from hybrid_cola.robots.models import FRICTION_CONES, HAND_BODIES, MujocoRobotConfig, g1_mjspec
+from hybrid_cola.robots.models import HAND_BODIES, MujocoRobotConfig, check_contact_options, g1_mjspec
 from hybrid_cola.sim.objects import ObjectSpec, get_object
 from hybrid_cola.types import GRAVITY_MPS2, PHYSICS_DT_S
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
@@ -103,10 +103,7 @@ class SceneConfig:
             raise ValueError(f"SceneConfig.terrain must be one of {TERRAINS}, got {self.terrain!r}")
         if not 0.0 <= self.slope_deg < 45.0:
             raise ValueError(f"SceneConfig.slope_deg must be in [0, 45), got {self.slope_deg}")
-        if self.friction_cone not in FRICTION_CONES:
-            raise ValueError(f"SceneConfig.friction_cone must be one of {FRICTION_CONES}, got {self.friction_cone!r}")
-        if not (np.isfinite(self.impratio) and self.impratio >= 1.0):
-            raise ValueError(f"SceneConfig.impratio must be finite and >= 1, got {self.impratio!r}")
+        check_contact_options("SceneConfig", self.friction_cone, self.impratio)
         positive = ("timestep_s", "friction", "object_mass_scale", "partner_mass_kg", "weld_timeconst_s",
                     "weld_dampratio", "hinge_limit_deg", "partner_slide_force_max_N", "partner_yaw_torque_max_Nm")
         for name in positive:

@@ -44,12 +44,24 @@ _ARMATURE_BY_EFFORT_NM = {88.0: 0.010177520, 139.0: 0.025101925, 35.0: 0.0072194
 # Extra fixed frames: name -> (parent link, xyz offset in the parent frame, metres).
 # Sole centre: the URDF's 4 contact spheres (r 0.005 at z -0.03, x -0.05..0.12) give a sole plane
 # at z -0.035 and a centre at x 0.035.
+FOOT_CONTACT_SPHERES_XYZ = (  # in *_ankle_roll_link, from the URDF
+    (-0.05, 0.025, -0.03),
+    (-0.05, -0.025, -0.03),
+    (0.12, 0.03, -0.03),
+    (0.12, -0.03, -0.03),
+)
+FOOT_SPHERE_RADIUS_M = 0.005
+SOLE_CORNER_FRAMES = tuple(f"sole_{i}" for i in range(len(FOOT_CONTACT_SPHERES_XYZ)))  # "{side}_sole_{i}"
+
 EXTRA_FRAMES: dict[str, tuple[str, tuple[float, float, float]]] = {
     "trunk": ("torso_link", (0.0, 0.0, 0.0)),
     "left_foot": ("left_ankle_roll_link", (0.035, 0.0, -0.035)),
     "right_foot": ("right_ankle_roll_link", (0.035, 0.0, -0.035)),
     "left_hand": ("left_wrist_yaw_link", (0.10, 0.0, 0.0)),
     "right_hand": ("right_wrist_yaw_link", (0.10, 0.0, 0.0)),
+    # the sole's corners: each contact sphere's lowest point (the QP's point contacts)
+    **{f"{side}_{corner}": (f"{side}_ankle_roll_link", (x, y, round(z - FOOT_SPHERE_RADIUS_M, 6)))
+       for side in SIDES for corner, (x, y, z) in zip(SOLE_CORNER_FRAMES, FOOT_CONTACT_SPHERES_XYZ)},
 }
 
 # Frames PlaCo's HumanoidRobot looks up at load time (it warns on stderr without them); not used otherwise.
@@ -60,13 +72,6 @@ PLACO_BOOKKEEPING_FRAMES: dict[str, tuple[str, tuple[float, float, float]]] = {
     "camera": ("head_link", (0.0, 0.0, 0.0)),
 }
 
-FOOT_CONTACT_SPHERES_XYZ = (  # in *_ankle_roll_link, from the URDF
-    (-0.05, 0.025, -0.03),
-    (-0.05, -0.025, -0.03),
-    (0.12, 0.03, -0.03),
-    (0.12, -0.03, -0.03),
-)
-FOOT_SPHERE_RADIUS_M = 0.005
 
 # Nominal carrying posture (rad): bent knees (PlaCo needs them bent before reach_initial_pose),
 # forearms forward so that both hands hold an object in front of the pelvis.

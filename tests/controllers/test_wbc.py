@@ -12,7 +12,7 @@ import pytest
 from hybrid_cola.controllers.wbc.config import QPGains, WBCConfig
 from hybrid_cola.controllers.wbc.controller import MeasuredState, QPWholeBodyController, residual_stiffness
 from hybrid_cola.controllers.wbc.dynamics_qp import DynamicsQP, HandTargets
-from hybrid_cola.robots.g1 import load_g1
+from hybrid_cola.robots.g1 import EXTRA_FRAMES, FOOT_CONTACT_SPHERES_XYZ, SOLE_CORNER_FRAMES, load_g1
 from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
 from hybrid_cola.sim import scene as scene_mod
 from hybrid_cola.types import RobotCommand
@@ -110,6 +110,54 @@ def test_torques_respect_limits_from_perturbed_states(wbc):
         v[6:] = rng.uniform(-1.0, 1.0, 29)
         tau, _ = _solve_static(wbc, q, v)
         assert np.all(np.abs(tau) <= effort + 1e-6)
+
+
+def _yawing_single_support(contact_model: str) -> tuple[DynamicsQP, np.ndarray]:
+    """Left foot in stance, right in swing, the trunk target yawed 0.5 rad with a stiff trunk
+    task: a tick that asks the stance foot for a large yaw moment. Returns the QP after the solve
+    and the stance foot's pose (4, 4)."""
+    cfg = WBCConfig()
+    cfg = replace(cfg, gains=replace(cfg.gains, contact_model=contact_model, trunk_kp=400.0, trunk_weight=10.0))
+    wbc = QPWholeBodyController(cfg)
+    qp = wbc.qp
+    qp.set_state(wbc.q_init_pin.copy(), np.zeros(35))
+    qp.T_world_stance["left"] = np.array(qp.robot.get_T_world_frame("left_foot"))
+    qp._set_stance("left", True)
+    qp._set_stance("right", False)
+    c, s = np.cos(0.5), np.sin(0.5)
+    targets = _static_targets(wbc)
+    targets.R_world_trunk = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ targets.R_world_trunk
+    targets.support_right = False
+    qp.solve(targets, HandTargets(T_trunk_hand=wbc.hand_targets_trunk(), wrench_ext_world={k: np.zeros(6) for k in ("left", "right")}))
+    assert qp.last_level == "nominal"
+    return qp, np.array(qp.robot.get_T_world_frame("left_foot"))
+
+
+def test_corner_contacts_keep_the_yaw_moment_within_friction():
+    """With a point contact at each sole corner (the simulated foot's contact spheres), every
+    corner force is unilateral and inside its friction pyramid, so the stance foot's yaw moment
+    stays within what friction at the corners can give: sum_i |r_i| sqrt(2) mu f_z,i. PlaCo's
+    planar contact bounds the ZMP but not the yaw moment: the same tick asks it for more than
+    that bound, and a simulated foot then spins on the ground."""
+    mu = QPGains().contact_mu
+    qp, T_foot = _yawing_single_support("corners")
+    yaw_Nm, bound_Nm = 0.0, 0.0
+    for corner, contact in zip(SOLE_CORNER_FRAMES, qp.contacts["left"]):
+        f = np.asarray(contact.wrench, dtype=float)  # (3,) N, world axes (the sole is flat here)
+        assert f[2] >= -1e-6
+        assert abs(f[0]) <= mu * f[2] + 1e-6 and abs(f[1]) <= mu * f[2] + 1e-6
+        r = np.asarray(qp.robot.get_T_world_frame(f"left_{corner}"))[:3, 3] - T_foot[:3, 3]
+        yaw_Nm += float(np.cross(r, f)[2])
+        bound_Nm += float(np.linalg.norm(r[:2])) * np.sqrt(2.0) * mu * max(f[2], 0.0)
+    assert 10.0 < abs(yaw_Nm) <= bound_Nm + 1e-6  # the tick does ask for a yaw moment
+    assert all(not c.active for c in qp.contacts["right"])  # the swing foot carries nothing
+
+    planar, _ = _yawing_single_support("planar")
+    (contact,) = planar.contacts["left"]
+    w = np.asarray(contact.wrench, dtype=float)  # (6,) foot frame: force, moment
+    corner_lever_max_m = max(np.hypot(x, y) for x, y, _ in (np.array(p) - np.array(EXTRA_FRAMES["left_foot"][1])
+                                                         for p in FOOT_CONTACT_SPHERES_XYZ))
+    assert abs(w[5]) > corner_lever_max_m * np.sqrt(2.0) * mu * w[2]
 
 
 def test_zero_residual_changes_nothing_and_residual_is_additive():

@@ -51,6 +51,9 @@ class WalkConfig:
                 raise ValueError(f"wbc.walk.{name} must be finite and >= 0, got {value}")
 
 
+CONTACT_MODELS = ("corners", "planar")  # QPGains.contact_model
+
+
 @dataclass(frozen=True)
 class QPGains:
     """Task gains and weights of the torque-level QP (PlaCo DynamicsSolver)."""
@@ -72,6 +75,10 @@ class QPGains:
     hand_position_weight: float = 1.0
     hand_orientation_weight: float = 0.1
     contact_mu: float = 0.7
+    # "corners": a unilateral point contact with a friction pyramid at each of the sole's 4 corners
+    # (the simulated foot's contact spheres), which bounds the yaw moment by friction; "planar":
+    # PlaCo's planar contact (ZMP in the length x width rectangle, the yaw moment unbounded)
+    contact_model: str = "corners"
     contact_length_m: float = 0.15
     contact_width_m: float = 0.045
     contact_weight_moments: float = 1e-3
@@ -222,6 +229,8 @@ class WBCConfig:
                              f"{self.min_walking_root_height_m}, {self.max_walking_root_height_m}")
         if not (0.0 <= self.inter_tick_kd_per_effort_s < 1.0):
             raise ValueError(f"wbc.inter_tick_kd_per_effort_s must be in [0, 1) s/rad, got {self.inter_tick_kd_per_effort_s}")
+        if self.gains.contact_model not in CONTACT_MODELS:
+            raise ValueError(f"wbc.gains.contact_model must be one of {CONTACT_MODELS}, got {self.gains.contact_model!r}")
         if self.hand_load_split not in HAND_LOAD_SPLITS:
             raise ValueError(f"wbc.hand_load_split must be one of {HAND_LOAD_SPLITS}, got {self.hand_load_split!r}")
         spw = self.gains.slope_posture_weight

@@ -19,7 +19,7 @@ import placo
 from hybrid_cola.controllers.wbc.config import QPGains
 from hybrid_cola.controllers.wbc.walk_reference import WalkTargets
 from hybrid_cola.mathutil import clamp
-from hybrid_cola.robots.g1 import SIDES
+from hybrid_cola.robots.g1 import SIDES, SOLE_CORNER_FRAMES
 
 # Sole corners in the foot frame (the URDF's contact spheres' lowest points, see robots/g1.py).
 SOLE_CORNERS_FOOT_M = np.array([[-0.085, 0.025, 0.0], [-0.085, -0.025, 0.0], [0.085, 0.03, 0.0], [0.085, -0.03, 0.0]])
@@ -96,11 +96,7 @@ class DynamicsQP:
             frame = f"{side}_foot"
             task = s.add_frame_task(frame, robot.get_T_world_frame(frame))
             task.configure(frame, "soft", g.swing_weight, g.swing_weight)
-            contact = s.add_planar_contact(task)
-            contact.length, contact.width = g.contact_length_m, g.contact_width_m
-            contact.mu = g.contact_mu
-            contact.weight_moments = g.contact_weight_moments
-            self.foot_tasks[side], self.contacts[side] = task, contact
+            self.foot_tasks[side], self.contacts[side] = task, self._add_foot_contacts(side, task)
         self.stance = {side: True for side in SIDES}
         self.liftoffs = 0  # stance -> swing switches: the steps taken
         self.dt_s = dt_s
@@ -131,6 +127,26 @@ class DynamicsQP:
         self.level_counts = {level: 0 for level in SOLVE_LEVELS}  # ticks solved at each level
         self.last_level = SOLVE_LEVELS[0]
 
+    def _add_foot_contacts(self, side: str, foot_task) -> list:
+        """The contact(s) of one foot (`gains.contact_model`): one planar contact on the foot task,
+        or a point contact at each sole corner (a position task of zero weight gives its Jacobian)."""
+        g, s = self.gains, self.solver
+        if g.contact_model == "planar":
+            contact = s.add_planar_contact(foot_task)
+            contact.length, contact.width = g.contact_length_m, g.contact_width_m
+            contact.mu = g.contact_mu
+            contact.weight_moments = g.contact_weight_moments
+            return [contact]
+        contacts = []
+        for corner in SOLE_CORNER_FRAMES:
+            frame = f"{side}_{corner}"
+            task = s.add_position_task(frame, self.robot.get_T_world_frame(frame)[:3, 3])
+            task.configure(frame, "soft", 0.0)
+            contact = s.add_unilateral_point_contact(task)
+            contact.mu = g.contact_mu  # no force cost: the QP's torque cost spreads the load over the corners
+            contacts.append(contact)
+        return contacts
+
     def _set_stance(self, side: str, stance: bool) -> None:
         g = self.gains
         task = self.foot_tasks[side]
@@ -142,7 +158,8 @@ class DynamicsQP:
             task.configure(f"{side}_foot", "soft", g.swing_weight, g.swing_weight)
             task.position().kp, task.position().kd = g.swing_kp, g.swing_kd
             task.orientation().kp, task.orientation().kd = g.swing_kp, g.swing_kd
-        self.contacts[side].active = stance
+        for contact in self.contacts[side]:
+            contact.active = stance
         self.stance[side] = stance
 
     def set_state(self, q_pin: np.ndarray, v_pin: np.ndarray) -> None:
@@ -251,6 +268,10 @@ class DynamicsQP:
             task = self.foot_tasks[side]
             if self.stance[side]:
                 self._late_s[side] = 0.0
+                if self.gains.contact_model == "corners":  # the friction pyramids in the sole's axes, as a planar contact's
+                    R_world_sole = np.asarray(self.robot.get_T_world_frame(f"{side}_foot"))[:3, :3]
+                    for contact in self.contacts[side]:
+                        contact.R_world_surface = R_world_sole
                 task.T_world_frame = self.T_world_stance[side]
                 task.position().dtarget_world = _ZERO3  # PlaCo copies it
             else:

@@ -10,7 +10,7 @@ given the simulator's true value of some parts of its input.
   foot_force      the feet's normal forces (the WBC's touchdown test);
   qp_vel          the whole linear velocity for the WBC except its step planner's capture point,
                   which stays on the estimate (vel_xy,vel_z with this: the planner's share).
---gains / --kf: JSON overrides of `QPGains` / `BaseKFConfig` fields. The controller is `wbc`,
+--gains / --kf / --estimator: JSON overrides of `QPGains` / `BaseKFConfig` / `StateEstimatorConfig` fields. The controller is `wbc`,
 the suite's defaults otherwise; --state true runs the same episodes on the true state. Prints the falls, the seeds that fell, the mean estimated-velocity
 RMS of the episodes that did not fall and the mean gait-averaged velocity error.
 
@@ -80,7 +80,7 @@ def _patch(parts: frozenset[str]) -> None:
 
 
 def _episode(args: tuple) -> tuple:
-    scenario, seed, parts, gains, kf, state = args
+    scenario, seed, parts, gains, kf, state, est = args
     from hybrid_cola.controllers.estimation.base_kf import BaseKFConfig
     from hybrid_cola.controllers.estimation.state_estimator import StateEstimatorConfig
     from hybrid_cola.controllers.wbc.config import WBCConfig
@@ -90,7 +90,7 @@ def _episode(args: tuple) -> tuple:
     wbc = WBCConfig()
     wbc = replace(wbc, gains=replace(wbc.gains, **gains))
     cfg = EpisodeConfig(controller="wbc", scenario=scenario, object=None, seed=seed, duration_s=20.0, suite=scenario,
-                        state=state, estimator=StateEstimatorConfig(kf=BaseKFConfig(**kf)), wbc=wbc)
+                        state=state, estimator=StateEstimatorConfig(kf=BaseKFConfig(**kf), **est), wbc=wbc)
     r = run_episode(cfg)
     return seed, r.fell, r.metrics.get("est_vel_rms_mps"), r.metrics.get("lin_vel_err_mps")
 
@@ -102,6 +102,7 @@ def main() -> None:
     ap.add_argument("--truth", default="", help=f"comma-separated parts of {PARTS}")
     ap.add_argument("--gains", default="{}", help="JSON QPGains overrides")
     ap.add_argument("--kf", default="{}", help="JSON BaseKFConfig overrides")
+    ap.add_argument("--estimator", default="{}", help="JSON StateEstimatorConfig overrides (other than kf)")
     ap.add_argument("--state", default="estimated", choices=("estimated", "true"), help="true: for scale, no --truth")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args()
@@ -112,16 +113,16 @@ def main() -> None:
     if parts and a.state == "true":
         ap.error("--truth needs --state estimated")
     try:
-        gains, kf = json.loads(a.gains), json.loads(a.kf)
+        gains, kf, est = json.loads(a.gains), json.loads(a.kf), json.loads(a.estimator)
     except json.JSONDecodeError as exc:
-        ap.error(f"--gains / --kf: not JSON ({exc})")
-    jobs = [(a.scenario, s, parts, gains, kf, a.state) for s in range(*a.seeds)]
+        ap.error(f"--gains / --kf / --estimator: not JSON ({exc})")
+    jobs = [(a.scenario, s, parts, gains, kf, a.state, est) for s in range(*a.seeds)]
     with get_context("spawn").Pool(a.workers) as pool:
         rows = pool.map(_episode, jobs)
     fell = [s for s, f, _, _ in rows if f]
     ok_rms = [r for _, f, r, _ in rows if not f and r is not None]
     err = [e for _, _, _, e in rows if e is not None]
-    print(f"{a.scenario} state={a.state} truth={a.truth or '-'} gains={a.gains} kf={a.kf}: falls {len(fell)}/{len(rows)} {fell}"
+    print(f"{a.scenario} state={a.state} truth={a.truth or '-'} gains={a.gains} kf={a.kf} estimator={a.estimator}: falls {len(fell)}/{len(rows)} {fell}"
           f"  est_vel_rms(no fall) {np.mean(ok_rms) if ok_rms else float('nan'):.4f}"
           f"  lin_vel_err {np.mean(err) if err else float('nan'):.4f}")
 

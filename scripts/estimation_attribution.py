@@ -10,7 +10,8 @@ given the simulator's true value of some parts of its input.
   foot_force      the feet's normal forces (the WBC's touchdown test);
   qp_vel          the whole linear velocity for the WBC except its step planner's capture point,
                   which stays on the estimate (vel_xy,vel_z with this: the planner's share).
---gains / --kf / --estimator: JSON overrides of `QPGains` / `BaseKFConfig` / `StateEstimatorConfig` fields. The controller is `wbc`,
+--gains / --kf / --estimator / --wbc: JSON overrides of `QPGains` / `BaseKFConfig` / `StateEstimatorConfig` /
+`WBCConfig` fields ({"walk": {...}}: `WalkConfig`'s). The controller is `wbc`,
 the suite's defaults otherwise; --state true runs the same episodes on the true state. Prints the falls, the seeds that fell, the mean estimated-velocity
 RMS of the episodes that did not fall and the mean gait-averaged velocity error.
 
@@ -80,7 +81,7 @@ def _patch(parts: frozenset[str]) -> None:
 
 
 def _episode(args: tuple) -> tuple:
-    scenario, seed, parts, gains, kf, state, est = args
+    scenario, seed, parts, gains, kf, state, est, wbc_over = args
     from hybrid_cola.controllers.estimation.base_kf import BaseKFConfig
     from hybrid_cola.controllers.estimation.state_estimator import StateEstimatorConfig
     from hybrid_cola.controllers.wbc.config import WBCConfig
@@ -88,7 +89,8 @@ def _episode(args: tuple) -> tuple:
     if parts:
         _patch(frozenset(parts))
     wbc = WBCConfig()
-    wbc = replace(wbc, gains=replace(wbc.gains, **gains))
+    walk_over = dict(wbc_over.pop("walk", {}))
+    wbc = replace(wbc, gains=replace(wbc.gains, **gains), walk=replace(wbc.walk, **walk_over), **wbc_over)
     cfg = EpisodeConfig(controller="wbc", scenario=scenario, object=None, seed=seed, duration_s=20.0, suite=scenario,
                         state=state, estimator=StateEstimatorConfig(kf=BaseKFConfig(**kf), **est), wbc=wbc)
     r = run_episode(cfg)
@@ -102,6 +104,7 @@ def main() -> None:
     ap.add_argument("--truth", default="", help=f"comma-separated parts of {PARTS}")
     ap.add_argument("--gains", default="{}", help="JSON QPGains overrides")
     ap.add_argument("--kf", default="{}", help="JSON BaseKFConfig overrides")
+    ap.add_argument("--wbc", default="{}", help='JSON WBCConfig overrides, {"walk": {...}} for WalkConfig fields')
     ap.add_argument("--estimator", default="{}", help="JSON StateEstimatorConfig overrides (other than kf)")
     ap.add_argument("--state", default="estimated", choices=("estimated", "true"), help="true: for scale, no --truth")
     ap.add_argument("--workers", type=int, default=2)
@@ -113,16 +116,16 @@ def main() -> None:
     if parts and a.state == "true":
         ap.error("--truth needs --state estimated")
     try:
-        gains, kf, est = json.loads(a.gains), json.loads(a.kf), json.loads(a.estimator)
+        gains, kf, est, wbc_over = json.loads(a.gains), json.loads(a.kf), json.loads(a.estimator), json.loads(a.wbc)
     except json.JSONDecodeError as exc:
-        ap.error(f"--gains / --kf / --estimator: not JSON ({exc})")
-    jobs = [(a.scenario, s, parts, gains, kf, a.state, est) for s in range(*a.seeds)]
+        ap.error(f"--gains / --kf / --estimator / --wbc: not JSON ({exc})")
+    jobs = [(a.scenario, s, parts, gains, kf, a.state, est, dict(wbc_over)) for s in range(*a.seeds)]
     with get_context("spawn").Pool(a.workers) as pool:
         rows = pool.map(_episode, jobs)
     fell = [s for s, f, _, _ in rows if f]
     ok_rms = [r for _, f, r, _ in rows if not f and r is not None]
     err = [e for _, _, _, e in rows if e is not None]
-    print(f"{a.scenario} state={a.state} truth={a.truth or '-'} gains={a.gains} kf={a.kf} estimator={a.estimator}: falls {len(fell)}/{len(rows)} {fell}"
+    print(f"{a.scenario} state={a.state} truth={a.truth or '-'} gains={a.gains} kf={a.kf} estimator={a.estimator} wbc={a.wbc}: falls {len(fell)}/{len(rows)} {fell}"
           f"  est_vel_rms(no fall) {np.mean(ok_rms) if ok_rms else float('nan'):.4f}"
           f"  lin_vel_err {np.mean(err) if err else float('nan'):.4f}")
 

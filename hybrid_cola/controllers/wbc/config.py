@@ -59,7 +59,7 @@ class QPGains:
     """Task gains and weights of the torque-level QP (PlaCo DynamicsSolver)."""
 
     com_kp: float = 100.0
-    com_kd: float = 20.0
+    com_kd: float = 12.0  # below critical (20 with kp 100): the estimated CoM velocity errs by ~0.02 m/s (docs/wbc-balance.md)
     trunk_kp: float = 100.0
     trunk_kd: float = 20.0
     trunk_weight: float = 1.0

@@ -160,6 +160,19 @@ def test_corner_contacts_keep_the_yaw_moment_within_friction():
     assert abs(w[5]) > corner_lever_max_m * np.sqrt(2.0) * mu * w[2]
 
 
+def test_com_damping_is_lower_horizontally_while_walking(wbc):
+    """The CoM is two tasks: horizontal (2 rows, kd com_kd walking, com_kd_standing standing) and
+    vertical (1 row, kd com_z_kd)."""
+    g, qp = wbc.cfg.gains, wbc.qp
+    _solve_static(wbc, wbc.q_init_pin.copy(), np.zeros(35))  # the tasks' A matrices are filled at a solve
+    horizontal, vertical = qp.com_tasks
+    assert np.atleast_2d(horizontal.A).shape == (2, 35) and np.atleast_2d(vertical.A).shape == (1, 35)
+    qp.set_standing(False)
+    assert (horizontal.kd, vertical.kd) == (g.com_kd, g.com_z_kd) == (12.0, 20.0)
+    qp.set_standing(True)
+    assert horizontal.kd == g.com_kd_standing == 20.0
+
+
 def test_zero_residual_changes_nothing_and_residual_is_additive():
     """Two identical controllers, identical states: residual 0 == no residual; dq adds K dq."""
     cmd = RobotCommand(0.0, 0.0, 0.0, 0.72)

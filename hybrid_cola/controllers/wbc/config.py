@@ -59,7 +59,12 @@ class QPGains:
     """Task gains and weights of the torque-level QP (PlaCo DynamicsSolver)."""
 
     com_kp: float = 100.0
-    com_kd: float = 12.0  # below critical (20 with kp 100): the estimated CoM velocity errs by ~0.02 m/s (docs/wbc-balance.md)
+    # CoM damping (1/s): horizontal while walking below critical (20 with kp 100), as the estimated
+    # CoM velocity errs by ~0.02 m/s; standing (the standing mode) and vertical critical
+    # (docs/wbc-balance.md "CoM damping")
+    com_kd: float = 12.0
+    com_kd_standing: float = 20.0
+    com_z_kd: float = 20.0
     trunk_kp: float = 100.0
     trunk_kd: float = 20.0
     trunk_weight: float = 1.0

@@ -201,6 +201,7 @@ class QPWholeBodyController:
             if c.disturbance.enabled:
                 force_xy_N = force_xy_N + np.asarray(force_body_N, dtype=float)[:2]
             targets = self.dcm_feedback_targets(targets, com_m, com_vel_mps, ground_z, force_xy_N / self.total_mass_kg)
+        self.qp.set_standing(self.walk.standing)
         tau = self.qp.solve(targets, HandTargets(T_trunk_hand=hands_T, wrench_ext_world=load,
                                                  force_body_world_N=force_body_N if c.disturbance.enabled else None,
                                                  force_body_frame=c.disturbance.frame))

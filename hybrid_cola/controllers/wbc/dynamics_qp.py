@@ -83,9 +83,14 @@ class DynamicsQP:
         g = gains
         robot.update_kinematics()
 
-        self.com_task = s.add_com_task(robot.com_world())
-        self.com_task.configure("com", "soft", 1.0)
-        self.com_task.kp, self.com_task.kd = g.com_kp, g.com_kd
+        # the CoM's horizontal and vertical axes as two tasks: they are damped differently (QPGains)
+        self.com_tasks = []  # [horizontal, vertical]
+        for name, axes, kd in (("com_xy", "xy", g.com_kd), ("com_z", "z", g.com_z_kd)):
+            task = s.add_com_task(robot.com_world())
+            task.mask.set_axises(axes)
+            task.configure(name, "soft", 1.0)
+            task.kp, task.kd = g.com_kp, kd
+            self.com_tasks.append(task)
 
         self.trunk_task = s.add_orientation_task("trunk", np.eye(3))
         self.trunk_task.configure("trunk", "soft", g.trunk_weight)
@@ -146,6 +151,10 @@ class DynamicsQP:
             contact.mu = g.contact_mu  # no force cost: the QP's torque cost spreads the load over the corners
             contacts.append(contact)
         return contacts
+
+    def set_standing(self, standing: bool) -> None:
+        """The horizontal CoM damping of the standing mode (`gains.com_kd_standing`) or of walking (`gains.com_kd`)."""
+        self.com_tasks[0].kd = self.gains.com_kd_standing if standing else self.gains.com_kd
 
     def _set_stance(self, side: str, stance: bool) -> None:
         g = self.gains
@@ -256,9 +265,10 @@ class DynamicsQP:
 
     def solve(self, targets: WalkTargets, hands: HandTargets) -> np.ndarray:
         """Return joint torques (29,) in joint order. Raises QPFailure."""
-        self.com_task.target_world = targets.com_pos_m
-        self.com_task.dtarget_world = targets.com_vel_mps
-        self.com_task.ddtarget_world = targets.com_acc_mps2
+        for task in self.com_tasks:
+            task.target_world = targets.com_pos_m
+            task.dtarget_world = targets.com_vel_mps
+            task.ddtarget_world = targets.com_acc_mps2
         self.trunk_task.R_world_frame = targets.R_world_trunk
         planned_T = {"left": targets.T_world_left, "right": targets.T_world_right}
         planned_v = {"left": targets.v_world_left, "right": targets.v_world_right}

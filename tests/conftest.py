@@ -20,3 +20,18 @@ class FakeResult:
     wall_time_s: float
     metrics: dict
     log: dict = field(default_factory=dict)
+
+
+def legacy_student_payload() -> dict:
+    """The shipped student's file as the older format writes it: the MLP's sizes in a top-level
+    `hidden_dims` field instead of `network` (files that format wrote still load)."""
+    import torch
+
+    from hybrid_cola.learning import policy as policy_mod
+
+    payload = torch.load(policy_mod.CHECKPOINT_DIR / "student.pt", weights_only=True)
+    network = payload.pop("network", None)
+    if network is not None:
+        assert network["kind"] == "mlp"
+        payload["hidden_dims"] = list(network["hidden_dims"])
+    return payload

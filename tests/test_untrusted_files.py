@@ -13,6 +13,8 @@ import torch
 
 from hybrid_cola import cli
 
+from conftest import legacy_student_payload
+
 
 class _Payload:
     """Unpickling this calls exec(code): the classic pickle code-execution attack."""
@@ -146,7 +148,7 @@ def test_a_refused_file_says_why_and_the_shipped_policies_still_load(tmp_path):
 def test_a_bad_policy_header_field_is_refused_naming_file_and_field(field, value, message, path, tmp_path, capsys):
     from hybrid_cola.learning import policy as policy_mod
 
-    payload = torch.load(policy_mod.CHECKPOINT_DIR / "student.pt", weights_only=True)
+    payload = legacy_student_payload()  # the format with a top-level hidden_dims
     payload[field] = value
     file = tmp_path / "bad_header.pt"
     torch.save(payload, file)

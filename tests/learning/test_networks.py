@@ -18,6 +18,8 @@ from hybrid_cola.learning.networks import TRANSFORMER_CLASS, TransformerModel, T
 from hybrid_cola.learning.observations import PROPRIO_FRAME_DIM
 from hybrid_cola.learning.residual import ResidualActionConfig
 
+from conftest import legacy_student_payload
+
 F_DIM = PROPRIO_FRAME_DIM  # 107
 SMALL = TransformerSizes(d_model=16, num_heads=4, num_layers=2, ff_dim=32)
 
@@ -113,9 +115,11 @@ def test_onnx_runtime_reproduces_the_transformer(tmp_path, capsys):
 
 
 def test_a_file_without_network_is_an_mlp_with_the_same_actions(tmp_path):
-    """The shipped student (no "network" field): its actions are the normaliser and MLP computed by hand
-    from its state dict; saved again it gets the field and gives the same actions, bit for bit."""
-    shipped = policy_mod.CHECKPOINT_DIR / "student.pt"
+    """A file of the older format (no "network" field, the shipped student's weights): its actions are
+    the normaliser and MLP computed by hand from its state dict; saved again it gets the field and
+    gives the same actions, bit for bit."""
+    shipped = tmp_path / "legacy_student.pt"
+    torch.save(legacy_student_payload(), shipped)
     payload = torch.load(shipped, weights_only=True)
     assert "network" not in payload and payload["hidden_dims"] == [256, 128, 64]
     net = policy_mod.load_policy_file(shipped)

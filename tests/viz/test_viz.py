@@ -340,28 +340,31 @@ def screenshot(page: Path, tmp_path: Path, timeout_s: float = 60.0, attempts: in
     """Screenshot (H, W, 3) in [0, 1] of a page by headless Chromium (software WebGL).
 
     Software WebGL on a loaded 2-core machine can stall: each attempt is bounded by `timeout_s`
-    (the browser is killed), and a stalled attempt is retried with a fresh profile (twice at most).
+    (the browser is killed), and a stalled attempt is retried with a fresh profile (twice at most),
+    waiting 5 s of wall-clock time (`--timeout`) instead of 5 s of Chromium's virtual time, which
+    has stalled in all three attempts of a CI run.
     """
     exe = shutil.which("chromium") or shutil.which("chromium-browser")
     if exe is None:
         pytest.skip("chromium is not installed (apt-get install chromium): cannot render the recording")
     for attempt in range(attempts):
         try:
-            return _screenshot_once(exe, page, tmp_path / f"attempt{attempt}", timeout_s)
+            wait_flag = "--virtual-time-budget=5000" if attempt == 0 else "--timeout=5000"
+            return _screenshot_once(exe, page, tmp_path / f"attempt{attempt}", timeout_s, wait_flag)
         except subprocess.TimeoutExpired:
             if attempt == attempts - 1:
                 raise
     raise AssertionError("unreachable")
 
 
-def _screenshot_once(exe: str, page: Path, tmp_path: Path, timeout_s: float) -> np.ndarray:
+def _screenshot_once(exe: str, page: Path, tmp_path: Path, timeout_s: float, wait_flag: str) -> np.ndarray:
     tmp_path.mkdir(parents=True, exist_ok=True)
     png = tmp_path / "shot.png"
     args = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
             "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
             "--disable-background-networking", "--disable-component-update", "--disable-sync",
             f"--user-data-dir={tmp_path / 'chromium-profile'}", f"--window-size={SCREEN_W_PX},{SCREEN_H_PX}",
-            "--virtual-time-budget=5000", f"--screenshot={png}", page.resolve().as_uri()]
+            wait_flag, f"--screenshot={png}", page.resolve().as_uri()]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     try:
         _, err = proc.communicate(timeout=timeout_s)

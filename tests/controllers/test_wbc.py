@@ -11,8 +11,8 @@ import pytest
 
 from hybrid_cola.controllers.wbc.config import QPGains, WBCConfig
 from hybrid_cola.controllers.wbc.controller import MeasuredState, QPWholeBodyController, residual_stiffness
-from hybrid_cola.controllers.wbc.dynamics_qp import DynamicsQP, HandTargets
-from hybrid_cola.robots.g1 import EXTRA_FRAMES, FOOT_CONTACT_SPHERES_XYZ, SOLE_CORNER_FRAMES, load_g1
+from hybrid_cola.controllers.wbc.dynamics_qp import SOLE_CORNERS_FOOT_M, DynamicsQP, HandTargets
+from hybrid_cola.robots.g1 import SOLE_CORNER_FRAMES, load_g1
 from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
 from hybrid_cola.sim import scene as scene_mod
 from hybrid_cola.types import RobotCommand
@@ -155,8 +155,7 @@ def test_corner_contacts_keep_the_yaw_moment_within_friction():
     planar, _ = _yawing_single_support("planar")
     (contact,) = planar.contacts["left"]
     w = np.asarray(contact.wrench, dtype=float)  # (6,) foot frame: force, moment
-    corner_lever_max_m = max(np.hypot(x, y) for x, y, _ in (np.array(p) - np.array(EXTRA_FRAMES["left_foot"][1])
-                                                         for p in FOOT_CONTACT_SPHERES_XYZ))
+    corner_lever_max_m = float(np.max(np.hypot(SOLE_CORNERS_FOOT_M[:, 0], SOLE_CORNERS_FOOT_M[:, 1])))
     assert abs(w[5]) > corner_lever_max_m * np.sqrt(2.0) * mu * w[2]
 
 
@@ -165,7 +164,7 @@ def test_com_damping_is_lower_horizontally_while_walking(wbc):
     vertical (1 row, kd com_z_kd)."""
     g, qp = wbc.cfg.gains, wbc.qp
     _solve_static(wbc, wbc.q_init_pin.copy(), np.zeros(35))  # the tasks' A matrices are filled at a solve
-    horizontal, vertical = qp.com_tasks
+    horizontal, vertical = qp.com_xy_task, qp.com_z_task
     assert np.atleast_2d(horizontal.A).shape == (2, 35) and np.atleast_2d(vertical.A).shape == (1, 35)
     qp.set_standing(False)
     assert (horizontal.kd, vertical.kd) == (g.com_kd, g.com_z_kd) == (12.0, 20.0)

@@ -19,10 +19,12 @@ import placo
 from hybrid_cola.controllers.wbc.config import QPGains
 from hybrid_cola.controllers.wbc.walk_reference import WalkTargets
 from hybrid_cola.mathutil import clamp
-from hybrid_cola.robots.g1 import SIDES, SOLE_CORNER_FRAMES
+from hybrid_cola.robots.g1 import EXTRA_FRAMES, SIDES, SOLE_CORNER_FRAMES
 
-# Sole corners in the foot frame (the URDF's contact spheres' lowest points, see robots/g1.py).
-SOLE_CORNERS_FOOT_M = np.array([[-0.085, 0.025, 0.0], [-0.085, -0.025, 0.0], [0.085, 0.03, 0.0], [0.085, -0.03, 0.0]])
+# Sole corners (4, 3) in the foot frame: the `{side}_sole_*` frames of robots/g1.py (the URDF's
+# contact spheres' lowest points) less the foot frame's offset; the same for both sides.
+SOLE_CORNERS_FOOT_M = np.round(np.array([EXTRA_FRAMES[f"left_{c}"][1] for c in SOLE_CORNER_FRAMES])
+                               - np.array(EXTRA_FRAMES["left_foot"][1]), 6)
 
 
 def sole_ground_height_m(T_world_foot: np.ndarray) -> float:
@@ -84,13 +86,8 @@ class DynamicsQP:
         robot.update_kinematics()
 
         # the CoM's horizontal and vertical axes as two tasks: they are damped differently (QPGains)
-        self.com_tasks = []  # [horizontal, vertical]
-        for name, axes, kd in (("com_xy", "xy", g.com_kd), ("com_z", "z", g.com_z_kd)):
-            task = s.add_com_task(robot.com_world())
-            task.mask.set_axises(axes)
-            task.configure(name, "soft", 1.0)
-            task.kp, task.kd = g.com_kp, kd
-            self.com_tasks.append(task)
+        self.com_xy_task = self._add_com_task("com_xy", "xy", g.com_kd)
+        self.com_z_task = self._add_com_task("com_z", "z", g.com_z_kd)
 
         self.trunk_task = s.add_orientation_task("trunk", np.eye(3))
         self.trunk_task.configure("trunk", "soft", g.trunk_weight)
@@ -132,6 +129,13 @@ class DynamicsQP:
         self.level_counts = {level: 0 for level in SOLVE_LEVELS}  # ticks solved at each level
         self.last_level = SOLVE_LEVELS[0]
 
+    def _add_com_task(self, name: str, axes: str, kd: float):
+        task = self.solver.add_com_task(self.robot.com_world())
+        task.mask.set_axises(axes)
+        task.configure(name, "soft", 1.0)
+        task.kp, task.kd = self.gains.com_kp, kd
+        return task
+
     def _add_foot_contacts(self, side: str, foot_task) -> list:
         """The contact(s) of one foot (`gains.contact_model`): one planar contact on the foot task,
         or a point contact at each sole corner (a position task of zero weight gives its Jacobian)."""
@@ -154,7 +158,7 @@ class DynamicsQP:
 
     def set_standing(self, standing: bool) -> None:
         """The horizontal CoM damping of the standing mode (`gains.com_kd_standing`) or of walking (`gains.com_kd`)."""
-        self.com_tasks[0].kd = self.gains.com_kd_standing if standing else self.gains.com_kd
+        self.com_xy_task.kd = self.gains.com_kd_standing if standing else self.gains.com_kd
 
     def _set_stance(self, side: str, stance: bool) -> None:
         g = self.gains
@@ -265,7 +269,7 @@ class DynamicsQP:
 
     def solve(self, targets: WalkTargets, hands: HandTargets) -> np.ndarray:
         """Return joint torques (29,) in joint order. Raises QPFailure."""
-        for task in self.com_tasks:
+        for task in (self.com_xy_task, self.com_z_task):
             task.target_world = targets.com_pos_m
             task.dtarget_world = targets.com_vel_mps
             task.ddtarget_world = targets.com_acc_mps2

@@ -76,6 +76,10 @@ class BaseStateKF:
         self.x = np.zeros(STATE_DIM)
         self.P = np.eye(STATE_DIM)
         n_meas = 6 * len(SIDES)
+        self._I = np.eye(STATE_DIM)
+        self._q = np.empty(STATE_DIM)
+        self._z = np.empty(n_meas)
+        self._r_diag = np.empty(n_meas)
         self._H = np.zeros((n_meas, STATE_DIM))
         for i, side in enumerate(SIDES):
             rows = slice(6 * i, 6 * i + 3)
@@ -116,12 +120,12 @@ class BaseStateKF:
         P = self.P
         P[P_SLICE, :] += dt_s * P[V_SLICE, :]
         P[:, P_SLICE] += dt_s * P[:, V_SLICE]
-        q = np.empty(STATE_DIM)
+        q = self._q
         q[P_SLICE] = c.base_pos_noise_m ** 2
         q[V_SLICE] = (c.accel_noise_mps2 * dt_s) ** 2
         for side in SIDES:
             q[FOOT_SLICES[side]] = (1.0 + (1.0 - trust[side]) * c.swing_noise_factor) * c.foot_noise_m ** 2
-        P[np.diag_indices(STATE_DIM)] += q
+        P.flat[::STATE_DIM + 1] += q  # the diagonal
 
     def correct(self, R_world_base: np.ndarray, r_base_foot_m: dict[str, np.ndarray],
                 v_base_foot_mps: dict[str, np.ndarray], trust: dict[str, float],
@@ -134,8 +138,7 @@ class BaseStateKF:
         added in quadrature (a foot rolling on an edge: `StateEstimator`); None: none.
         """
         c = self.cfg
-        z = np.empty(6 * len(SIDES))
-        r_diag = np.empty(6 * len(SIDES))
+        z, r_diag = self._z, self._r_diag
         for i, side in enumerate(SIDES):
             scale = 1.0 + (1.0 - trust[side]) * c.swing_noise_factor
             extra = 0.0 if extra_vel_noise_mps is None else extra_vel_noise_mps[side] ** 2
@@ -147,8 +150,8 @@ class BaseStateKF:
         innovation = z - H @ self.x
         PHt = P @ H.T
         S = H @ PHt
-        S[np.diag_indices_from(S)] += r_diag
+        S.flat[::S.shape[0] + 1] += r_diag
         K = np.linalg.solve(S, PHt.T).T
         self.x += K @ innovation
-        IKH = np.eye(STATE_DIM) - K @ H
+        IKH = self._I - K @ H
         self.P = IKH @ P @ IKH.T + (K * r_diag) @ K.T  # Joseph form: stays symmetric positive definite

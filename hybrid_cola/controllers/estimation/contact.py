@@ -70,4 +70,12 @@ def foot_forces_from_leg_residual(J_leg: dict[str, np.ndarray], tau_ext_leg_Nm: 
     w = (J J^T + damping I)^-1 J tau: a straight knee makes J_leg singular, and the plain solve
     then reads the residual's noise as kilonewtons.
     """
-    return {s: np.linalg.solve(J_leg[s] @ J_leg[s].T + damping * np.eye(6), J_leg[s] @ tau_ext_leg_Nm[s]) for s in SIDES}
+    J = np.stack([J_leg[s] for s in SIDES])  # (sides, 6, 6): one batched solve for both feet
+    A = J @ J.transpose(0, 2, 1)
+    A[:, _DIAG6, _DIAG6] += damping
+    b = np.einsum("sij,sj->si", J, np.stack([tau_ext_leg_Nm[s] for s in SIDES]))
+    w = np.linalg.solve(A, b[..., None])[..., 0]
+    return {s: w[i] for i, s in enumerate(SIDES)}
+
+
+_DIAG6 = np.arange(6)

@@ -42,10 +42,19 @@ class WalkConfig:
     swing_dcm_deadband_m: float = 0.06  # the part of the error norm below this leaves the landing alone
     swing_dcm_max_m: float = 0.15
     min_feet_spacing_m: float = 0.17
+    # landing tracking during the swing (`swing_tracking.py`): every tick of a single support the
+    # landing moves by this x the capture-point error predicted at touchdown (less the dead-band of
+    # its norm, at most `swing_track_max_m`), blended in over the swing and held for the last
+    # `swing_track_freeze_s`; 0 = the landing of the replan alone
+    swing_track_gain: float = 0.0
+    swing_track_deadband_m: float = 0.03
+    swing_track_max_m: float = 0.15
+    swing_track_freeze_s: float = 0.04
 
     def __post_init__(self) -> None:
         for name in ("step_dcm_gain", "step_dcm_deadband_m", "swing_dcm_gain", "swing_dcm_deadband_m", "swing_dcm_max_m",
-                     "min_feet_spacing_m"):
+                     "min_feet_spacing_m", "swing_track_gain", "swing_track_deadband_m", "swing_track_max_m",
+                     "swing_track_freeze_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"wbc.walk.{name} must be finite and >= 0, got {value}")

@@ -25,24 +25,31 @@ def outward_xy(yaw_rad: float, left: bool) -> np.ndarray:
 
 def swing_landing_offset(error_world_xy: np.ndarray, T_world_stance: np.ndarray, T_world_landing: np.ndarray,
                          landing_is_left: bool, wc: WalkConfig) -> np.ndarray:
-    """World-frame shift (2,) m of a swing's landing for a capture-point error (2,) m.
+    """World-frame shift (2,) m of a swing's landing for a capture-point error (2,) m at a replan:
+    `landing_offset_xy` with `wc.swing_dcm_gain`, `wc.swing_dcm_deadband_m`, `wc.swing_dcm_max_m`."""
+    return landing_offset_xy(error_world_xy, T_world_stance, T_world_landing, landing_is_left, wc.swing_dcm_gain,
+                             wc.swing_dcm_deadband_m, wc.swing_dcm_max_m, wc.min_feet_spacing_m)
 
-    `wc.swing_dcm_gain` x the error less `wc.swing_dcm_deadband_m` of its norm, at most
-    `wc.swing_dcm_max_m` long, and shortened so that the landing stays at least
-    `wc.min_feet_spacing_m` to its side of the stance foot (stance heading frame).
+
+def landing_offset_xy(error_world_xy: np.ndarray, T_world_stance: np.ndarray, T_world_landing: np.ndarray,
+                      landing_is_left: bool, gain: float, deadband_m: float, max_m: float,
+                      min_feet_spacing_m: float) -> np.ndarray:
+    """World-frame shift (2,) m of a landing (4, 4) for an error (2,) m: `gain` x the error less
+    `deadband_m` of its norm, at most `max_m` long, and shortened so that the landing stays at
+    least `min_feet_spacing_m` to its side of the stance foot (4, 4) (stance heading frame).
     """
     e = np.asarray(error_world_xy, dtype=float)
     norm = float(np.linalg.norm(e))
-    if norm <= wc.swing_dcm_deadband_m:
+    if norm <= deadband_m:
         return np.zeros(2)
-    shift = e * (wc.swing_dcm_gain * (norm - wc.swing_dcm_deadband_m) / norm)
+    shift = e * (gain * (norm - deadband_m) / norm)
     n_shift = float(np.linalg.norm(shift))
-    if n_shift > wc.swing_dcm_max_m:
-        shift *= wc.swing_dcm_max_m / n_shift
+    if n_shift > max_m:
+        shift *= max_m / n_shift
     lateral_dir = outward_xy(yaw_of(T_world_stance), landing_is_left)
     lateral_m = float(np.dot(np.asarray(T_world_landing[:2, 3]) - T_world_stance[:2, 3], lateral_dir))
     inward_m = -float(np.dot(shift, lateral_dir))
-    room_m = max(lateral_m - wc.min_feet_spacing_m, 0.0)
+    room_m = max(lateral_m - min_feet_spacing_m, 0.0)
     if inward_m > room_m:
         shift += (inward_m - room_m) * lateral_dir
     return shift

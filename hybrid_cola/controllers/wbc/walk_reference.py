@@ -16,6 +16,7 @@ import placo
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.footstep_edits import LEFT, RIGHT, keep_feet_apart, shift_swing_landing
 from hybrid_cola.controllers.wbc.support_polygon import depth_inside_m, double_support_hull_xy, lipm_omega_per_s
+from hybrid_cola.controllers.wbc.swing_tracking import SwingLandingTracker
 from hybrid_cola.mathutil import yaw_of
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
@@ -135,6 +136,7 @@ class WalkReference:
         self.planner = placo.FootstepsPlannerRepetitive(p)
         self.t_s = 0.0
         self._last_replan_s = 0.0
+        self.swing_tracker = SwingLandingTracker(cfg.walk)
         self._step_cmd = np.zeros(3)
         self.standing = False
         self._stand: dict | None = None  # frozen feet and the CoM blend while standing
@@ -268,6 +270,21 @@ class WalkReference:
                            support_left=True, support_right=True,
                            q_posture=dict(zip(self.joint_names, q_post_rad.tolist())), q_posture_rad=q_post_rad)
 
+    def _track_swing_landing(self, traj, t: float, dt_s: float, swing, support_side, dcm_world_xy: np.ndarray,
+                             T_feet: dict, v_feet: dict) -> None:
+        """Move the swing foot's target (T_feet, v_feet: side -> (4, 4), (3,), edited in place, and
+        the IK's foot task) by `SwingLandingTracker` for the measured capture point (2,)."""
+        omega = lipm_omega_per_s(self.cfg.walk.com_height_m)
+        error = np.asarray(dcm_world_xy, dtype=float) - np.asarray(traj.get_p_world_DCM(t, omega), dtype=float)
+        t_end = traj.get_part_t_end(t)
+        landing = np.array(traj.get_T_world_left(t_end) if swing == LEFT else traj.get_T_world_right(t_end))
+        offset, rate = self.swing_tracker.update(t, traj.get_part_t_start(t), t_end, error, omega,
+                                                 T_feet[support_side], landing, swing == LEFT, dt_s)
+        T_feet[swing][:2, 3] += offset
+        v_feet[swing][:2] += rate
+        task = self.tasks.left_foot_task if swing == LEFT else self.tasks.right_foot_task
+        task.T_world_frame = T_feet[swing]
+
     def advance(self, dt_s: float, vx_mps: float, vy_mps: float, wz_radps: float, com_z_offset_m: float = 0.0,
                 com_xy_offset_m: np.ndarray | None = None, T_world_feet_measured: dict | None = None,
                 dcm_world_xy: np.ndarray | None = None, pendulum_height_m: float | None = None) -> WalkTargets:
@@ -334,9 +351,12 @@ class WalkReference:
         both = bool(traj.support_is_both(t))
         support_side = None if both else traj.support_side(t)
         v_feet = {LEFT: np.zeros(3), RIGHT: np.zeros(3)}
+        T_feet = {LEFT: np.array(traj.get_T_world_left(t)), RIGHT: np.array(traj.get_T_world_right(t))}
         if not both:
             swing = RIGHT if support_side == LEFT else LEFT
             v_feet[swing] = np.array(traj.get_v_world_foot(swing, t), dtype=float)
+            if self.cfg.walk.swing_track_gain > 0.0 and dcm_world_xy is not None:
+                self._track_swing_landing(traj, t, dt_s, swing, support_side, dcm_world_xy, T_feet, v_feet)
         com = np.array(traj.get_p_world_CoM(t), dtype=float)
         com[2] = self.cfg.walk.com_height_m + com_z_offset_m  # the plan's own height is its pendulum's
         if com_xy_offset_m is not None:
@@ -351,8 +371,8 @@ class WalkReference:
             com_pos_m=com,
             com_vel_mps=np.array(traj.get_v_world_CoM(t), dtype=float),
             com_acc_mps2=np.array(traj.get_a_world_CoM(t), dtype=float),
-            T_world_left=np.array(traj.get_T_world_left(t)),
-            T_world_right=np.array(traj.get_T_world_right(t)),
+            T_world_left=T_feet[LEFT],
+            T_world_right=T_feet[RIGHT],
             v_world_left=v_feet[LEFT],
             v_world_right=v_feet[RIGHT],
             R_world_trunk=np.array(traj.get_R_world_trunk(t)),

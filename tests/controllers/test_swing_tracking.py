@@ -34,7 +34,8 @@ def test_smoothstep_values():
 
 
 def test_offset_is_the_gain_times_the_prediction_blended_in_over_the_swing():
-    wc = replace(WalkConfig(), swing_track_gain=1.0, swing_track_deadband_m=0.0, swing_track_max_m=1.0)
+    wc = replace(WalkConfig(), swing_track_gain=1.0, swing_track_deadband_m=0.0, swing_track_max_m=1.0,
+                 swing_track_filter_s=0.0)
     tracker = SwingLandingTracker(wc)
     omega, t0, t1, dt = 3.0, 1.0, 1.4, 0.01
     error = np.array([0.01, 0.02])
@@ -52,7 +53,7 @@ def test_offset_is_the_gain_times_the_prediction_blended_in_over_the_swing():
 
 def test_held_before_touchdown_and_restarted_by_the_next_swing():
     wc = replace(WalkConfig(), swing_track_gain=1.0, swing_track_deadband_m=0.0, swing_track_max_m=1.0,
-                 swing_track_freeze_s=0.05)
+                 swing_track_freeze_s=0.05, swing_track_filter_s=0.0)
     tracker = SwingLandingTracker(wc)
     omega, t0, t1, dt = 3.0, 1.0, 1.4, 0.01
     tracker.update(1.34, t0, t1, np.array([0.0, 0.02]), omega, STANCE_RIGHT, LANDING_LEFT, True, dt)
@@ -68,7 +69,7 @@ def test_held_before_touchdown_and_restarted_by_the_next_swing():
 
 def test_dead_band_limit_and_feet_kept_apart():
     wc = replace(WalkConfig(), swing_track_gain=1.0, swing_track_deadband_m=0.03, swing_track_max_m=0.15,
-                 min_feet_spacing_m=0.17)
+                 min_feet_spacing_m=0.17, swing_track_filter_s=0.0)
     omega, t0, t1, dt = 3.0, 1.0, 1.4, 0.01
     at_touchdown = 1.4 - wc.swing_track_freeze_s - 1e-6  # prediction = the error itself, blend ~1
     small = SwingLandingTracker(wc).update(at_touchdown, t0, t1, np.array([0.02, 0.0]), omega, STANCE_RIGHT,
@@ -89,3 +90,40 @@ def test_invalid_config_is_refused():
         WalkConfig(swing_track_gain=-1.0)
     with pytest.raises(ValueError, match="swing_track_freeze_s"):
         WalkConfig(swing_track_freeze_s=float("nan"))
+
+
+def test_the_landing_offset_is_low_pass_filtered():
+    wc = replace(WalkConfig(), swing_track_gain=1.0, swing_track_deadband_m=0.0, swing_track_max_m=1.0,
+                 swing_track_filter_s=0.09)
+    tracker = SwingLandingTracker(wc)
+    omega, t0, t1, dt = 3.0, 1.0, 1.4, 0.01
+    error = np.array([0.0, 0.02])
+    raw1 = error * math.exp(omega * 0.2)
+    offset, _ = tracker.update(1.2, t0, t1, error, omega, STANCE_RIGHT, LANDING_LEFT, True, dt)
+    np.testing.assert_allclose(offset, 0.1 * raw1 * smoothstep(0.5), atol=1e-12)  # alpha = 0.01 / (0.09 + 0.01)
+    raw2 = error * math.exp(omega * 0.19)
+    offset, _ = tracker.update(1.21, t0, t1, error, omega, STANCE_RIGHT, LANDING_LEFT, True, dt)
+    np.testing.assert_allclose(offset, (0.1 * raw1 + 0.1 * (raw2 - 0.1 * raw1)) * smoothstep(0.525), atol=1e-12)
+
+
+def test_walk_reference_moves_the_swing_foot_towards_the_capture_point_error():
+    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
+    from hybrid_cola.controllers.wbc.support_polygon import lipm_omega_per_s
+
+    wr = QPWholeBodyController().walk
+    omega = lipm_omega_per_s(wr.cfg.walk.com_height_m)
+    dt, lateral_error_m = 0.01, 0.05
+    shifts = []
+    for _ in range(150):
+        traj, t_next = wr.trajectory, wr.t_s + dt
+        single = not traj.support_is_both(t_next)
+        dcm = np.asarray(traj.get_p_world_DCM(t_next, omega), dtype=float) + (np.array([0.0, lateral_error_m]) if single else 0.0)
+        targets = wr.advance(dt, 0.2, 0.0, 0.0, dcm_world_xy=dcm)
+        if single and not targets.support_left:  # the left foot swings: its target vs the plan's
+            traj = wr.trajectory
+            plan_y = float(np.array(traj.get_T_world_left(wr.t_s))[1, 3])
+            shifts.append(float(targets.T_world_left[1, 3]) - plan_y)
+            np.testing.assert_allclose(np.array(wr.tasks.left_foot_task.T_world_frame), targets.T_world_left)
+    assert shifts, "no left swing in 1.5 s of walking"
+    assert max(shifts) > 0.02  # towards the error (+y), a few cm by touchdown
+    assert min(shifts) >= 0.0

@@ -44,17 +44,18 @@ class WalkConfig:
     min_feet_spacing_m: float = 0.17
     # landing tracking during the swing (`swing_tracking.py`): every tick of a single support the
     # landing moves by this x the capture-point error predicted at touchdown (less the dead-band of
-    # its norm, at most `swing_track_max_m`), blended in over the swing and held for the last
-    # `swing_track_freeze_s`; 0 = the landing of the replan alone
-    swing_track_gain: float = 0.0
-    swing_track_deadband_m: float = 0.03
+    # its norm, at most `swing_track_max_m`), low-pass filtered, blended in over the swing and held
+    # for the last `swing_track_freeze_s`; 0 = the landing of the replan alone
+    swing_track_gain: float = 1.0
+    swing_track_deadband_m: float = 0.06
     swing_track_max_m: float = 0.15
     swing_track_freeze_s: float = 0.04
+    swing_track_filter_s: float = 0.1  # first-order low-pass of the landing offset (s; 0: none)
 
     def __post_init__(self) -> None:
         for name in ("step_dcm_gain", "step_dcm_deadband_m", "swing_dcm_gain", "swing_dcm_deadband_m", "swing_dcm_max_m",
                      "min_feet_spacing_m", "swing_track_gain", "swing_track_deadband_m", "swing_track_max_m",
-                     "swing_track_freeze_s"):
+                     "swing_track_freeze_s", "swing_track_filter_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"wbc.walk.{name} must be finite and >= 0, got {value}")

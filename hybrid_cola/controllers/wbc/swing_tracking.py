@@ -5,9 +5,10 @@ With the ZMP where the plan puts it, the capture-point error e = xi_meas - xi_pl
 e(T) = e(t) exp(omega (T - t)) until the touchdown at T; a landing moved by e(T) puts the new
 support foot where the measured capture point will be relative to the plan's. The correction is
 `gain` x that prediction less a dead-band of its norm, at most `max_m` long, with the landing kept
-`min_feet_spacing_m` sideways from the stance foot (`footstep_edits.landing_offset_xy`). It is
-blended in over the swing (a smoothstep of the swing's elapsed fraction, so that the swing foot's
-target does not jump) and held for the last `freeze_s` before touchdown. The plan itself keeps
+`min_feet_spacing_m` sideways from the stance foot (`footstep_edits.landing_offset_xy`), low-pass
+filtered (`filter_s`: the measured capture point's noise would otherwise shake the swing foot), blended
+in over the swing (a smoothstep of the swing's elapsed fraction, so that the swing foot's target does
+not jump) and held for the last `freeze_s` before touchdown. The plan itself keeps
 its landing; the next replan re-anchors it onto the foot where it landed. World frame, metres.
 """
 
@@ -60,9 +61,10 @@ class SwingLandingTracker:
         remaining_s = swing_t_end_s - t_s
         if remaining_s > wc.swing_track_freeze_s:
             predicted = predicted_touchdown_error_xy(error_world_xy, omega_per_s, remaining_s)
-            self._target_xy_m = landing_offset_xy(predicted, T_world_stance, T_world_landing, landing_is_left,
-                                                  wc.swing_track_gain, wc.swing_track_deadband_m, wc.swing_track_max_m,
-                                                  wc.min_feet_spacing_m)
+            target = landing_offset_xy(predicted, T_world_stance, T_world_landing, landing_is_left, wc.swing_track_gain,
+                                       wc.swing_track_deadband_m, wc.swing_track_max_m, wc.min_feet_spacing_m)
+            alpha = 1.0 if wc.swing_track_filter_s <= 0.0 else dt_s / (wc.swing_track_filter_s + dt_s)
+            self._target_xy_m = self._target_xy_m + alpha * (target - self._target_xy_m)
         duration_s = max(swing_t_end_s - swing_t_start_s, 1e-6)
         self.offset_xy_m = self._target_xy_m * smoothstep((t_s - swing_t_start_s) / duration_s)
         return self.offset_xy_m, (self.offset_xy_m - previous) / dt_s

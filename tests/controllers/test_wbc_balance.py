@@ -4,6 +4,7 @@ QP's fallback levels, the standing mode and a torso push survived in a short rea
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -329,3 +330,30 @@ def test_a_capture_point_near_the_edge_starts_a_step_towards_it():
     left_x = float(wr.trajectory.get_T_world_left(t_land + 0.02)[0, 3])
     right_x = float(wr.trajectory.get_T_world_right(t_land + 0.02)[0, 3])
     assert left_x > T_l[0, 3] + 0.05 and abs(right_x - T_r[0, 3]) < 1e-6
+
+
+@pytest.mark.parametrize("compensate", [True, False])
+def test_the_step_planner_sees_the_capture_point_less_the_applied_lean(monkeypatch, compensate):
+    """Leaning into a steady load is not a capture-point error: the walk reference gets the
+    measured capture point less the lean given to the CoM reference (planner_load_compensation)."""
+    from hybrid_cola.controllers.wbc.controller import MeasuredState, QPWholeBodyController
+    from hybrid_cola.types import RobotCommand
+
+    wbc = QPWholeBodyController(replace(WBCConfig(), planner_load_compensation=compensate))
+    seen = []
+    advance = wbc.walk.advance
+
+    def spy(*args, **kwargs):
+        seen.append(np.array(kwargs["dcm_world_xy"], dtype=float))
+        return advance(*args, **kwargs)
+
+    monkeypatch.setattr(wbc.walk, "advance", spy)
+    push = {"left": np.array([15.0, 0.0, 0.0, 0.0, 0.0, 0.0]), "right": np.array([15.0, 0.0, 0.0, 0.0, 0.0, 0.0])}
+    state = MeasuredState(q_pin=wbc.q_init_pin.copy(), v_pin=np.zeros(35), foot_force_N={"left": 150.0, "right": 150.0},
+                          hand_wrench_world=push)
+    for _ in range(20):
+        wbc.step(state, RobotCommand(0.0, 0.0, 0.0, wbc.root_height0_m))
+    lean = wbc._lean_xy_m.copy()
+    assert lean[0] < -0.01  # a forward pull on the hands leans the CoM back
+    expected = wbc.dcm_world_xy - lean if compensate else wbc.dcm_world_xy
+    np.testing.assert_allclose(seen[-1], expected, atol=1e-12)

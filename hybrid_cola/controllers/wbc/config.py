@@ -227,10 +227,10 @@ class WBCConfig:
     re_anchor_plan: bool = True  # shift the walk plan onto the measured support foot at each step
     lean_filter_s: float = 0.3
     lean_max_m: float = 0.06
-    # the step planner's capture point less the (filtered, uncapped) static lean of the known loads:
-    # under a steady force the point the ZMP must hold is shifted by F h / (m g), and the plan
-    # (which does not know the force) would otherwise read the lean as a capture-point error
-    planner_load_compensation: bool = False
+    # the step planner's capture point less the lean the CoM reference is given (the plan does not
+    # contain it: leaning into a steady load would otherwise read as a capture-point error, and the
+    # robot step against the load)
+    planner_load_compensation: bool = True
     residual_kp_Nm_per_rad: tuple[float, ...] = ()  # empty = default per-joint stiffness (see residual_stiffness)
     nominal_root_height_m: float = NOMINAL_ROOT_HEIGHT_M
     # joint-velocity feedback at the physics rate between QP ticks, Kd = this x effort limit (s/rad);

@@ -88,7 +88,6 @@ class QPWholeBodyController:
         # own controller (a public reset() that left the plan running would be a trap).
         self._cmd = np.array([0.0, 0.0, 0.0, self.root_height0_m])
         self._lean_xy_m = np.zeros(2)
-        self._load_shift_xy_m = np.zeros(2)  # the filtered static lean, uncapped (planner_load_compensation)
         self._hand_load = {s: np.zeros(6) for s in SIDES}
         self._height_i_m = 0.0
         self.last_targets: WalkTargets | None = None
@@ -182,7 +181,6 @@ class QPWholeBodyController:
                                       force_body_N if c.disturbance.enabled else None, h_body_m)
             alpha = dt / (c.lean_filter_s + dt)
             self._lean_xy_m += alpha * (lean - self._lean_xy_m)
-            self._load_shift_xy_m += alpha * (lean - self._load_shift_xy_m)
             n = np.linalg.norm(self._lean_xy_m)
             if n > c.lean_max_m:
                 self._lean_xy_m *= c.lean_max_m / n
@@ -194,7 +192,7 @@ class QPWholeBodyController:
         self.dcm_world_xy = capture_point_xy(com_m, com_vel_mps, lipm_omega_per_s(max(com_m[2] - ground_z, 0.2)))
         targets = self.walk.advance(dt, self._cmd[0], self._cmd[1], self._cmd[2], com_z_offset_m=com_dz,
                                     com_xy_offset_m=self._lean_xy_m, T_world_feet_measured=feet_measured if c.re_anchor_plan else None,
-                                    dcm_world_xy=self.dcm_world_xy - self._load_shift_xy_m if c.planner_load_compensation
+                                    dcm_world_xy=self.dcm_world_xy - self._lean_xy_m if c.planner_load_compensation
                                     else self.dcm_world_xy,
                                     pendulum_height_m=c.walk.com_height_m + self._cmd[3] - self.root_height0_m)
         self.last_targets = targets

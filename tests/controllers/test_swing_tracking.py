@@ -17,6 +17,12 @@ def _planar(x: float, y: float) -> np.ndarray:
     return T
 
 
+def _plain(**overrides) -> WalkConfig:
+    """Gain 1, no dead-band, no length limit, no filter, unless overridden."""
+    return replace(WalkConfig(), **{"swing_track_gain": 1.0, "swing_track_deadband_m": 0.0, "swing_track_max_m": 1.0,
+                                    "swing_track_filter_s": 0.0, **overrides})
+
+
 STANCE_RIGHT = _planar(0.0, -0.1)
 LANDING_LEFT = _planar(0.2, 0.1)  # 0.2 m sideways of the stance foot
 
@@ -34,8 +40,7 @@ def test_smoothstep_values():
 
 
 def test_offset_is_the_gain_times_the_prediction_blended_in_over_the_swing():
-    wc = replace(WalkConfig(), swing_track_gain=1.0, swing_track_deadband_m=0.0, swing_track_max_m=1.0,
-                 swing_track_filter_s=0.0)
+    wc = _plain()
     tracker = SwingLandingTracker(wc)
     omega, t0, t1, dt = 3.0, 1.0, 1.4, 0.01
     error = np.array([0.01, 0.02])
@@ -52,8 +57,7 @@ def test_offset_is_the_gain_times_the_prediction_blended_in_over_the_swing():
 
 
 def test_held_before_touchdown_and_restarted_by_the_next_swing():
-    wc = replace(WalkConfig(), swing_track_gain=1.0, swing_track_deadband_m=0.0, swing_track_max_m=1.0,
-                 swing_track_freeze_s=0.05, swing_track_filter_s=0.0)
+    wc = _plain(swing_track_freeze_s=0.05)
     tracker = SwingLandingTracker(wc)
     omega, t0, t1, dt = 3.0, 1.0, 1.4, 0.01
     tracker.update(1.34, t0, t1, np.array([0.0, 0.02]), omega, STANCE_RIGHT, LANDING_LEFT, True, dt)
@@ -68,8 +72,7 @@ def test_held_before_touchdown_and_restarted_by_the_next_swing():
 
 
 def test_dead_band_limit_and_feet_kept_apart():
-    wc = replace(WalkConfig(), swing_track_gain=1.0, swing_track_deadband_m=0.03, swing_track_max_m=0.15,
-                 min_feet_spacing_m=0.17, swing_track_filter_s=0.0)
+    wc = _plain(swing_track_deadband_m=0.03, swing_track_max_m=0.15, min_feet_spacing_m=0.17)
     omega, t0, t1, dt = 3.0, 1.0, 1.4, 0.01
     at_touchdown = 1.4 - wc.swing_track_freeze_s - 1e-6  # prediction = the error itself, blend ~1
     small = SwingLandingTracker(wc).update(at_touchdown, t0, t1, np.array([0.02, 0.0]), omega, STANCE_RIGHT,
@@ -93,8 +96,7 @@ def test_invalid_config_is_refused():
 
 
 def test_the_landing_offset_is_low_pass_filtered():
-    wc = replace(WalkConfig(), swing_track_gain=1.0, swing_track_deadband_m=0.0, swing_track_max_m=1.0,
-                 swing_track_filter_s=0.09)
+    wc = _plain(swing_track_filter_s=0.09)
     tracker = SwingLandingTracker(wc)
     omega, t0, t1, dt = 3.0, 1.0, 1.4, 0.01
     error = np.array([0.0, 0.02])

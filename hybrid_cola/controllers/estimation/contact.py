@@ -57,6 +57,7 @@ class ContactDetector:
         return dict(self.contact)
 
 
+_DIAG6 = np.arange(6)  # the diagonal of a (6, 6) block
 LEG_DAMPING = 1e-5  # (m^2): the damped solve's weight: 0.1 % off a standing leg (smallest singular value ~0.1 m), at most 1 / (2 sqrt(1e-5)) = 158 N per N m of noise near a straight knee
 
 
@@ -76,6 +77,3 @@ def foot_forces_from_leg_residual(J_leg: dict[str, np.ndarray], tau_ext_leg_Nm: 
     b = np.einsum("sij,sj->si", J, np.stack([tau_ext_leg_Nm[s] for s in SIDES]))
     w = np.linalg.solve(A, b[..., None])[..., 0]
     return {s: w[i] for i, s in enumerate(SIDES)}
-
-
-_DIAG6 = np.arange(6)

@@ -36,7 +36,7 @@ def smoothstep(x: float) -> float:
 
 class SwingLandingTracker:
     """The landing offset of the current swing (see the module docstring); `update` every tick in
-    single support, `reset` at the start of an episode."""
+    single support (a new swing, told by its start time, starts from zero)."""
 
     def __init__(self, wc: WalkConfig):
         self.wc = wc
@@ -54,10 +54,10 @@ class SwingLandingTracker:
         [swing_t_start_s, swing_t_end_s] (its touchdown), the capture-point error (2,) m now and
         the planned landing (4, 4) next to the stance foot (4, 4)."""
         wc = self.wc
-        previous = self.offset_xy_m if swing_t_start_s == self._swing_t_start_s else np.zeros(2)
         if swing_t_start_s != self._swing_t_start_s:
+            self.reset()
             self._swing_t_start_s = swing_t_start_s
-            self._target_xy_m = np.zeros(2)
+        previous = self.offset_xy_m
         remaining_s = swing_t_end_s - t_s
         if remaining_s > wc.swing_track_freeze_s:
             predicted = predicted_touchdown_error_xy(error_world_xy, omega_per_s, remaining_s)

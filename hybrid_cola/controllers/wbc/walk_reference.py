@@ -137,6 +137,7 @@ class WalkReference:
         self.t_s = 0.0
         self._last_replan_s = 0.0
         self.swing_tracker = SwingLandingTracker(cfg.walk)
+        self.plan_omega_per_s = lipm_omega_per_s(wc.com_height_m)  # the plan's capture points are at this omega
         self._step_cmd = np.zeros(3)
         self.standing = False
         self._stand: dict | None = None  # frozen feet and the CoM blend while standing
@@ -270,15 +271,18 @@ class WalkReference:
                            support_left=True, support_right=True,
                            q_posture=dict(zip(self.joint_names, q_post_rad.tolist())), q_posture_rad=q_post_rad)
 
+    def _capture_point_error_xy(self, traj, t: float, dcm_world_xy: np.ndarray) -> np.ndarray:
+        """The measured capture point (2,) less the plan `traj`'s at t (2,), m."""
+        return np.asarray(dcm_world_xy, dtype=float) - np.asarray(traj.get_p_world_DCM(t, self.plan_omega_per_s), dtype=float)
+
     def _track_swing_landing(self, traj, t: float, dt_s: float, swing, support_side, dcm_world_xy: np.ndarray,
                              T_feet: dict, v_feet: dict) -> None:
         """Move the swing foot's target (T_feet, v_feet: side -> (4, 4), (3,), edited in place, and
         the IK's foot task) by `SwingLandingTracker` for the measured capture point (2,)."""
-        omega = lipm_omega_per_s(self.cfg.walk.com_height_m)
-        error = np.asarray(dcm_world_xy, dtype=float) - np.asarray(traj.get_p_world_DCM(t, omega), dtype=float)
+        error = self._capture_point_error_xy(traj, t, dcm_world_xy)
         t_end = traj.get_part_t_end(t)
         landing = np.array(traj.get_T_world_left(t_end) if swing == LEFT else traj.get_T_world_right(t_end))
-        offset, rate = self.swing_tracker.update(t, traj.get_part_t_start(t), t_end, error, omega,
+        offset, rate = self.swing_tracker.update(t, traj.get_part_t_start(t), t_end, error, self.plan_omega_per_s,
                                                  T_feet[support_side], landing, swing == LEFT, dt_s)
         T_feet[swing][:2, 3] += offset
         v_feet[swing][:2] += rate
@@ -335,8 +339,7 @@ class WalkReference:
                 self.re_anchor(support, feet["left" if support == LEFT else "right"])
             error = None
             if dcm_world_xy is not None:
-                omega = lipm_omega_per_s(self.cfg.walk.com_height_m)
-                error = np.asarray(dcm_world_xy, dtype=float) - np.asarray(self.trajectory.get_p_world_DCM(t, omega), dtype=float)
+                error = self._capture_point_error_xy(self.trajectory, t, dcm_world_xy)
             if error is not None and self.cfg.walk.step_dcm_gain > 0.0:
                 step_cmd = step_cmd + self._heading_step_offset(error, yaw_of(np.array(self.trajectory.get_T_world_left(t))))
             self.planner.configure(float(step_cmd[0]), float(step_cmd[1]), float(step_cmd[2]), self.cfg.walk.planned_steps)

@@ -7,9 +7,14 @@ part outside the history). The transformer reads it as T tokens:
 
     normalise (B, T*F) -> frames (B, T, F) -> linear embedding (B, T, d_model) + learned positional
     embedding (T, d_model) -> `num_layers` pre-LayerNorm encoder blocks (multi-head self-attention
-    over all T tokens, then a feed-forward layer of width `ff_dim`; the last block computes the
-    current token only, the only one read) -> LayerNorm -> current token (B, d_model)
+    over all T tokens, then a feed-forward layer) -> LayerNorm -> current token (B, d_model)
     -> linear head (B, action_dim)
+
+The last block (the readout) computes the current token only, the only one read: its query
+attends to all T tokens' keys and values, and its feed-forward layer (width `readout_ff_dim`) runs
+once per sample, where the earlier blocks' (width `ff_dim`) run on every token. So the parameters
+sit in the readout: 256 / 3840 give the MLP student's parameter count (0.79x) at ~1/4.6 of the
+training cost of two blocks of 2048 (`docs/learning.md`).
 
 No dropout: the network is the same function in training and evaluation mode. The attention is
 written out (matmul, softmax), so the ONNX export is the same computation. `TransformerModel` is
@@ -37,17 +42,19 @@ TRANSFORMER_CLASS = "hybrid_cola.learning.networks:TransformerModel"
 
 @dataclass(frozen=True)
 class TransformerSizes:
-    """Sizes of the history transformer. ff_dim: width of each block's feed-forward layer (2048,
-    torch's `TransformerEncoderLayer` default, gives ~0.8x the parameters of the (256, 128, 64) MLP
-    student on 25 frames)."""
+    """Sizes of the history transformer. ff_dim: width of the feed-forward layer of the blocks that
+    compute every token; readout_ff_dim: the last block's, which computes the current token only
+    (with one layer, the only block is the readout). The defaults give 573 089 parameters on 25
+    frames of 107, 0.79x the (256, 128, 64) MLP student's."""
 
     d_model: int = 64
     num_heads: int = 4
     num_layers: int = 2
-    ff_dim: int = 2048
+    ff_dim: int = 256
+    readout_ff_dim: int = 3840
 
     def __post_init__(self) -> None:
-        for name in ("d_model", "num_heads", "num_layers", "ff_dim"):
+        for name in ("d_model", "num_heads", "num_layers", "ff_dim", "readout_ff_dim"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 100_000:
                 raise ValueError(f"TransformerSizes.{name} must be an integer in [1, 100000], got {value!r}")
@@ -56,7 +63,7 @@ class TransformerSizes:
 
     def to_dict(self) -> dict:
         return {"d_model": self.d_model, "num_heads": self.num_heads, "num_layers": self.num_layers,
-                "ff_dim": self.ff_dim}
+                "ff_dim": self.ff_dim, "readout_ff_dim": self.readout_ff_dim}
 
 
 class EncoderBlock(nn.Module):
@@ -93,8 +100,8 @@ class HistoryEncoder(nn.Module):
         self.frame_dim, self.num_frames = frame_dim, num_frames
         self.embed = nn.Linear(frame_dim, sizes.d_model)
         self.position = nn.Parameter(0.02 * torch.randn(num_frames, sizes.d_model))
-        self.blocks = nn.ModuleList(EncoderBlock(sizes.d_model, sizes.num_heads, sizes.ff_dim, activation)
-                                    for _ in range(sizes.num_layers))
+        widths = [sizes.ff_dim] * (sizes.num_layers - 1) + [sizes.readout_ff_dim]
+        self.blocks = nn.ModuleList(EncoderBlock(sizes.d_model, sizes.num_heads, width, activation) for width in widths)
         self.norm = nn.LayerNorm(sizes.d_model)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -118,9 +125,9 @@ class TransformerModel(MLPModel):
     """
 
     def __init__(self, obs, obs_groups: dict[str, list[str]], obs_set: str, output_dim: int, num_frames: int,
-                 d_model: int = 64, num_heads: int = 4, num_layers: int = 2, ff_dim: int = 2048,
-                 activation: str = "elu", obs_normalization: bool = False, distribution_cfg: dict | None = None):
-        sizes = TransformerSizes(d_model, num_heads, num_layers, ff_dim)
+                 d_model: int = 64, num_heads: int = 4, num_layers: int = 2, ff_dim: int = 256,
+                 readout_ff_dim: int = 3840, activation: str = "elu", obs_normalization: bool = False, distribution_cfg: dict | None = None):
+        sizes = TransformerSizes(d_model, num_heads, num_layers, ff_dim, readout_ff_dim)
         self._latent_dim = d_model
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims=(d_model,), activation=activation,
                          obs_normalization=obs_normalization, distribution_cfg=distribution_cfg)

@@ -6,7 +6,8 @@ Python object other than tensors and plain data is refused, so that loading one 
 
     {"format": "hybrid-cola-policy-v1", "obs_group": "student" | "teacher", "obs_dim": int,
      "action_dim": 33, "network": {"kind": "mlp", "hidden_dims": [...]}
-                                | {"kind": "transformer", "d_model", "num_heads", "num_layers", "ff_dim"},
+                                | {"kind": "transformer", "d_model", "num_heads", "num_layers", "ff_dim",
+                                |  "readout_ff_dim"},
      "activation": "elu", "obs_normalization": bool,
      "role": "follower" | "leader", "history": frames of the observation history,
      "policy_dt_s": 0.02, "action_scale": {"joint_scale_rad", "cmd_scale", "clip"} (`ResidualActionConfig`),
@@ -180,7 +181,8 @@ def _hidden_dims(hidden, path: Path, field: str) -> tuple[int, ...]:
     return tuple(_int_field(h, path, field, 1, MAX_LAYER_WIDTH) for h in hidden)
 
 
-_NETWORK_FIELDS = {"mlp": ("kind", "hidden_dims"), "transformer": ("kind", "d_model", "num_heads", "num_layers", "ff_dim")}
+_NETWORK_FIELDS = {"mlp": ("kind", "hidden_dims"), "transformer": ("kind", "d_model", "num_heads", "num_layers", "ff_dim",
+                                                                  "readout_ff_dim")}
 
 
 def _network_from(payload: dict, path: Path) -> tuple[tuple[int, ...], TransformerSizes | None]:

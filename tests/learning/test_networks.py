@@ -21,7 +21,7 @@ from hybrid_cola.learning.residual import ResidualActionConfig
 from conftest import legacy_student_payload
 
 F_DIM = PROPRIO_FRAME_DIM  # 107
-SMALL = TransformerSizes(d_model=16, num_heads=4, num_layers=2, ff_dim=32)
+SMALL = TransformerSizes(d_model=16, num_heads=4, num_layers=2, ff_dim=32, readout_ff_dim=48)
 
 
 def _meta(history: int, transformer: TransformerSizes | None = None, role: str = "follower",
@@ -61,9 +61,14 @@ def test_forward_shapes_and_parameter_counts_of_each_kind():
     mlp = policy_mod.PolicyNetwork(_meta(25, hidden=(256, 128, 64)))
     transformer = policy_mod.PolicyNetwork(_meta(25, TransformerSizes()))
     assert _params(mlp) == 2675 * 256 + 256 + 256 * 128 + 128 + 128 * 64 + 64 + 64 * 33 + 33 == 728_353
-    block = 2 * 2 * 64 + (64 * 192 + 192) + (64 * 64 + 64) + (64 * 2048 + 2048) + (2048 * 64 + 64)  # 2 LNs, qkv, out, FF
-    assert _params(transformer) == (107 * 64 + 64) + 25 * 64 + 2 * block + 2 * 64 + (64 * 33 + 33) == 573_089
+    def block(ff: int) -> int:  # 2 LNs, qkv, out, FF
+        return 2 * 2 * 64 + (64 * 192 + 192) + (64 * 64 + 64) + (64 * ff + ff) + (ff * 64 + 64)
+    assert _params(transformer) == (107 * 64 + 64) + 25 * 64 + block(256) + block(3840) + 2 * 64 + (64 * 33 + 33) == 573_089
     assert 0.5 < _params(transformer) / _params(mlp) < 2.0
+    widths = [b.ff[0].out_features for b in transformer.encoder.blocks]
+    assert widths == [256, 3840]  # the readout block (the last) holds the wide feed-forward layer
+    one = policy_mod.PolicyNetwork(_meta(25, TransformerSizes(num_layers=1, readout_ff_dim=100)))
+    assert [b.ff[0].out_features for b in one.encoder.blocks] == [100]  # one layer: the readout only
 
 
 def test_the_rsl_rl_model_is_the_policy_network_and_reads_the_current_frame_last():
@@ -142,10 +147,11 @@ def test_a_file_without_network_is_an_mlp_with_the_same_actions(tmp_path):
     ({"kind": "cnn"}, "header field network must be a dict whose kind is one of mlp, transformer"),
     ("mlp", "header field network must be a dict"),
     ({"kind": "transformer", "d_model": 64, "num_heads": 4, "num_layers": 2}, "header field network of kind transformer has the fields .*, got no ff_dim"),
+    ({"kind": "transformer", "d_model": 64, "num_heads": 4, "num_layers": 2, "ff_dim": 8}, "header field network of kind transformer has the fields .*, got no readout_ff_dim"),
     ({"kind": "mlp", "hidden_dims": [8], "d_model": 4}, "header field network of kind mlp has the fields kind, hidden_dims, got unknown d_model"),
     ({"kind": "mlp", "hidden_dims": []}, "header field network.hidden_dims must be a non-empty list"),
-    ({"kind": "transformer", "d_model": 10, "num_heads": 4, "num_layers": 2, "ff_dim": 8}, "header field network: TransformerSizes.d_model 10 must be a multiple of num_heads 4"),
-    ({"kind": "transformer", "d_model": -1, "num_heads": 4, "num_layers": 2, "ff_dim": 8}, "header field network.d_model must be an integer"),
+    ({"kind": "transformer", "d_model": 10, "num_heads": 4, "num_layers": 2, "ff_dim": 8, "readout_ff_dim": 8}, "header field network: TransformerSizes.d_model 10 must be a multiple of num_heads 4"),
+    ({"kind": "transformer", "d_model": -1, "num_heads": 4, "num_layers": 2, "ff_dim": 8, "readout_ff_dim": 8}, "header field network.d_model must be an integer"),
 ])
 def test_a_bad_network_header_is_refused_naming_file_and_field(network, message, tmp_path):
     path, _ = _save(tmp_path / "p.pt", _meta(2, SMALL))
@@ -162,9 +168,10 @@ def test_a_network_header_with_hidden_dims_or_wrong_weights_is_refused(tmp_path)
     torch.save({**payload, "hidden_dims": [8]}, path)
     with pytest.raises(policy_mod.CheckpointError, match="header fields network and hidden_dims"):
         policy_mod.load_policy_file(path)
-    torch.save({**payload, "network": {**payload["network"], "ff_dim": 64}}, path)  # the weights are of ff_dim 32
-    with pytest.raises(policy_mod.CheckpointError, match=f"checkpoint {path}: state dict does not match its network"):
-        policy_mod.load_policy_file(path)
+    for field in ("ff_dim", "readout_ff_dim"):  # the weights are of 32 / 48
+        torch.save({**payload, "network": {**payload["network"], field: 64}}, path)
+        with pytest.raises(policy_mod.CheckpointError, match=f"checkpoint {path}: state dict does not match its network"):
+            policy_mod.load_policy_file(path)
 
 
 def test_a_learned_controller_refuses_a_file_of_another_kind_or_history(tmp_path):

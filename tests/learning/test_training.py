@@ -316,7 +316,7 @@ def test_a_transformer_student_on_10_frames_trains_runs_and_resumes_only_as_itse
                               "--history", "10", "--run-dir", str(run_dir)])
     cfg = cli.train_config_from_args(args)
     assert (cfg.student.kind, cfg.student.transformer, cfg.env.student_history) == ("transformer", TransformerSizes(), 10)
-    sizes = TransformerSizes(d_model=16, num_heads=2, num_layers=2, ff_dim=32)
+    sizes = TransformerSizes(d_model=16, num_heads=2, num_layers=2, ff_dim=32, readout_ff_dim=24)
     small = replace(cfg, iterations=2, num_envs=2, num_steps_per_env=4, checkpoint_every_s=0.0,
                     env=replace(ENV, student_history=10), student=replace(cfg.student, transformer=sizes),
                     distillation=tc.DistillationConfig(learning_rate=1e-2, gradient_length=4))

@@ -1,5 +1,6 @@
 """A training run's `train_log.txt` (rsl_rl's per-iteration console log) as CSV: one row per
-iteration, one column per logged statistic (sorted), the iteration first.
+iteration, one column per logged statistic (sorted), the iteration first; durations in seconds
+without their unit ("0.300s" -> "0.300"), "Time elapsed" as logged (h:mm:ss).
 
     python scripts/train_log_csv.py RUN_DIR/train_log.txt OUT.csv
 """
@@ -15,6 +16,7 @@ from pathlib import Path
 ITERATION_RE = re.compile(r"Learning iteration (\d+)/\d+")
 ROW_RE = re.compile(r"^\s*([^:]+?):\s+(\S+)\s*$")
 ANSI_RE = re.compile(r"\x1b\[[0-9;]*m")
+SECONDS_RE = re.compile(r"^([-+0-9.eE]+)s$")
 
 
 def parse_train_log(text: str) -> list[dict[str, str]]:
@@ -27,7 +29,7 @@ def parse_train_log(text: str) -> list[dict[str, str]]:
             continue
         match = ROW_RE.match(line)
         if rows and match and not match.group(1).startswith("ETA"):
-            rows[-1][match.group(1).strip()] = match.group(2).rstrip("s") if match.group(1).strip() == "Iteration time" else match.group(2)
+            rows[-1][match.group(1).strip()] = SECONDS_RE.sub(r"\1", match.group(2))
     return rows
 
 

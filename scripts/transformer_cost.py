@@ -16,29 +16,21 @@ import time
 import torch
 from torch import nn
 
-from hybrid_cola.learning.networks import HistoryEncoder, TransformerSizes, linear_head
-from hybrid_cola.learning.observations import PROPRIO_FRAME_DIM
+from hybrid_cola.learning.networks import TransformerSizes
+from hybrid_cola.learning.observations import PROPRIO_FRAME_DIM, STUDENT_HISTORY
+from hybrid_cola.learning.policy import PolicyMeta, PolicyNetwork
+from hybrid_cola.learning.residual import ACTION_DIM, ResidualActionConfig
+from hybrid_cola.learning.train_config import STUDENT_NETWORK
 
-FRAMES = 25
-ACTION_DIM = 33
-
-
-class _Transformer(nn.Module):
-    def __init__(self, sizes: TransformerSizes):
-        super().__init__()
-        self.encoder = HistoryEncoder(PROPRIO_FRAME_DIM, FRAMES, sizes, "elu")
-        self.head = linear_head(sizes.d_model, ACTION_DIM)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.head(self.encoder(obs))
+FRAMES = STUDENT_HISTORY  # 25
+MLP_NAME = f"mlp {STUDENT_NETWORK.hidden_dims}"
 
 
-def _mlp() -> nn.Module:
-    dims = [PROPRIO_FRAME_DIM * FRAMES, 256, 128, 64]
-    layers: list[nn.Module] = []
-    for a, b in zip(dims[:-1], dims[1:]):
-        layers += [nn.Linear(a, b), nn.ELU()]
-    return nn.Sequential(*layers, nn.Linear(dims[-1], ACTION_DIM))
+def _network(transformer: TransformerSizes | None) -> nn.Module:
+    """The student's deployed network (`policy.PolicyNetwork`, no observation normaliser) on 25 frames."""
+    meta = PolicyMeta("student", FRAMES * PROPRIO_FRAME_DIM, ACTION_DIM, () if transformer else STUDENT_NETWORK.hidden_dims, "elu",
+                      False, "follower", FRAMES, 0.02, ResidualActionConfig(), transformer)
+    return PolicyNetwork(meta)
 
 
 def _update_s(net: nn.Module, obs: torch.Tensor, target: torch.Tensor, steps: int) -> float:
@@ -60,16 +52,16 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     nets = {
-        "mlp (256, 128, 64)": _mlp(),
-        "transformer ff 256, readout 3840 (default)": _Transformer(TransformerSizes()),
-        "transformer ff 2048, readout 2048": _Transformer(TransformerSizes(ff_dim=2048, readout_ff_dim=2048)),
+        MLP_NAME: _network(None),
+        "transformer ff 256, readout 3840 (default)": _network(TransformerSizes()),
+        "transformer ff 2048, readout 2048": _network(TransformerSizes(ff_dim=2048, readout_ff_dim=2048)),
     }
     obs, target = torch.randn(256, PROPRIO_FRAME_DIM * FRAMES), torch.randn(256, ACTION_DIM)
     times: dict[str, list[float]] = {name: [] for name in nets}
     for _ in range(args.rounds):
         for name, net in nets.items():
             times[name].append(_update_s(net, obs, target, steps=8))
-    base = statistics.median(times["mlp (256, 128, 64)"])
+    base = statistics.median(times[MLP_NAME])
     print(f"{'network':45s} {'parameters':>10s} {'s / update':>10s} {'x mlp':>6s}")
     for name, net in nets.items():
         med = statistics.median(times[name])

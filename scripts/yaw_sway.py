@@ -24,15 +24,15 @@ from hybrid_cola.sim.episode import EpisodeSim
 
 def episode_yaw_terms(cfg) -> dict[str, float]:
     """The terms of the module docstring for one episode config."""
-    sim = EpisodeSim(cfg, make_controller(cfg.controller) if cfg.controller != "wbc" else None)
+    sim = EpisodeSim(cfg, make_controller(cfg.controller))
     cmd_wz, standing = [], []
 
     def record(_data, _t_s, _arrows) -> None:
         cmd_wz.append(float(sim.wbc._cmd[2]))
         standing.append(bool(sim.wbc.walk.standing))
 
-    sim.run((record,))
-    log = sim.result().log
+    result = sim.run((record,))
+    log = result.log
     dt_s = float(log["t_s"][1] - log["t_s"][0])
     k0 = int(round(cfg.settle_s / dt_s))
     w, ref = log["yaw_rate_robot_radps"][k0:], log["yaw_rate_ref_radps"][k0:]
@@ -41,8 +41,8 @@ def episode_yaw_terms(cfg) -> dict[str, float]:
     slow = np.convolve(w, np.ones(window) / window, mode="same")
     return {"|w - ref|": float(np.mean(np.abs(w - ref))), "|cmd - ref|": float(np.mean(np.abs(cmd - ref[:len(cmd)]))),
             "sway": float(np.mean(np.abs(w - slow))), "|w_1s - ref|": float(np.mean(np.abs(slow - ref))),
-            "standing": float(np.mean(standing[k0:])), "steps": float(sim.result().metrics.get("steps", np.nan)),
-            "fell": float(sim.result().fell)}
+            "standing": float(np.mean(standing[k0:])), "steps": float(result.metrics["steps"]),
+            "fell": float(result.fell)}
 
 
 def main() -> int:

@@ -13,8 +13,8 @@ part outside the history). The transformer reads it as T tokens:
 The last block (the readout) computes the current token only, the only one read: its query
 attends to all T tokens' keys and values, and its feed-forward layer (width `readout_ff_dim`) runs
 once per sample, where the earlier blocks' (width `ff_dim`) run on every token. So the parameters
-sit in the readout: 256 / 3840 give the MLP student's parameter count (0.79x) at ~1/4.6 of the
-training cost of two blocks of 2048 (`docs/learning.md`).
+sit in the readout: 256 / 3840 give the MLP student's parameter count (0.79x) at about a fifth of
+the training cost of two blocks of 2048 (`docs/learning.md`).
 
 No dropout: the network is the same function in training and evaluation mode. The attention is
 written out (matmul, softmax), so the ONNX export is the same computation. `TransformerModel` is

@@ -51,6 +51,7 @@ from hybrid_cola.cli_train import (
     train_config_from_args,
     train_os_error,
 )
+from hybrid_cola.folder_lock import FolderBusyError
 from hybrid_cola.types import RESIDUAL_ABLATIONS, STATE_MODES
 
 __all__ = ["main", "build_parser", "UsageError", "train_config_from_args", "train_os_error", "MAX_SEED"]
@@ -246,8 +247,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     try:
         metrics = runner.run_suite(configs, args.out, args.workers, spec=spec, progress=not args.no_progress,
                                    resume=args.resume, force=args.force, backend=args.backend, address=args.address)
-    except (runner.BenchOutputError, runner.ray_backend.BackendError) as exc:  # results there without --resume /
-        raise UsageError(str(exc)) from None  # --force, a --resume mismatch, a Ray cluster that cannot be reached
+    except (runner.BenchOutputError, runner.ray_backend.BackendError, FolderBusyError) as exc:
+        raise UsageError(str(exc)) from None  # results there without --resume / --force, a --resume mismatch,
+        # a Ray cluster that cannot be reached, another bench writing --out
     print(report.format_table_md(metrics), end="")
     print(f"results in {args.out}/ (metrics.json, episodes.jsonl, table.md, plots)")
     return EXIT_OK

@@ -17,7 +17,7 @@ PACKAGE = "hybrid_cola"
 ROOT = Path(__file__).resolve().parents[1] / PACKAGE
 # Lowest first: a module may import its own layer and the layers below it, never one above.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("base", ("hybrid_cola", "hybrid_cola.types", "hybrid_cola.mathutil", "hybrid_cola.atomic_io",
+    ("base", ("hybrid_cola", "hybrid_cola.types", "hybrid_cola.mathutil", "hybrid_cola.atomic_io", "hybrid_cola.folder_lock",
               "hybrid_cola.procenv", "hybrid_cola.validation")),
     ("parallel", ("hybrid_cola.parallel",)),
     ("robots", ("hybrid_cola.robots",)),

@@ -14,7 +14,9 @@ up to date after EVERY finished episode, so that a killed run keeps what finishe
                    (`plots.plot_log`), written before that episode's record.
 - `table.md` (`hybrid_cola.bench.report`), `metrics_bars.png`, ... (`hybrid_cola.bench.plots`) at the end.
 
-Every file but episodes.jsonl is written atomically (`hybrid_cola.atomic_io`: tmp file, fsync,
+One run at a time writes out_dir: it holds `out_dir/.lock` (`hybrid_cola.folder_lock`) from
+before it reads or removes anything until it returns; a second run into the same folder stops
+with FolderBusyError. Every file but episodes.jsonl is written atomically (`hybrid_cola.atomic_io`: tmp file, fsync,
 os.replace). `run_suite(..., resume=True)` continues a killed run: it keeps the finished records
 (a truncated last line is dropped), runs the rest and rebuilds metrics.json, table.md and the
 plots from all records and the stored plot logs; the result equals an uninterrupted run's but
@@ -61,6 +63,7 @@ from hybrid_cola.bench.records import (
     write_plot_log,
 )
 from hybrid_cola.bench.suites import SuiteSpec
+from hybrid_cola.folder_lock import exclusive_folder
 from hybrid_cola.parallel import ray_backend
 from hybrid_cola.procenv import THREAD_ENV_VARS, single_threaded_env, single_threaded_torch
 from hybrid_cola.robots.g1 import RobotDescriptionError
@@ -328,7 +331,9 @@ def run_suite(
             episodes.jsonl are kept (an episode that raised counts as finished), the others run.
             Without config.json and records it starts afresh.
         force: remove the results in out_dir (RESULT_FILES, plot_logs/) first. Without resume
-            or force, an episodes.jsonl with a finished episode is a BenchOutputError.
+            or force, an episodes.jsonl with a finished episode is a BenchOutputError. Another
+            run_suite holding out_dir (any process) is a FolderBusyError before anything is read
+            or removed (`hybrid_cola.folder_lock`).
         backend: "local" (multiprocessing on this machine) or "ray" (Ray tasks; BackendError if
             ray is not installed or the cluster cannot be reached). Same records either way.
         address: the Ray cluster to run on (backend "ray"; None: a local Ray instance).
@@ -346,20 +351,21 @@ def run_suite(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     episodes = json.loads(json.dumps([config_dict(c) for c in configs], allow_nan=False))
-    saved, done = _finished_records(out_dir, episodes, resume, force)
-    episode_fn = episode_fn or run_configured_episode
-    remaining = [i for i in range(len(configs)) if i not in done]
-    with _open_backend(backend, address, workers, len(remaining)) as (backend_info, iter_results):
-        if saved is None:
-            config = resolved_config(configs, backend_info["workers"], spec, backend_info)
-        else:
-            config = {k: v for k, v in saved.items() if k != "episodes"}
-            config["resumes"] = list(config.get("resumes") or []) + [{
-                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "episodes_done": len(done),
-                **backend_info, "git_commit": _git_commit()}]
-        write_json_atomic(out_dir / "config.json", {**config, "episodes": episodes})
-        return _run_remaining(configs, out_dir, config, done, remaining, episode_fn, iter_results,
-                              progress=progress, write_report=write_report)
+    with exclusive_folder(out_dir, "bench results folder"):
+        saved, done = _finished_records(out_dir, episodes, resume, force)
+        episode_fn = episode_fn or run_configured_episode
+        remaining = [i for i in range(len(configs)) if i not in done]
+        with _open_backend(backend, address, workers, len(remaining)) as (backend_info, iter_results):
+            if saved is None:
+                config = resolved_config(configs, backend_info["workers"], spec, backend_info)
+            else:
+                config = {k: v for k, v in saved.items() if k != "episodes"}
+                config["resumes"] = list(config.get("resumes") or []) + [{
+                    "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "episodes_done": len(done),
+                    **backend_info, "git_commit": _git_commit()}]
+            write_json_atomic(out_dir / "config.json", {**config, "episodes": episodes})
+            return _run_remaining(configs, out_dir, config, done, remaining, episode_fn, iter_results,
+                                  progress=progress, write_report=write_report)
 
 
 def _run_remaining(configs: list[Any], out_dir: Path, config: dict[str, Any], done: dict[int, dict[str, Any]],

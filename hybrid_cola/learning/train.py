@@ -39,7 +39,7 @@ Ray instance or the cluster at `address`): the same envs, so the same training, 
 may be resumed on the other backend. config.json and each checkpoint record the backend
 ("backend": `CollabVecEnv.backend_info()`).
 
-`run_dir` also gets `config.json` (the resolved config and the rsl_rl dicts), TensorBoard event
+`run_dir` also gets `.lock` (held while a run writes the folder: `hybrid_cola.folder_lock`), `config.json` (the resolved config and the rsl_rl dicts), TensorBoard event
 files (rsl_rl's logger), `train_log.txt` (rsl_rl's per-iteration printout) and, on the terminal,
 a progress bar with ETA. `iterations` is the TOTAL: resuming with the same command finishes the run
 (a total below the checkpoint's iteration is refused; equal to it: nothing to do).
@@ -66,6 +66,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_cola.atomic_io import write_text_atomic
+from hybrid_cola.folder_lock import exclusive_folder
 from hybrid_cola.learning.checkpoints import (
     TRAIN_FORMAT,
     checkpoint_files,
@@ -324,77 +325,80 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
     is built and closed). store_code_state: let rsl_rl's logger write the git state to run_dir/git.
     backend, address: where the env built here runs its workers (`CollabVecEnv`: "local", or "ray"
     on the cluster at address / a local Ray instance); BackendError (a ValueError) if ray is missing.
-    Every file given (checkpoint, init_from, teacher) is checked before any env is built.
+    Every file given (checkpoint, init_from, teacher) is checked before any env is built. The run
+    holds run_dir (`hybrid_cola.folder_lock`): a second train() into the same folder, from any
+    process, is a FolderBusyError (a ValueError) before it reads or writes anything there.
     """
     from hybrid_cola.learning.vec_env import CollabVecEnv
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    ckpt = init_ckpt = None
-    if resume:
-        path, ckpt = resume_checkpoint(run_dir)
-        if ckpt["kind"] != kind_of(cfg):
-            raise ValueError(f"cannot resume from {path}: it is a {ckpt['kind']} run")
-        check_resumable(ckpt["config"], cfg, path)
-        done = int(ckpt["iteration"])
-        if cfg.iterations < done:
-            raise ValueError(f"--iterations {cfg.iterations} is below the iteration {done} of {path}: "
-                             f"iterations is the run's TOTAL (give at least {done})")
-        if cfg.iterations == done:
-            return TrainSummary(run_dir, done, done, [], {}, run_dir / "policy.pt")
-    elif isinstance(cfg, TeacherTrainConfig) and cfg.init_from:
-        init_ckpt = init_from_checkpoint(cfg)
-    if isinstance(cfg, StudentTrainConfig):
-        check_teacher(cfg)
-    if env is not None and (env.num_envs != cfg.num_envs or env.env_cfg != cfg.env):
-        raise ValueError("train: the given env does not match cfg.env / cfg.num_envs")
-    own_env = env is None
-    if own_env:
-        env = CollabVecEnv(cfg.env, cfg.num_envs, backend=backend, address=address)
-    checkpoints, losses, run = [], {}, None
-    with open_train_log(run_dir / "train_log.txt") as log_file, naming_run_files(run_dir):
-        try:
-            run = _Run(cfg, run_dir, env, log_file)
-            if ckpt is None:
-                run.initialise(init_ckpt)
-                start_it = 0
-            else:
-                start_it = run.restore(path, ckpt)
-                if not run.is_boundary(start_it):
-                    print(f"hybrid-cola: warning: {path} is not at a segment boundary (restart_every_iterations "
-                          f"{cfg.restart_every_iterations}): the envs restart at iteration {start_it}, so this run "
-                          f"differs from one trained to {cfg.iterations} iterations in one go", file=sys.stderr, flush=True)
-            write_text_atomic(run_dir / "config.json", json.dumps(
-                {"kind": run.kind, "config": config_to_dict(cfg), "rsl_rl": run.train_cfg,
-                 "resumed_from_iteration": start_it if resume else None, "backend": env.backend_info()},
-                indent=2, default=str))
-            obs = run.restart_envs(start_it)
-            if not store_code_state:
-                run.runner.logger.git_status_repos = []
-            with contextlib.redirect_stdout(log_file), temporary_env({"GIT_OPTIONAL_LOCKS": "0"}):
-                run.runner.logger.init_logging_writer()
-            run.alg.train_mode()
-            last_ckpt_s = time.monotonic()
-            with _progress_bar(cfg.iterations, start_it, progress, run.kind) as bar:
-                for it in range(start_it, cfg.iterations):
-                    obs, losses[it] = run.iteration(obs, it, start_it, log_file)
-                    bar.update(1)
-                    bar.set_postfix({k: f"{v:.3g}" for k, v in losses[it].items()}, refresh=False)
-                    done_it = it + 1
-                    switch = run.kind == "teacher" and done_it == cfg.bc_iterations  # BC ends: keep the clone
-                    boundary = run.is_boundary(done_it)
-                    if boundary:
-                        run.advance_curriculum(done_it, log_file)
-                    due = boundary and time.monotonic() - last_ckpt_s >= cfg.checkpoint_every_s
-                    if switch or done_it == cfg.iterations or due:
-                        checkpoints.append(run.save(done_it, bc_copy=switch))
-                        last_ckpt_s = time.monotonic()
-                    if boundary and done_it < cfg.iterations:  # never depends on the checkpoints
-                        obs = run.restart_envs(done_it)
-        finally:
-            writer = run.runner.logger.writer if run is not None else None
-            if writer is not None and hasattr(writer, "close"):  # TensorBoard's SummaryWriter
-                writer.close()
-            if own_env:
-                env.close()
-    return TrainSummary(run_dir, start_it, cfg.iterations, checkpoints, losses, run_dir / "policy.pt")
+    with exclusive_folder(run_dir, "training run folder"):
+        ckpt = init_ckpt = None
+        if resume:
+            path, ckpt = resume_checkpoint(run_dir)
+            if ckpt["kind"] != kind_of(cfg):
+                raise ValueError(f"cannot resume from {path}: it is a {ckpt['kind']} run")
+            check_resumable(ckpt["config"], cfg, path)
+            done = int(ckpt["iteration"])
+            if cfg.iterations < done:
+                raise ValueError(f"--iterations {cfg.iterations} is below the iteration {done} of {path}: "
+                                 f"iterations is the run's TOTAL (give at least {done})")
+            if cfg.iterations == done:
+                return TrainSummary(run_dir, done, done, [], {}, run_dir / "policy.pt")
+        elif isinstance(cfg, TeacherTrainConfig) and cfg.init_from:
+            init_ckpt = init_from_checkpoint(cfg)
+        if isinstance(cfg, StudentTrainConfig):
+            check_teacher(cfg)
+        if env is not None and (env.num_envs != cfg.num_envs or env.env_cfg != cfg.env):
+            raise ValueError("train: the given env does not match cfg.env / cfg.num_envs")
+        own_env = env is None
+        if own_env:
+            env = CollabVecEnv(cfg.env, cfg.num_envs, backend=backend, address=address)
+        checkpoints, losses, run = [], {}, None
+        with open_train_log(run_dir / "train_log.txt") as log_file, naming_run_files(run_dir):
+            try:
+                run = _Run(cfg, run_dir, env, log_file)
+                if ckpt is None:
+                    run.initialise(init_ckpt)
+                    start_it = 0
+                else:
+                    start_it = run.restore(path, ckpt)
+                    if not run.is_boundary(start_it):
+                        print(f"hybrid-cola: warning: {path} is not at a segment boundary (restart_every_iterations "
+                              f"{cfg.restart_every_iterations}): the envs restart at iteration {start_it}, so this run "
+                              f"differs from one trained to {cfg.iterations} iterations in one go", file=sys.stderr, flush=True)
+                write_text_atomic(run_dir / "config.json", json.dumps(
+                    {"kind": run.kind, "config": config_to_dict(cfg), "rsl_rl": run.train_cfg,
+                     "resumed_from_iteration": start_it if resume else None, "backend": env.backend_info()},
+                    indent=2, default=str))
+                obs = run.restart_envs(start_it)
+                if not store_code_state:
+                    run.runner.logger.git_status_repos = []
+                with contextlib.redirect_stdout(log_file), temporary_env({"GIT_OPTIONAL_LOCKS": "0"}):
+                    run.runner.logger.init_logging_writer()
+                run.alg.train_mode()
+                last_ckpt_s = time.monotonic()
+                with _progress_bar(cfg.iterations, start_it, progress, run.kind) as bar:
+                    for it in range(start_it, cfg.iterations):
+                        obs, losses[it] = run.iteration(obs, it, start_it, log_file)
+                        bar.update(1)
+                        bar.set_postfix({k: f"{v:.3g}" for k, v in losses[it].items()}, refresh=False)
+                        done_it = it + 1
+                        switch = run.kind == "teacher" and done_it == cfg.bc_iterations  # BC ends: keep the clone
+                        boundary = run.is_boundary(done_it)
+                        if boundary:
+                            run.advance_curriculum(done_it, log_file)
+                        due = boundary and time.monotonic() - last_ckpt_s >= cfg.checkpoint_every_s
+                        if switch or done_it == cfg.iterations or due:
+                            checkpoints.append(run.save(done_it, bc_copy=switch))
+                            last_ckpt_s = time.monotonic()
+                        if boundary and done_it < cfg.iterations:  # never depends on the checkpoints
+                            obs = run.restart_envs(done_it)
+            finally:
+                writer = run.runner.logger.writer if run is not None else None
+                if writer is not None and hasattr(writer, "close"):  # TensorBoard's SummaryWriter
+                    writer.close()
+                if own_env:
+                    env.close()
+        return TrainSummary(run_dir, start_it, cfg.iterations, checkpoints, losses, run_dir / "policy.pt")

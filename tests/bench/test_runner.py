@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from hybrid_cola import folder_lock
 from hybrid_cola.bench import plots, report, runner, suites
 from hybrid_cola.bench import records as bench_records
 from hybrid_cola.robots.g1 import RobotDescriptionError
@@ -392,6 +393,23 @@ def test_results_are_refused_without_resume_and_replaced_with_force(tmp_path):
     assert metrics["progress"] == {"episodes_done": 1, "episodes_total": 1}
     assert len(bench_records.load_records(tmp_path)) == 1
     assert not (tmp_path / "push.png").exists() and (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_a_bench_into_a_held_folder_stops_before_touching_its_results(tmp_path):
+    configs = [FakeConfig(seed=s) for s in range(2)]
+    runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file() and p.name != folder_lock.LOCK_FILE}
+    with folder_lock.exclusive_folder(tmp_path, "bench results folder"):  # another bench is writing it
+        with pytest.raises(folder_lock.FolderBusyError, match="bench results folder is in use"):
+            runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False,
+                             force=True)
+        with pytest.raises(folder_lock.FolderBusyError):
+            runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False,
+                             resume=True)
+    after = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file() and p.name != folder_lock.LOCK_FILE}
+    assert after == before
+    assert len(bench_records.load_records(tmp_path)) == 2
+    runner.run_suite(configs, tmp_path, workers=1, episode_fn=fake_episode, progress=False, force=True)
 
 
 def test_resume_with_other_episodes_is_refused(tmp_path):

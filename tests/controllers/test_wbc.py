@@ -15,6 +15,7 @@ from hybrid_cola.controllers.wbc.dynamics_qp import SOLE_CORNERS_FOOT_M, Dynamic
 from hybrid_cola.robots.g1 import SOLE_CORNER_FRAMES, load_g1
 from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
 from hybrid_cola.sim import scene as scene_mod
+from hybrid_cola.sim.episode import EpisodeConfig, run_episode
 from hybrid_cola.types import RobotCommand
 
 
@@ -325,3 +326,30 @@ def test_the_initial_pose_does_not_depend_on_the_c_rand_draws():
     snapped = snapped_configuration(q)
     assert snapped[0] == pytest.approx(0.1, abs=1e-15) and np.linalg.norm(snapped[3:7]) == pytest.approx(1.0, abs=1e-15)
     assert np.abs(snapped[7:] - 0.3).max() < INITIAL_POSE_GRID
+
+
+def test_pelvis_yaw_task_is_the_world_z_row_of_the_pelvis_angular_jacobian(wbc):
+    """One QP row: the pelvis's world-frame angular Jacobian's z row (its yaw), nothing else."""
+    qp = wbc.qp
+    assert wbc.cfg.gains.pelvis_yaw_weight > 0.0 and qp.pelvis_yaw_task is not None
+    _solve_static(wbc, wbc.q_init_pin.copy(), np.zeros(35))
+    A = np.atleast_2d(qp.pelvis_yaw_task.A)
+    J_world = np.asarray(qp.robot.frame_jacobian("pelvis", "world"))  # (6, 35): linear, angular
+    assert A.shape == (1, 35)
+    np.testing.assert_allclose(A[0], J_world[5], atol=1e-12)
+    assert QPWholeBodyController(WBCConfig(gains=QPGains(pelvis_yaw_weight=0.0))).qp.pelvis_yaw_task is None
+
+
+def test_pelvis_yaw_task_removes_the_pelvis_yaw_sway_of_the_gait():
+    """Walking, the legs turn the pelvis about the held torso at every step; the pelvis yaw task
+    holds it to the planned heading. 5 s of carrying the box straight behind the partner (the
+    reference yaw rate is zero): the pelvis yaw-rate error with and without the task (measured
+    0.037 and 0.151 rad/s)."""
+
+    def yaw_error_radps(weight: float) -> float:
+        r = run_episode(EpisodeConfig(controller="wbc", scenario="straight", object="box", seed=0, duration_s=5.0,
+                                      suite="carry", wbc=WBCConfig(gains=QPGains(pelvis_yaw_weight=weight))))
+        assert not r.fell and r.metrics["steps"] >= 4
+        return float(r.metrics["yaw_rate_err_inst_radps"])
+
+    assert yaw_error_radps(1.0) < 0.5 * yaw_error_radps(0.0)

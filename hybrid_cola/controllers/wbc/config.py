@@ -78,6 +78,11 @@ class QPGains:
     trunk_kp: float = 100.0
     trunk_kd: float = 20.0
     trunk_weight: float = 1.0
+    # the pelvis's yaw (world z only) towards the trunk target's heading: without it the pelvis
+    # rotates with every step about the held torso (0 = no such task)
+    pelvis_yaw_kp: float = 100.0
+    pelvis_yaw_kd: float = 20.0
+    pelvis_yaw_weight: float = 1.0
     swing_kp: float = 300.0
     swing_kd: float = 35.0
     swing_weight: float = 10.0

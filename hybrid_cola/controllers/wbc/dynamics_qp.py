@@ -92,6 +92,12 @@ class DynamicsQP:
         self.trunk_task = s.add_orientation_task("trunk", np.eye(3))
         self.trunk_task.configure("trunk", "soft", g.trunk_weight)
         self.trunk_task.kp, self.trunk_task.kd = g.trunk_kp, g.trunk_kd
+        self.pelvis_yaw_task = None
+        if g.pelvis_yaw_weight > 0.0:
+            self.pelvis_yaw_task = s.add_orientation_task("pelvis", np.eye(3))
+            self.pelvis_yaw_task.configure("pelvis_yaw", "soft", g.pelvis_yaw_weight)
+            self.pelvis_yaw_task.kp, self.pelvis_yaw_task.kd = g.pelvis_yaw_kp, g.pelvis_yaw_kd
+            self.pelvis_yaw_task.mask.set_axises("z", "world")
 
         self.foot_tasks, self.contacts = {}, {}
         for side in SIDES:
@@ -274,6 +280,8 @@ class DynamicsQP:
             task.dtarget_world = targets.com_vel_mps
             task.ddtarget_world = targets.com_acc_mps2
         self.trunk_task.R_world_frame = targets.R_world_trunk
+        if self.pelvis_yaw_task is not None:
+            self.pelvis_yaw_task.R_world_frame = targets.R_world_trunk
         planned_T = {"left": targets.T_world_left, "right": targets.T_world_right}
         planned_v = {"left": targets.v_world_left, "right": targets.v_world_right}
         planned_support = {"left": targets.support_left, "right": targets.support_right}

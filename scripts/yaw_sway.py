@@ -5,7 +5,8 @@ Per controller, means over the episodes' 50 Hz samples after the settling second
 - `|cmd - ref|`: the yaw rate the WBC is commanded against the reference (what the controller asks);
 - `sway`: |w - w_1s| with w_1s the pelvis yaw rate's 1 s moving average (the gait's yaw oscillation);
 - `|w_1s - ref|`: the slow part of the error;
-- `standing`: the share of samples in the WBC's standing mode; `steps`: footsteps per episode.
+- `standing`: the share of samples in the WBC's standing mode; `steps`: footsteps per episode;
+- `speed`: the mean commanded planar speed |(vx, vy)| (m/s), what the sway grows with.
 
     python scripts/yaw_sway.py --controllers admittance,student,wbc --episodes 6 [--suite collab] [--seed 1000]
 """
@@ -25,10 +26,11 @@ from hybrid_cola.sim.episode import EpisodeSim
 def episode_yaw_terms(cfg) -> dict[str, float]:
     """The terms of the module docstring for one episode config."""
     sim = EpisodeSim(cfg, make_controller(cfg.controller))
-    cmd_wz, standing = [], []
+    cmd_wz, cmd_speed, standing = [], [], []
 
     def record(_data, _t_s, _arrows) -> None:
         cmd_wz.append(float(sim.wbc._cmd[2]))
+        cmd_speed.append(float(np.hypot(sim.wbc._cmd[0], sim.wbc._cmd[1])))
         standing.append(bool(sim.wbc.walk.standing))
 
     result = sim.run((record,))
@@ -42,6 +44,7 @@ def episode_yaw_terms(cfg) -> dict[str, float]:
     return {"|w - ref|": float(np.mean(np.abs(w - ref))), "|cmd - ref|": float(np.mean(np.abs(cmd - ref[:len(cmd)]))),
             "sway": float(np.mean(np.abs(w - slow))), "|w_1s - ref|": float(np.mean(np.abs(slow - ref))),
             "standing": float(np.mean(standing[k0:])), "steps": float(result.metrics["steps"]),
+            "speed": float(np.mean(cmd_speed[k0:])),
             "fell": float(result.fell)}
 
 

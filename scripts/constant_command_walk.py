@@ -4,11 +4,12 @@ estimated state unless --state true. One line per command and seed: fell (and wh
 gait-averaged and instantaneous linear-velocity errors (m/s), the instantaneous yaw-rate error
 (rad/s) and the footsteps.
 
-    python scripts/constant_command_walk.py --commands 0.3,0,0 0.8,0,0 1.0,0,0 --seeds 0 1 --duration 10
-    python scripts/constant_command_walk.py --commands 0.8,0,0 --max-vx 1.0 --gains '{"pelvis_yaw_weight": 0.0}'
+    python scripts/constant_command_walk.py --command 0.3,0,0 --command=-0.4,0,0 --seeds 0 1 --duration 7
+    python scripts/constant_command_walk.py --command 0.8,0,0 --command 1.0,0,0 --max-vx 1.0 --gains '{"pelvis_yaw_weight": 0.0}'
 
---commands: vx,vy,wz (m/s, m/s, rad/s) per command; --max-vx raises `WBCConfig.max_vx_mps` (the
-command clamp) so that a faster command reaches the WBC; --gains: JSON `QPGains` overrides.
+--command vx,vy,wz (m/s, m/s, rad/s), repeatable (a negative first value needs the `=` form);
+--max-vx raises `WBCConfig.max_vx_mps` (the command clamp) so that a faster command reaches the
+WBC; --gains: JSON `QPGains` overrides.
 """
 
 from __future__ import annotations
@@ -27,13 +28,13 @@ from hybrid_cola.sim.scenarios import WalkCommandRanges
 def parse_command(text: str) -> tuple[float, float, float]:
     parts = text.split(",")
     if len(parts) != 3:
-        raise ValueError(f"--commands: {text!r} is not vx,vy,wz")
+        raise ValueError(f"--command: {text!r} is not vx,vy,wz")
     return float(parts[0]), float(parts[1]), float(parts[2])
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--commands", nargs="+", default=["0.3,0,0"])
+    ap.add_argument("--command", action="append", default=None, help="vx,vy,wz (repeatable)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--root-height", type=float, default=0.72)
@@ -42,7 +43,7 @@ def main() -> int:
     ap.add_argument("--state", default="estimated", choices=("estimated", "true"))
     args = ap.parse_args()
     try:
-        commands = [parse_command(c) for c in args.commands]
+        commands = [parse_command(c) for c in (args.command or ["0.3,0,0"])]
         gains = replace(QPGains(), **json.loads(args.gains))
     except (ValueError, TypeError) as exc:
         print(f"constant_command_walk: error: {exc}", file=sys.stderr)

@@ -29,8 +29,9 @@ def episode_yaw_terms(cfg) -> dict[str, float]:
     cmd_wz, cmd_speed, standing = [], [], []
 
     def record(_data, _t_s, _arrows) -> None:
-        cmd_wz.append(float(sim.wbc._cmd[2]))
-        cmd_speed.append(float(np.hypot(sim.wbc._cmd[0], sim.wbc._cmd[1])))
+        cmd = sim.wbc.applied_command
+        cmd_wz.append(float(cmd[2]))
+        cmd_speed.append(float(np.hypot(cmd[0], cmd[1])))
         standing.append(bool(sim.wbc.walk.standing))
 
     result = sim.run((record,))

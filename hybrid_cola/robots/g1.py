@@ -27,6 +27,7 @@ ENV_URDF = "HYBRID_COLA_G1_URDF"
 
 SIDES = ("left", "right")  # the two arms and legs: frames "{side}_hand", "{side}_foot", ...
 NUM_JOINTS = 29  # actuated joints, in `G1Description.joint_names` order
+BASE_LINK = "pelvis"  # the URDF's root link: the floating base (MuJoCo free joint, the bench's "robot base")
 BASE_NQ, BASE_NV = 7, 6  # floating base: position + quaternion; linear + angular velocity
 NQ = BASE_NQ + NUM_JOINTS  # 36: the robot's generalised coordinates (MuJoCo qpos, Pinocchio q)
 NV = BASE_NV + NUM_JOINTS  # 35: the robot's generalised velocities (MuJoCo qvel, Pinocchio v)

@@ -87,7 +87,7 @@ def g1_mjspec(desc: G1Description | None = None, cfg: MujocoRobotConfig = Mujoco
     spec.option.cone = _MJ_CONES[cfg.friction_cone]
     spec.option.impratio = cfg.impratio
 
-    pelvis = spec.body("pelvis")
+    pelvis = spec.body(g1.BASE_LINK)
     pelvis.add_freejoint(name="floating_base")
     pelvis.pos = [0.0, 0.0, 0.8]
 

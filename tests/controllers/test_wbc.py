@@ -12,7 +12,7 @@ import pytest
 from hybrid_cola.controllers.wbc.config import QPGains, WBCConfig
 from hybrid_cola.controllers.wbc.controller import MeasuredState, QPWholeBodyController, residual_stiffness
 from hybrid_cola.controllers.wbc.dynamics_qp import SOLE_CORNERS_FOOT_M, DynamicsQP, HandTargets
-from hybrid_cola.robots.g1 import SOLE_CORNER_FRAMES, load_g1
+from hybrid_cola.robots.g1 import BASE_LINK, SOLE_CORNER_FRAMES, load_g1
 from hybrid_cola.robots.models import mj_qpos_to_pin, mj_qvel_to_pin
 from hybrid_cola.sim import scene as scene_mod
 from hybrid_cola.sim.episode import EpisodeConfig, run_episode
@@ -217,6 +217,17 @@ def test_command_is_clamped(wbc):
     assert wbc.clamp_command(RobotCommand(0.0, 0.0, 0.0, 2.0))[3] == cfg.root_height_range_m[1]
 
 
+def test_applied_command_is_the_clamped_rate_limited_command_of_the_last_tick():
+    wbc = QPWholeBodyController(WBCConfig())
+    h0 = wbc.applied_command[3]
+    wbc.step(_standing_state(wbc), RobotCommand(5.0, 0.0, 0.0, 0.5))
+    cfg = wbc.cfg
+    dh_max = cfg.root_height_rate_mps * cfg.control_dt_s  # 0.15 m/s x 10 ms = 1.5 mm per tick
+    np.testing.assert_allclose(wbc.applied_command, [cfg.max_vx_mps, 0.0, 0.0, h0 - dh_max], atol=1e-12)
+    wbc.applied_command[0] = 99.0  # a copy: the controller's command is untouched
+    assert wbc.applied_command[0] == cfg.max_vx_mps
+
+
 def test_stance_feet_do_not_move_while_standing():
     """Closed loop in MuJoCo with the QP holding both feet as stance (no stepping) for 1 s."""
     wbc = QPWholeBodyController()
@@ -334,7 +345,7 @@ def test_pelvis_yaw_task_is_the_world_z_row_of_the_pelvis_angular_jacobian(wbc):
     assert wbc.cfg.gains.pelvis_yaw_weight > 0.0 and qp.pelvis_yaw_task is not None
     _solve_static(wbc, wbc.q_init_pin.copy(), np.zeros(35))
     A = np.atleast_2d(qp.pelvis_yaw_task.A)
-    J_world = np.asarray(qp.robot.frame_jacobian("pelvis", "world"))  # (6, 35): linear, angular
+    J_world = np.asarray(qp.robot.frame_jacobian(BASE_LINK, "world"))  # (6, 35): linear, angular
     assert A.shape == (1, 35)
     np.testing.assert_allclose(A[0], J_world[5], atol=1e-12)
     assert QPWholeBodyController(WBCConfig(gains=QPGains(pelvis_yaw_weight=0.0))).qp.pelvis_yaw_task is None

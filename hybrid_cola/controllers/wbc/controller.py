@@ -98,6 +98,12 @@ class QPWholeBodyController:
         """Joint angles (29,) of the initial standing pose, for the scene's reset."""
         return self.q_init_pin[7:].copy()
 
+    @property
+    def applied_command(self) -> np.ndarray:
+        """The command of the last tick as the walk reference got it: [vx m/s, vy m/s, wz rad/s,
+        root height m], shape (4,), clamped and height rate-limited (a copy)."""
+        return self._cmd.copy()
+
     def clamp_command(self, command: RobotCommand) -> np.ndarray:
         """Clamp a command to the WBC's limits: [vx, vy, wz, root height], shape (4,); a non-zero
         velocity (`WalkReference.is_zero_command`) narrows the height's limits to

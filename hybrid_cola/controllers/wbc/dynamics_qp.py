@@ -19,7 +19,7 @@ import placo
 from hybrid_cola.controllers.wbc.config import QPGains
 from hybrid_cola.controllers.wbc.walk_reference import WalkTargets
 from hybrid_cola.mathutil import clamp
-from hybrid_cola.robots.g1 import EXTRA_FRAMES, SIDES, SOLE_CORNER_FRAMES
+from hybrid_cola.robots.g1 import BASE_LINK, EXTRA_FRAMES, SIDES, SOLE_CORNER_FRAMES
 
 # Sole corners (4, 3) in the foot frame: the `{side}_sole_*` frames of robots/g1.py (the URDF's
 # contact spheres' lowest points) less the foot frame's offset; the same for both sides.
@@ -94,7 +94,7 @@ class DynamicsQP:
         self.trunk_task.kp, self.trunk_task.kd = g.trunk_kp, g.trunk_kd
         self.pelvis_yaw_task = None
         if g.pelvis_yaw_weight > 0.0:
-            self.pelvis_yaw_task = s.add_orientation_task("pelvis", np.eye(3))
+            self.pelvis_yaw_task = s.add_orientation_task(BASE_LINK, np.eye(3))
             self.pelvis_yaw_task.configure("pelvis_yaw", "soft", g.pelvis_yaw_weight)
             self.pelvis_yaw_task.kp, self.pelvis_yaw_task.kd = g.pelvis_yaw_kp, g.pelvis_yaw_kd
             self.pelvis_yaw_task.mask.set_axises("z", "world")

@@ -93,7 +93,10 @@ def test_a_worker_exception_on_ray_names_the_env_and_closes_the_env(ray_instance
 def test_a_dead_actor_is_a_one_line_worker_error(ray_instance):
     env = CollabVecEnv(SHORT, num_envs=2, backend="ray")
     try:
-        ray_instance.kill(env._workers._actors[1])
+        actor = env._workers._actors[1]
+        ray_instance.kill(actor)
+        with pytest.raises(ray_instance.exceptions.RayActorError):  # ray.kill is asynchronous: wait until it is dead
+            ray_instance.get(actor.__ray_ready__.remote(), timeout=60)
         with pytest.raises(WorkerError, match=r"^learning env 1 failed: Ray actor of envs 1 failed: \w+") as exc:
             env.step(torch.zeros(2, 33))
         assert "\n" not in str(exc.value)

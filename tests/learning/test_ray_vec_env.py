@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -90,13 +91,25 @@ def test_a_worker_exception_on_ray_names_the_env_and_closes_the_env(ray_instance
         env.step(torch.zeros(2, 33))
 
 
+def _wait_until_dead(ray, actor, timeout_s: float) -> None:
+    """`ray.kill` is asynchronous: a call sent just after it may still be answered. Poll the actor
+    until a call fails with RayActorError, at most `timeout_s` seconds."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            ray.get(actor.__ray_ready__.remote(), timeout=timeout_s)
+        except ray.exceptions.RayActorError:
+            return
+        time.sleep(0.05)
+    pytest.fail(f"the killed Ray actor still answered after {timeout_s} s")
+
+
 def test_a_dead_actor_is_a_one_line_worker_error(ray_instance):
     env = CollabVecEnv(SHORT, num_envs=2, backend="ray")
     try:
         actor = env._workers._actors[1]
         ray_instance.kill(actor)
-        with pytest.raises(ray_instance.exceptions.RayActorError):  # ray.kill is asynchronous: wait until it is dead
-            ray_instance.get(actor.__ray_ready__.remote(), timeout=60)
+        _wait_until_dead(ray_instance, actor, timeout_s=60.0)
         with pytest.raises(WorkerError, match=r"^learning env 1 failed: Ray actor of envs 1 failed: \w+") as exc:
             env.step(torch.zeros(2, 33))
         assert "\n" not in str(exc.value)

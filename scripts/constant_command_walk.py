@@ -9,7 +9,7 @@ gait-averaged and instantaneous linear-velocity errors (m/s), the instantaneous 
 
 --command vx,vy,wz (m/s, m/s, rad/s), repeatable (a negative first value needs the `=` form);
 --max-vx raises `WBCConfig.max_vx_mps` (the command clamp) so that a faster command reaches the
-WBC; --gains: JSON `QPGains` overrides.
+WBC; --gains: JSON `QPGains` overrides; --walk: JSON `WalkConfig` overrides (the gait).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import json
 import sys
 from dataclasses import replace
 
-from hybrid_cola.controllers.wbc.config import QPGains, WBCConfig
+from hybrid_cola.controllers.wbc.config import QPGains, WalkConfig, WBCConfig
 from hybrid_cola.sim import scenarios
 from hybrid_cola.sim.episode import EpisodeConfig, run_episode
 from hybrid_cola.sim.scenarios import WalkCommandRanges
@@ -40,15 +40,17 @@ def main() -> int:
     ap.add_argument("--root-height", type=float, default=0.72)
     ap.add_argument("--max-vx", type=float, default=None)
     ap.add_argument("--gains", default="{}")
+    ap.add_argument("--walk", default="{}", help="JSON WalkConfig overrides (the gait)")
     ap.add_argument("--state", default="estimated", choices=("estimated", "true"))
     args = ap.parse_args()
     try:
         commands = [parse_command(c) for c in (args.command or ["0.3,0,0"])]
         gains = replace(QPGains(), **json.loads(args.gains))
+        walk = replace(WalkConfig(), **json.loads(args.walk))
     except (ValueError, TypeError) as exc:
         print(f"constant_command_walk: error: {exc}", file=sys.stderr)
         return 2
-    wbc = WBCConfig(gains=gains)
+    wbc = WBCConfig(gains=gains, walk=walk)
     if args.max_vx is not None:
         wbc = replace(wbc, max_vx_mps=args.max_vx)
     for vx, vy, wz in commands:

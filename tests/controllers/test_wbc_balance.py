@@ -287,6 +287,36 @@ def test_plans_use_the_commanded_pendulum_height():
     assert targets.com_pos_m[2] == pytest.approx(wr.cfg.walk.com_height_m - 0.1)
 
 
+def test_fast_forward_commands_switch_to_the_short_single_support_with_hysteresis():
+    from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
+
+    wr = QPWholeBodyController().walk
+    wc = wr.cfg.walk
+    normal_s, fast_s = wc.single_support_duration_s, wc.fast_single_support_duration_s  # 0.35, 0.30 s
+    generators = [wr.walk]
+
+    def tick(vx_mps: float) -> tuple[bool, float, float]:
+        wr.advance(0.01, vx_mps, 0.0, 0.0)
+        if wr.walk is not generators[-1]:
+            generators.append(wr.walk)
+        return wr.fast_gait, wr.params.single_support_duration, wr.step_period_s
+
+    assert tick(0.45) == (False, normal_s, pytest.approx(normal_s * (1.0 + wc.double_support_ratio)))
+    assert tick(wc.fast_vx_mps) == (True, fast_s, pytest.approx(fast_s * 1.15))  # 0.345 s per step
+    assert len(generators) == 2  # a new PlaCo generator plans with the new timing
+    np.testing.assert_allclose(wr.step_command(1.0, 0.0, 0.0), [0.345, 0.0, 0.0])  # 1 m/s x 0.345 s
+    assert tick(0.45)[0] and tick(wc.fast_vx_exit_mps)[0]  # between the thresholds: kept
+    assert tick(wc.fast_vx_exit_mps - 0.01) == (False, normal_s, pytest.approx(0.4025))
+    assert tick(-0.6)[0] is False and len(generators) == 3  # backwards: never the fast gait
+
+
+def test_fast_gait_thresholds_are_validated():
+    with pytest.raises(ValueError, match="fast_vx_exit_mps"):
+        WalkConfig(fast_vx_mps=0.4, fast_vx_exit_mps=0.5)
+    with pytest.raises(ValueError, match="fast_single_support_duration_s"):
+        WalkConfig(fast_single_support_duration_s=0.05)
+
+
 def test_standing_waits_for_a_lasting_zero_command():
     from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
 

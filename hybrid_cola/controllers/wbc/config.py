@@ -14,6 +14,12 @@ class WalkConfig:
     """PlaCo walk pattern generator parameters (values that walk the G1; see docs/method.md section 9)."""
 
     single_support_duration_s: float = 0.35
+    # a shorter single support while the commanded forward speed is at least `fast_vx_mps` (back
+    # to the normal one below `fast_vx_exit_mps`): 0.35 s falls forward above ~0.8 m/s, 0.30 s
+    # everywhere falls more walking backwards and sideways (docs/wbc-balance.md "Fast gait")
+    fast_single_support_duration_s: float = 0.30
+    fast_vx_mps: float = 0.5
+    fast_vx_exit_mps: float = 0.4
     single_support_timesteps: int = 10
     double_support_ratio: float = 0.15
     startend_double_support_ratio: float = 2.0
@@ -53,6 +59,14 @@ class WalkConfig:
     swing_track_filter_s: float = 0.1  # first-order low-pass of the landing offset (s; 0: none)
 
     def __post_init__(self) -> None:
+        for name in ("single_support_duration_s", "fast_single_support_duration_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.1 <= value <= 1.0):
+                raise ValueError(f"wbc.walk.{name} must be in [0.1, 1.0] s, got {value}")
+        if not (math.isfinite(self.fast_vx_mps) and math.isfinite(self.fast_vx_exit_mps)
+                and self.fast_vx_exit_mps <= self.fast_vx_mps):
+            raise ValueError("wbc.walk.fast_vx_exit_mps must be finite and <= fast_vx_mps, got "
+                             f"{self.fast_vx_exit_mps}, {self.fast_vx_mps}")
         for name in ("step_dcm_gain", "step_dcm_deadband_m", "swing_dcm_gain", "swing_dcm_deadband_m", "swing_dcm_max_m",
                      "min_feet_spacing_m", "swing_track_gain", "swing_track_deadband_m", "swing_track_max_m",
                      "swing_track_freeze_s", "swing_track_filter_s"):
@@ -215,7 +229,7 @@ class WBCConfig:
     disturbance: DisturbanceObserverConfig = field(default_factory=DisturbanceObserverConfig)
     stand: StandConfig = field(default_factory=StandConfig)
     dcm: DCMFeedbackConfig = field(default_factory=DCMFeedbackConfig)
-    max_vx_mps: float = 0.55  # 0.7 is tracked alone but falls combined with turns and side steps
+    max_vx_mps: float = 1.0  # above `walk.fast_vx_mps` the fast gait (docs/wbc-balance.md "Fast gait")
     min_vx_mps: float = -0.6
     max_vy_mps: float = 0.3
     max_wz_radps: float = 0.8

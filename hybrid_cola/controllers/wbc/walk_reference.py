@@ -116,6 +116,7 @@ class WalkReference:
         p.walk_max_dx_backward = wc.max_dx_backward_m
         self.params = p
         self.step_period_s = wc.single_support_duration_s * (1.0 + wc.double_support_ratio)
+        self.fast_gait = False  # the single support of `walk.fast_single_support_duration_s`
 
         self.solver = placo.KinematicsSolver(self.robot)
         self.solver.enable_velocity_limits(True)
@@ -157,6 +158,20 @@ class WalkReference:
         com = self.robot.com_world() if com_world_m is None else np.asarray(com_world_m, dtype=float)
         self.trajectory = self.walk.plan(supports, com, self.t_s)
         self._last_replan_s = self.t_s
+
+    def _update_gait_timing(self, vx_mps: float) -> bool:
+        """Switch to the fast gait's single support at a forward command >= `walk.fast_vx_mps` and
+        back below `walk.fast_vx_exit_mps`; True when the timing changed (the next replan plans
+        with it: the step in progress keeps its own)."""
+        wc = self.cfg.walk
+        fast = vx_mps >= wc.fast_vx_mps or (self.fast_gait and vx_mps >= wc.fast_vx_exit_mps)
+        if fast == self.fast_gait:
+            return False
+        self.fast_gait = fast
+        ss = wc.fast_single_support_duration_s if fast else wc.single_support_duration_s
+        self.params.single_support_duration = ss
+        self.step_period_s = ss * (1.0 + wc.double_support_ratio)
+        return True
 
     def step_command(self, vx_mps: float, vy_mps: float, wz_radps: float) -> np.ndarray:
         """Per-step displacement [dx, dy, dtheta] for a velocity command in the heading frame."""
@@ -306,9 +321,12 @@ class WalkReference:
             computed for (the commanded one: a crouched walk has a faster pendulum); None: the
             walk's `com_height_m`. The CoM reference height itself is com_height_m + com_z_offset_m.
         """
+        new_generator = self._update_gait_timing(vx_mps)
         if pendulum_height_m is not None and abs(pendulum_height_m - self.params.walk_com_height) > 0.01:
-            # PlaCo's generator keeps a copy of the parameters: a new one plans with the new height
             self.params.walk_com_height = float(pendulum_height_m)
+            new_generator = True
+        if new_generator:
+            # PlaCo's generator keeps a copy of the parameters: a new one plans with the new ones
             self.walk = placo.WalkPatternGenerator(self.robot, self.params)
         self.t_s += dt_s
         t = self.t_s
@@ -331,7 +349,7 @@ class WalkReference:
         # replan once per step, right after lift-off: a replan restarts the swing from its start,
         # which is harmless only while the swing foot is still there
         traj0 = self.trajectory
-        early_swing = (not traj0.support_is_both(t)) and t - traj0.get_part_t_start(t) < 0.15 * self.cfg.walk.single_support_duration_s
+        early_swing = (not traj0.support_is_both(t)) and t - traj0.get_part_t_start(t) < 0.15 * self.params.single_support_duration
         if early_swing and self.walk.can_replan_supports(traj0, t) and t - self._last_replan_s > 0.5 * self.step_period_s:
             if T_world_feet_measured is not None:
                 feet = T_world_feet_measured() if callable(T_world_feet_measured) else T_world_feet_measured

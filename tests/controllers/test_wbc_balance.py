@@ -310,6 +310,28 @@ def test_fast_forward_commands_switch_to_the_short_single_support_with_hysteresi
     assert tick(-0.6)[0] is False and len(generators) == 3  # backwards: never the fast gait
 
 
+def test_box_step_clip_keeps_each_component_and_placo_takes_the_step_whole(walk_reference):
+    from hybrid_cola.controllers.wbc.walk_reference import LEFT
+
+    wr = walk_reference
+    wc = wr.cfg.walk
+    assert wc.step_clip == "box"
+    # each component to its own limit: 0.40 m, 0.25 m back, 0.12 m, 0.35 rad
+    np.testing.assert_allclose(wr.clip_step(np.array([0.5, -0.2, 0.4])), [0.4, -0.12, 0.35])
+    np.testing.assert_allclose(wr.clip_step(np.array([-0.3, 0.05, -0.1])), [-0.25, 0.05, -0.1])
+    # full dx and full dtheta together: PlaCo's conic clip would halve both (0.2 m, 0.175 rad);
+    # with the box clip the left foot lands 0.4 m ahead of the right one, spacing + 0.05 x dtheta
+    # (PlaCo's walk_dtheta_spacing) to its left, turned by 0.35 rad
+    spacing = wc.feet_spacing_m
+    wr.planner.configure(*wr.clip_step(np.array([0.4, 0.0, 0.35])), 4)
+    footsteps = wr.planner.plan(LEFT, _foot(0.0, spacing / 2), _foot(0.0, -spacing / 2))
+    T_first = np.array(footsteps[2].frame)
+    assert math.atan2(T_first[1, 0], T_first[0, 0]) == pytest.approx(0.35, abs=1e-9)
+    np.testing.assert_allclose(T_first[:2, 3], [0.4, -spacing / 2 + spacing + 0.05 * 0.35], atol=1e-9)
+    with pytest.raises(ValueError, match="step_clip"):
+        WalkConfig(step_clip="ellipse")
+
+
 def test_fast_gait_thresholds_are_validated():
     with pytest.raises(ValueError, match="fast_vx_exit_mps"):
         WalkConfig(fast_vx_mps=0.4, fast_vx_exit_mps=0.5)

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from hybrid_cola.controllers.wbc.hand_load import HAND_LOAD_SPLITS
 from hybrid_cola.types import CONTROL_DT_S, NOMINAL_ROOT_HEIGHT_M
 
+STEP_CLIPS = ("conic", "box")  # WalkConfig.step_clip
+
 
 @dataclass(frozen=True)
 class WalkConfig:
@@ -36,6 +38,11 @@ class WalkConfig:
     max_dx_backward_m: float = 0.25
     max_dy_m: float = 0.12
     max_dtheta_rad: float = 0.35
+    # how a step beyond the limits is cut: "conic" is PlaCo's (|dx|/max + |dy|/max + |dtheta|/max
+    # <= 1: a step at full dx and full dtheta is halved), "box" clips each component to its own
+    # limit (PlaCo's limits then `box_clip_slack` x larger, so that its clip does not bind)
+    step_clip: str = "box"
+    box_clip_slack: float = 3.0
     planned_steps: int = 4  # footsteps per plan: 6 walked the same with a 2x slower replan
     # step location adaptation: at each replan the step displacement gets this x the capture-point
     # error (measured - planned, heading frame), clipped by the step limits; 0 = the plan alone
@@ -67,6 +74,8 @@ class WalkConfig:
                 and self.fast_vx_exit_mps <= self.fast_vx_mps):
             raise ValueError("wbc.walk.fast_vx_exit_mps must be finite and <= fast_vx_mps, got "
                              f"{self.fast_vx_exit_mps}, {self.fast_vx_mps}")
+        if self.step_clip not in STEP_CLIPS:
+            raise ValueError(f"wbc.walk.step_clip must be one of {STEP_CLIPS}, got {self.step_clip!r}")
         for name in ("step_dcm_gain", "step_dcm_deadband_m", "swing_dcm_gain", "swing_dcm_deadband_m", "swing_dcm_max_m",
                      "min_feet_spacing_m", "swing_track_gain", "swing_track_deadband_m", "swing_track_max_m",
                      "swing_track_freeze_s", "swing_track_filter_s"):

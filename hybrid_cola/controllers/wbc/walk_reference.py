@@ -17,7 +17,7 @@ from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.footstep_edits import LEFT, RIGHT, keep_feet_apart, shift_swing_landing
 from hybrid_cola.controllers.wbc.support_polygon import depth_inside_m, double_support_hull_xy, lipm_omega_per_s
 from hybrid_cola.controllers.wbc.swing_tracking import SwingLandingTracker
-from hybrid_cola.mathutil import yaw_of
+from hybrid_cola.mathutil import clamp, yaw_of
 from hybrid_cola.robots import g1 as g1_mod
 from hybrid_cola.robots.models import placo_robot
 
@@ -110,10 +110,11 @@ class WalkReference:
         p.zmp_margin = wc.zmp_margin_m
         p.foot_zmp_target_x = wc.foot_zmp_target_x_m
         p.foot_zmp_target_y = 0.0
-        p.walk_max_dtheta = wc.max_dtheta_rad
-        p.walk_max_dy = wc.max_dy_m
-        p.walk_max_dx_forward = wc.max_dx_forward_m
-        p.walk_max_dx_backward = wc.max_dx_backward_m
+        slack = wc.box_clip_slack if wc.step_clip == "box" else 1.0
+        p.walk_max_dtheta = wc.max_dtheta_rad * slack
+        p.walk_max_dy = wc.max_dy_m * slack
+        p.walk_max_dx_forward = wc.max_dx_forward_m * slack
+        p.walk_max_dx_backward = wc.max_dx_backward_m * slack
         self.params = p
         self.step_period_s = wc.single_support_duration_s * (1.0 + wc.double_support_ratio)
         self.fast_gait = False  # the single support of `walk.fast_single_support_duration_s`
@@ -149,7 +150,7 @@ class WalkReference:
     def _plan_from_robot(self, step_cmd: np.ndarray, flying_side=LEFT, com_world_m: np.ndarray | None = None) -> None:
         """A new plan from the kinematic robot's feet and CoM (or `com_world_m` (3,)), at rest, at self.t_s.
         RuntimeError when PlaCo finds no CoM trajectory."""
-        self.planner.configure(float(step_cmd[0]), float(step_cmd[1]), float(step_cmd[2]), self.cfg.walk.planned_steps)
+        self._configure_planner(step_cmd)
         T_left = placo.flatten_on_floor(self.robot.get_T_world_left())
         T_right = placo.flatten_on_floor(self.robot.get_T_world_right())
         footsteps = self.planner.plan(flying_side, T_left, T_right)
@@ -172,6 +173,22 @@ class WalkReference:
         self.params.single_support_duration = ss
         self.step_period_s = ss * (1.0 + wc.double_support_ratio)
         return True
+
+    def clip_step(self, step: np.ndarray) -> np.ndarray:
+        """The step [dx m, dy m, dtheta rad] (3,) as the planner will take it with `walk.step_clip`
+        "box": each component within its limit (PlaCo's own clip leaves such a step alone);
+        "conic": unchanged here (PlaCo clips it)."""
+        wc = self.cfg.walk
+        step = np.asarray(step, dtype=float).copy()
+        if wc.step_clip == "box":
+            step[0] = clamp(step[0], -wc.max_dx_backward_m, wc.max_dx_forward_m)
+            step[1] = clamp(step[1], -wc.max_dy_m, wc.max_dy_m)
+            step[2] = clamp(step[2], -wc.max_dtheta_rad, wc.max_dtheta_rad)
+        return step
+
+    def _configure_planner(self, step_cmd: np.ndarray) -> None:
+        dx, dy, dtheta = (float(v) for v in self.clip_step(step_cmd))
+        self.planner.configure(dx, dy, dtheta, self.cfg.walk.planned_steps)
 
     def step_command(self, vx_mps: float, vy_mps: float, wz_radps: float) -> np.ndarray:
         """Per-step displacement [dx, dy, dtheta] for a velocity command in the heading frame."""
@@ -360,7 +377,7 @@ class WalkReference:
                 error = self._capture_point_error_xy(self.trajectory, t, dcm_world_xy)
             if error is not None and self.cfg.walk.step_dcm_gain > 0.0:
                 step_cmd = step_cmd + self._heading_step_offset(error, yaw_of(np.array(self.trajectory.get_T_world_left(t))))
-            self.planner.configure(float(step_cmd[0]), float(step_cmd[1]), float(step_cmd[2]), self.cfg.walk.planned_steps)
+            self._configure_planner(step_cmd)
             supports = self.walk.replan_supports(self.planner, self.trajectory, t, self._last_replan_s)
             if error is not None and self.cfg.walk.swing_dcm_gain > 0.0:
                 shift_swing_landing(supports, error, self.cfg.walk)

@@ -274,6 +274,24 @@ def test_torso_push_of_20_N_is_survived_and_estimated():
     assert sim.wbc._lean_xy_m[0] < -0.02
 
 
+def test_the_fast_gait_walks_a_forward_command_of_0_9_m_per_s(monkeypatch):
+    """6 s with the goal 0.9 m/s straight after the settling second (rate-limited to it): no fall,
+    the short single support in use, and the pelvis over the last 1.5 s at >= 0.65 m/s (0.35 s
+    single support and the 0.55 m/s clamp: at most 0.55)."""
+    from hybrid_cola.sim import scenarios
+
+    monkeypatch.setitem(scenarios.WALK_COMMAND_RANGES, "walk", scenarios.WalkCommandRanges(
+        vx_mps=(0.9, 0.9), vy_mps=(0.0, 0.0), wz_radps=(0.0, 0.0), root_height_m=(0.72, 0.72)))
+    sim = EpisodeSim(EpisodeConfig(controller="wbc", scenario="walk", object=None, seed=0, duration_s=6.0, suite="walk"))
+    t0_s = x0_m = None
+    while not sim.physics_step():
+        if t0_s is None and sim.t_s >= 4.5:
+            t0_s, x0_m = sim.t_s, float(sim.scene.data.qpos[0])
+    assert not sim.result().fell, sim.result().failure_reason
+    assert sim.wbc.walk.fast_gait and sim.wbc.walk.step_period_s == pytest.approx(0.345)
+    assert (float(sim.scene.data.qpos[0]) - x0_m) / (sim.t_s - t0_s) >= 0.65
+
+
 def test_plans_use_the_commanded_pendulum_height():
     from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
 

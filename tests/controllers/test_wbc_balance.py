@@ -363,9 +363,8 @@ def test_standing_waits_for_a_lasting_zero_command():
     wr = QPWholeBodyController().walk
     dt = 0.01
 
-    def tick(vx: float) -> None:
-        T_l, T_r = np.array(wr.trajectory.get_T_world_left(wr.t_s)), np.array(wr.trajectory.get_T_world_right(wr.t_s))
-        wr.advance(dt, vx, 0.0, 0.0, dcm_world_xy=0.5 * (T_l[:2, 3] + T_r[:2, 3]))
+    def tick(vx: float) -> None:  # the capture point where the plan has it (perfect tracking)
+        wr.advance(dt, vx, 0.0, 0.0, dcm_world_xy=np.asarray(wr.trajectory.get_p_world_DCM(wr.t_s, wr.plan_omega_per_s)))
 
     tick(0.0)
     assert wr.standing  # an episode starts standing

@@ -27,8 +27,9 @@ from hybrid_cola.learning.expert import ExpertConfig, PrivilegedExpert
 from hybrid_cola.learning.observations import STUDENT_HISTORY, TEACHER_HISTORY, PolicyObserver
 from hybrid_cola.learning.residual import ACTION_DIM, TRAINING_ROLES, ResidualActionConfig, ResidualPolicyController, policy_goal
 from hybrid_cola.mathutil import yaw_rotation_2d
-from hybrid_cola.robots.g1 import JOINT_QPOS
+from hybrid_cola.robots.g1 import JOINT_QPOS, load_g1
 from hybrid_cola.robots.models import quat_wxyz_to_matrix
+from hybrid_cola.sim.episode import EpisodeConfig, EpisodeSim
 from hybrid_cola.sim.episode_log import reference_velocity_world_mps
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS, SCENARIOS, SETTLE_S
@@ -150,8 +151,6 @@ def episode_config(cfg: CollabEnvConfig, env_index: int, epoch: int, episode: in
     level: the curriculum level (default `cfg.curriculum.start_level`); with `cfg.curriculum.enabled`
     it sets the `random` partner's caps (`CurriculumConfig.caps`), else the episode keeps its defaults.
     """
-    from hybrid_cola.sim.episode import EpisodeConfig
-
     rng = np.random.default_rng([cfg.seed, env_index, epoch, episode])
     scenario = "random" if rng.uniform() < cfg.random_fraction else str(rng.choice(cfg.carry_scenarios))
     obj = str(rng.choice(cfg.objects))
@@ -232,8 +231,6 @@ class CollabEnv:
     """
 
     def __init__(self, cfg: CollabEnvConfig, env_index: int = 0):
-        from hybrid_cola.robots.g1 import load_g1
-
         self.cfg, self.env_index = cfg, int(env_index)
         g1 = load_g1()
         self.joint_lower_rad, self.joint_upper_rad = g1.lower_limits_rad, g1.upper_limits_rad
@@ -262,8 +259,6 @@ class CollabEnv:
 
     def reset(self, epoch: int | None = None) -> dict[str, np.ndarray]:
         """Start a new episode (with `epoch`: start reset epoch `epoch` at its episode 0); its first observation."""
-        from hybrid_cola.sim.episode import EpisodeSim
-
         if epoch is not None:
             self.epoch, self.episode = int(epoch), 0
         ep_cfg = episode_config(self.cfg, self.env_index, self.epoch, self.episode, self.curriculum_level)

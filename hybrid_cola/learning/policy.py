@@ -38,6 +38,8 @@ from rsl_rl.modules import MLP, EmpiricalNormalization
 
 from hybrid_cola.atomic_io import write_bytes_atomic
 from hybrid_cola.controllers.base import Action, Observation
+from hybrid_cola.controllers.wbc.config import WBCConfig
+from hybrid_cola.controllers.wbc.controller import QPFailure
 from hybrid_cola.learning.learned_controllers import LEARNED, SHIPPED, LearnedController
 from hybrid_cola.learning.networks import NETWORK_KINDS, HistoryEncoder, TransformerSizes, linear_head
 from hybrid_cola.learning.observations import PolicyObserver, frame_dim
@@ -50,6 +52,7 @@ from hybrid_cola.learning.residual import (
     policy_goal,
 )
 from hybrid_cola.learning.torch_files import UnreadableFileError, UnsafeFileError, atomic_torch_save, safe_torch_load
+from hybrid_cola.robots.g1 import load_g1
 
 POLICY_FORMAT = "hybrid-cola-policy-v1"
 CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
@@ -328,9 +331,6 @@ class PolicyController(ResidualPolicyController):
     """
 
     def __init__(self, name: str, net: PolicyNetwork, control_dt_s: float | None = None, role: str = ""):
-        from hybrid_cola.controllers.wbc.config import WBCConfig
-        from hybrid_cola.robots.g1 import load_g1
-
         meta = net.meta
         control_dt_s = WBCConfig().control_dt_s if control_dt_s is None else control_dt_s
         ticks = round(meta.policy_dt_s / control_dt_s)
@@ -353,8 +353,6 @@ class PolicyController(ResidualPolicyController):
 
     def policy_action(self, obs: Observation) -> np.ndarray:
         """Observe `obs` (one policy step) and return the network's raw action (33,) (not clipped)."""
-        from hybrid_cola.controllers.wbc.controller import QPFailure
-
         goal = policy_goal(self.role, obs.goal).as_array()
         try:
             x = self.observer.observe(obs.proprio, obs.privileged, self.action, goal,

@@ -91,6 +91,7 @@ from hybrid_cola.learning.train_config import (
     ppo_runner_cfg,
 )
 from hybrid_cola.learning.updates import UpdateRules, scale_output_layer
+from hybrid_cola.learning.vec_env import CollabVecEnv
 from hybrid_cola.procenv import temporary_env
 from hybrid_cola.robots.g1 import NUM_JOINTS
 
@@ -329,8 +330,6 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
     holds run_dir (`hybrid_cola.folder_lock`): a second train() into the same folder, from any
     process, is a FolderBusyError (a ValueError) before it reads or writes anything there.
     """
-    from hybrid_cola.learning.vec_env import CollabVecEnv
-
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     with exclusive_folder(run_dir, "training run folder"):

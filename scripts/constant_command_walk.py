@@ -20,7 +20,6 @@ import sys
 from dataclasses import replace
 
 from hybrid_cola.controllers.wbc.config import QPGains, WalkConfig, WBCConfig
-from hybrid_cola.sim import scenarios
 from hybrid_cola.sim.episode import EpisodeConfig, run_episode
 from hybrid_cola.sim.scenarios import WalkCommandRanges
 
@@ -54,12 +53,11 @@ def main() -> int:
     if args.max_vx is not None:
         wbc = replace(wbc, max_vx_mps=args.max_vx)
     for vx, vy, wz in commands:
-        # the episode reads the walk suite's ranges from this dict when it builds its schedule
-        scenarios.WALK_COMMAND_RANGES["walk"] = WalkCommandRanges(
-            vx_mps=(vx, vx), vy_mps=(vy, vy), wz_radps=(wz, wz), root_height_m=(args.root_height, args.root_height))
+        held = WalkCommandRanges(vx_mps=(vx, vx), vy_mps=(vy, vy), wz_radps=(wz, wz),
+                                 root_height_m=(args.root_height, args.root_height))
         for seed in args.seeds:
-            r = run_episode(EpisodeConfig(controller="wbc", scenario="walk", object=None, seed=seed,
-                                          duration_s=args.duration, suite="walk", wbc=wbc, state=args.state))
+            r = run_episode(EpisodeConfig(controller="wbc", scenario="walk", object=None, seed=seed, duration_s=args.duration,
+                                          suite="walk", wbc=wbc, state=args.state, walk_ranges=held))
             m = r.metrics
             print(f"vx {vx:+.2f} vy {vy:+.2f} wz {wz:+.2f} seed {seed}: fell {r.fell} "
                   f"lin {m['lin_vel_err_mps']:.3f} lin inst {m['lin_vel_err_inst_mps']:.3f} "

@@ -104,7 +104,8 @@ class EpisodeSim:
             self.scenario = None
             self.partner = None
             self.follower = None
-            self.schedule = (make_command_schedule(cfg.seed, cfg.duration_s, ranges=WALK_COMMAND_RANGES[cfg.scenario])
+            self.schedule = (make_command_schedule(cfg.seed, cfg.duration_s,
+                                                   ranges=cfg.walk_ranges or WALK_COMMAND_RANGES[cfg.scenario])
                              if cfg.scenario in WALK_COMMAND_RANGES else None)
         self.disturbance = cfg.disturbance
         self.sensors = RobotSensors(self.scene, self.wbc, measure_hands=self.has_object or self.disturbance is not None)

@@ -20,6 +20,7 @@ from hybrid_cola.sim.scenarios import (
     RANDOM_YAW_RATE_CAP_LIMIT_RADPS,
     SCENARIOS,
     WALK_COMMAND_RANGES,
+    WalkCommandRanges,
 )
 from hybrid_cola.sim.sensor_noise import SensorNoiseConfig
 from hybrid_cola.sim.termination import FallCriteria
@@ -55,6 +56,8 @@ class EpisodeConfig:
         partner receives.
     ablate: "" or a `types.RESIDUAL_ABLATIONS` channel that a learned controller zeroes (recorded; the
         registry builds the controller with it).
+    walk_ranges: a walk scenario's command ranges instead of `WALK_COMMAND_RANGES[scenario]` (None:
+        those); ranges of zero width hold one command after the settling second.
     controller, suite and policy_file are recorded with the result; the episode runs the controller
     object it is given (`registry.make_controller` builds it from these names).
     """
@@ -84,6 +87,7 @@ class EpisodeConfig:
     partner_mode: str = "scripted"
     follower: FollowerParams = field(default_factory=FollowerParams)
     ablate: str = ""
+    walk_ranges: WalkCommandRanges | None = None
 
     def __post_init__(self) -> None:
         if self.state not in STATE_MODES:
@@ -112,6 +116,10 @@ class EpisodeConfig:
                 raise ValueError(f"{name} must be in [0, {top:g}] {unit}, got {getattr(self, name)}")
         if self.scenario in WALK_COMMAND_RANGES and self.object is not None:
             raise ValueError(f"the {self.scenario} scenario has no object: use object=None")
+        if self.walk_ranges is not None and (self.scenario not in WALK_COMMAND_RANGES
+                                             or not isinstance(self.walk_ranges, WalkCommandRanges)):
+            raise ValueError("walk_ranges must be None or a WalkCommandRanges, and only with a walk scenario "
+                             f"({', '.join(WALK_COMMAND_RANGES)}), got {self.walk_ranges!r} with {self.scenario!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -274,15 +274,15 @@ def test_torso_push_of_20_N_is_survived_and_estimated():
     assert sim.wbc._lean_xy_m[0] < -0.02
 
 
-def test_the_fast_gait_walks_a_forward_command_of_0_9_m_per_s(monkeypatch):
+def test_the_fast_gait_walks_a_forward_command_of_0_9_m_per_s():
     """6 s with the goal 0.9 m/s straight after the settling second (rate-limited to it): no fall,
     the short single support in use, and the pelvis over the last 1.5 s at >= 0.65 m/s (0.35 s
     single support and the 0.55 m/s clamp: at most 0.55)."""
-    from hybrid_cola.sim import scenarios
+    from hybrid_cola.sim.scenarios import WalkCommandRanges
 
-    monkeypatch.setitem(scenarios.WALK_COMMAND_RANGES, "walk", scenarios.WalkCommandRanges(
-        vx_mps=(0.9, 0.9), vy_mps=(0.0, 0.0), wz_radps=(0.0, 0.0), root_height_m=(0.72, 0.72)))
-    sim = EpisodeSim(EpisodeConfig(controller="wbc", scenario="walk", object=None, seed=0, duration_s=6.0, suite="walk"))
+    held = WalkCommandRanges(vx_mps=(0.9, 0.9), vy_mps=(0.0, 0.0), wz_radps=(0.0, 0.0), root_height_m=(0.72, 0.72))
+    sim = EpisodeSim(EpisodeConfig(controller="wbc", scenario="walk", object=None, seed=0, duration_s=6.0, suite="walk",
+                                   walk_ranges=held))
     t0_s = x0_m = None
     while not sim.physics_step():
         if t0_s is None and sim.t_s >= 4.5:

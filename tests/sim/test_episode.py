@@ -9,6 +9,7 @@ from hybrid_cola import registry
 from hybrid_cola.sim import episode as episode_mod
 from hybrid_cola.sim.disturbance import ForceDisturbance
 from hybrid_cola.sim.episode import EpisodeConfig, run_episode
+from hybrid_cola.sim.scenarios import WalkCommandRanges
 from hybrid_cola.sim.scene import SceneConfig
 from hybrid_cola.sim.scoring import moving_average, score
 from hybrid_cola.sim.termination import CheckedStepper
@@ -158,11 +159,23 @@ def test_result_before_the_end_is_not_a_success():
         ({"duration_s": -1.0}, "duration must be > 0"),
         ({"seed": "abc"}, "seed must be an integer"),
         ({"scenario": "walk", "object": "box"}, "walk scenario has no object"),
+        ({"scenario": "straight", "walk_ranges": WalkCommandRanges()}, "only with a walk scenario"),
+        ({"scenario": "walk", "object": None, "walk_ranges": {"vx_mps": (0, 1)}}, "walk_ranges must be None or a"),
     ],
 )
 def test_bad_config_is_rejected_with_a_clear_message(kwargs, message):
     with pytest.raises(ValueError, match=message):
         EpisodeConfig(**kwargs)
+
+
+def test_walk_ranges_of_zero_width_hold_one_command_after_settling():
+    held = WalkCommandRanges(vx_mps=(0.3, 0.3), vy_mps=(0.0, 0.0), wz_radps=(0.2, 0.2), root_height_m=(0.7, 0.7))
+    sim = episode_mod.EpisodeSim(EpisodeConfig(scenario="walk", object=None, duration_s=8.0, walk_ranges=held))
+    assert sim.schedule.command(0.0).vx_mps == 0.0  # standing while settling
+    c = sim.schedule.command(7.9)  # reached through the command rate limits, then held
+    assert (c.vx_mps, c.vy_mps, c.wz_radps, c.root_height_m) == pytest.approx((0.3, 0.0, 0.2, 0.7))
+    default = episode_mod.EpisodeSim(EpisodeConfig(scenario="walk", object=None, duration_s=8.0))
+    assert default.schedule.command(7.9).vx_mps != pytest.approx(0.3)  # the suite's random draw
 
 
 def test_registry_names_the_choices_and_the_episode_needs_a_built_learned_controller():

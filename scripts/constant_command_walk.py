@@ -5,11 +5,10 @@ gait-averaged and instantaneous linear-velocity errors (m/s), the instantaneous 
 (rad/s) and the footsteps.
 
     python scripts/constant_command_walk.py --command 0.3,0,0 --command=-0.4,0,0 --seeds 0 1 --duration 7
-    python scripts/constant_command_walk.py --command 0.8,0,0 --command 1.0,0,0 --max-vx 1.0 --gains '{"pelvis_yaw_weight": 0.0}'
+    python scripts/constant_command_walk.py --command 0.8,0,0 --command 1.0,0,0 --gains '{"pelvis_yaw_weight": 0.0}'
 
 --command vx,vy,wz (m/s, m/s, rad/s), repeatable (a negative first value needs the `=` form);
---max-vx raises `WBCConfig.max_vx_mps` (the command clamp) so that a faster command reaches the
-WBC; --gains: JSON `QPGains` overrides; --walk: JSON `WalkConfig` overrides (the gait).
+--max-vx sets `WBCConfig.max_vx_mps` (the forward command clamp, default 1.0 m/s); --gains: JSON `QPGains` overrides; --walk: JSON `WalkConfig` overrides (the gait).
 """
 
 from __future__ import annotations

@@ -116,7 +116,6 @@ class WalkReference:
         p.walk_max_dx_forward = wc.max_dx_forward_m * slack
         p.walk_max_dx_backward = wc.max_dx_backward_m * slack
         self.params = p
-        self.step_period_s = wc.single_support_duration_s * (1.0 + wc.double_support_ratio)
         self.fast_gait = False  # the single support of `walk.fast_single_support_duration_s`
 
         self.solver = placo.KinematicsSolver(self.robot)
@@ -171,8 +170,12 @@ class WalkReference:
         self.fast_gait = fast
         ss = wc.fast_single_support_duration_s if fast else wc.single_support_duration_s
         self.params.single_support_duration = ss
-        self.step_period_s = ss * (1.0 + wc.double_support_ratio)
         return True
+
+    @property
+    def step_period_s(self) -> float:
+        """Single plus double support of the timing the next plans use (s)."""
+        return self.params.single_support_duration * (1.0 + self.cfg.walk.double_support_ratio)
 
     def clip_step(self, step: np.ndarray) -> np.ndarray:
         """The step [dx m, dy m, dtheta rad] (3,) as the planner will take it with `walk.step_clip`

@@ -11,7 +11,7 @@ given the simulator's true value of some parts of its input.
   qp_vel          the whole linear velocity for the WBC except its step planner's capture point,
                   which stays on the estimate (vel_xy,vel_z with this: the planner's share).
 --gains / --kf / --estimator / --wbc: JSON overrides of `QPGains` / `BaseKFConfig` / `StateEstimatorConfig` /
-`WBCConfig` fields ({"walk": {...}}: `WalkConfig`'s). The controller is `wbc`,
+`WBCConfig` fields (nested: {"walk": {...}} for `WalkConfig`'s, {"command_preview": {...}}). The controller is `wbc`,
 the suite's defaults otherwise; --state true runs the same episodes on the true state. Prints the falls, the seeds that fell, the mean estimated-velocity
 RMS of the episodes that did not fall and the mean gait-averaged velocity error.
 
@@ -80,6 +80,13 @@ def _patch(parts: frozenset[str]) -> None:
         wbc_controller.capture_point_xy = planner_capture_point
 
 
+def _with_overrides(config, overrides: dict):
+    """`config` (a dataclass) with `overrides`; a dict for a dataclass field overrides its fields."""
+    values = {name: (_with_overrides(getattr(config, name), value) if isinstance(value, dict) else value)
+              for name, value in overrides.items()}
+    return replace(config, **values)
+
+
 def _episode(args: tuple) -> tuple:
     scenario, seed, parts, gains, kf, state, est, wbc_over = args
     from hybrid_cola.controllers.estimation.base_kf import BaseKFConfig
@@ -88,9 +95,8 @@ def _episode(args: tuple) -> tuple:
     from hybrid_cola.sim.episode import EpisodeConfig, run_episode
     if parts:
         _patch(frozenset(parts))
-    wbc = WBCConfig()
-    walk_over = dict(wbc_over.pop("walk", {}))
-    wbc = replace(wbc, gains=replace(wbc.gains, **gains), walk=replace(wbc.walk, **walk_over), **wbc_over)
+    wbc = _with_overrides(WBCConfig(), wbc_over)
+    wbc = replace(wbc, gains=replace(wbc.gains, **gains))
     cfg = EpisodeConfig(controller="wbc", scenario=scenario, object=None, seed=seed, duration_s=20.0, suite=scenario,
                         state=state, estimator=StateEstimatorConfig(kf=BaseKFConfig(**kf), **est), wbc=wbc)
     r = run_episode(cfg)
@@ -104,7 +110,7 @@ def main() -> None:
     ap.add_argument("--truth", default="", help=f"comma-separated parts of {PARTS}")
     ap.add_argument("--gains", default="{}", help="JSON QPGains overrides")
     ap.add_argument("--kf", default="{}", help="JSON BaseKFConfig overrides")
-    ap.add_argument("--wbc", default="{}", help='JSON WBCConfig overrides, {"walk": {...}} for WalkConfig fields')
+    ap.add_argument("--wbc", default="{}", help='JSON WBCConfig overrides, nested for its parts ({"walk": {...}})')
     ap.add_argument("--estimator", default="{}", help="JSON StateEstimatorConfig overrides (other than kf)")
     ap.add_argument("--state", default="estimated", choices=("estimated", "true"), help="true: for scale, no --truth")
     ap.add_argument("--workers", type=int, default=2)

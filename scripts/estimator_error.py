@@ -27,6 +27,7 @@ class EstimatorProbe:
 
     needs_privileged = False
     needs_wrist_ft = True
+    command_preview = False
 
     def __init__(self, torso_regs: list[float]):
         self.inner = make_admittance_ft()

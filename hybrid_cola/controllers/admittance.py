@@ -227,6 +227,7 @@ class AdmittanceController:
     """
 
     needs_privileged = False
+    command_preview = False
 
     def __init__(self, name: str, source: WrenchSource, cfg: AdmittanceConfig = AdmittanceConfig()):
         self.name = name
@@ -298,6 +299,7 @@ class LocomotionController:
     name = "locomotion"
     needs_wrist_ft = False
     needs_privileged = False
+    command_preview = False
 
     def __init__(self, source: WrenchSource | None = None):
         self.source = source if source is not None else EstimatedWrenchSource()

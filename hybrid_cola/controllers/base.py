@@ -102,11 +102,18 @@ class Action:
 
 
 class Controller(Protocol):
-    """A controller on top of the QP WBC."""
+    """A controller on top of the QP WBC.
+
+    command_preview: the WBC's step planner plans for the command's extrapolation
+    (`controllers/wbc/command_preview.py`): True for a command that is a plan (a goal, the partner's
+    commanded motion), False for one that closes a loop through the measured force or the robot's
+    state, where the extrapolation would add a derivative gain to that loop.
+    """
 
     name: str
     needs_wrist_ft: bool
     needs_privileged: bool
+    command_preview: bool
 
     def reset(self) -> None: ...
 
@@ -125,6 +132,7 @@ class GoalFollowingController:
     name: str = "wbc"
     needs_wrist_ft: bool = True
     needs_privileged: bool = False
+    command_preview: bool = True
 
     def reset(self) -> None:
         return None

@@ -111,6 +111,7 @@ class ResidualPolicyController:
 
     needs_wrist_ft = False
     needs_privileged = False
+    command_preview = False
 
     def __init__(self, role: str = "follower", cfg: ResidualActionConfig = ResidualActionConfig(),
                  name: str = "residual", ablate: str = ""):

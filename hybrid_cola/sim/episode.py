@@ -69,7 +69,11 @@ class EpisodeSim:
             scene_cfg = replace(scene_cfg, friction=float(rng.uniform(0.6, 1.4)),
                                 object_mass_scale=float(rng.uniform(0.8, 1.2)))
             gains = gains.scaled(float(rng.uniform(0.8, 1.2)))
-        self.wbc = QPWholeBodyController(cfg.wbc)
+        self.controller = controller if controller is not None else _default_controller(cfg)
+        wbc_cfg = cfg.wbc
+        if not self.controller.command_preview:  # a feedback command: planned as it is
+            wbc_cfg = replace(wbc_cfg, command_preview=replace(wbc_cfg.command_preview, lead_s=0.0))
+        self.wbc = QPWholeBodyController(wbc_cfg)
         self.scene = scene_mod.build_scene(scene_cfg, self.wbc.initial_joint_positions_rad())
         m, d = self.scene.model, self.scene.data
         if abs(m.opt.timestep * round(cfg.wbc.control_dt_s / m.opt.timestep) - cfg.wbc.control_dt_s) > 1e-9:
@@ -78,7 +82,6 @@ class EpisodeSim:
         self._dt_s = float(m.opt.timestep)
         self._inter_tick_feedback = cfg.wbc.inter_tick_kd_per_effort_s > 0.0
         self.log_every = max(1, int(round(cfg.log_dt_s / m.opt.timestep)))
-        self.controller = controller if controller is not None else _default_controller(cfg)
         self.has_object = cfg.object is not None
         root_h0 = float(d.qpos[2])
         self.nominal_root_m = cfg.wbc.nominal_root_height_m

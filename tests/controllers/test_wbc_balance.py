@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from hybrid_cola.controllers.wbc.config import DisturbanceObserverConfig, StandConfig, WalkConfig, WBCConfig
+from hybrid_cola.controllers.wbc.config import CommandPreviewConfig, DisturbanceObserverConfig, StandConfig, WalkConfig, WBCConfig
 from hybrid_cola.controllers.wbc.disturbance_observer import DisturbanceObserver
 from hybrid_cola.controllers.wbc.support_polygon import (
     capture_point_xy,
@@ -308,7 +308,8 @@ def test_plans_use_the_commanded_pendulum_height():
 def test_fast_forward_commands_switch_to_the_short_single_support_with_hysteresis():
     from hybrid_cola.controllers.wbc.controller import QPWholeBodyController
 
-    wr = QPWholeBodyController().walk
+    # the command itself, not its preview (a jump to 0.45 m/s would preview at 0.6)
+    wr = QPWholeBodyController(replace(WBCConfig(), command_preview=CommandPreviewConfig(lead_s=0.0))).walk
     wc = wr.cfg.walk
     normal_s, fast_s = wc.single_support_duration_s, wc.fast_single_support_duration_s  # 0.35, 0.30 s
     generators = [wr.walk]

@@ -95,7 +95,7 @@ def test_shipped_unified_policy_follows_then_leads_when_its_role_switches():
     switch_s = 2.0
 
     class Switching:
-        name, needs_wrist_ft, needs_privileged = "cola", False, False
+        name, needs_wrist_ft, needs_privileged, command_preview = "cola", False, False, False
         last_estimate_world = ctrl.last_estimate_world
 
         commands: list[tuple[float, float]] = []  # (t s, the vx the policy commands the WBC)

@@ -225,6 +225,35 @@ class DCMFeedbackConfig:
 
 
 @dataclass(frozen=True)
+class CommandPreviewConfig:
+    """The step planner's command preview (`command_preview.py`): the command extrapolated by
+    lead_s (s, >= 0; 0: the command itself) times its rate, low-passed with filter_s (s, >= 0) and
+    clipped to rate_max; the extrapolation at most lead_max. Per axis [vx, vy, wz]: rate_max
+    (m/s2, m/s2, rad/s2, > 0), lead_max (m/s, m/s, rad/s, >= 0)."""
+
+    lead_s: float = 0.5
+    filter_s: float = 0.05
+    rate_max: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    lead_max: tuple[float, float, float] = (0.15, 0.15, 0.15)
+
+    def __post_init__(self) -> None:
+        for name in ("lead_s", "filter_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"wbc.command_preview.{name} must be finite and >= 0, got {value!r}")
+        for name, positive in (("rate_max", True), ("lead_max", False)):
+            value = getattr(self, name)
+            try:
+                values = tuple(float(v) for v in value)
+            except (TypeError, ValueError):
+                values = ()
+            if len(values) != 3 or not all(math.isfinite(v) and (v > 0.0 if positive else v >= 0.0) for v in values):
+                bound = "> 0" if positive else ">= 0"
+                raise ValueError(f"wbc.command_preview.{name} must be 3 finite values {bound} (vx, vy, wz), got {value!r}")
+            object.__setattr__(self, name, values)
+
+
+@dataclass(frozen=True)
 class WBCConfig:
     """QP WBC: rates, walk parameters, gains, command limits and the residual channel.
 
@@ -238,6 +267,7 @@ class WBCConfig:
     disturbance: DisturbanceObserverConfig = field(default_factory=DisturbanceObserverConfig)
     stand: StandConfig = field(default_factory=StandConfig)
     dcm: DCMFeedbackConfig = field(default_factory=DCMFeedbackConfig)
+    command_preview: CommandPreviewConfig = field(default_factory=CommandPreviewConfig)
     max_vx_mps: float = 1.0  # above `walk.fast_vx_mps` the fast gait (docs/wbc-balance.md "Fast gait")
     min_vx_mps: float = -0.6
     max_vy_mps: float = 0.3

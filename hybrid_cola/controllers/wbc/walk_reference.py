@@ -1,7 +1,7 @@
 """Kinematic walk reference: PlaCo's walk pattern generator + a kinematic IK, run open loop.
 
-It turns the velocity command into footsteps (one replan per step), a CoM / ZMP trajectory and a
-whole-body posture. The torque QP (`dynamics_qp.py`) tracks these references from the measured
+It turns the velocity command (its preview, `command_preview.py`) into footsteps (one replan per
+step), a CoM / ZMP trajectory and a whole-body posture. The torque QP (`dynamics_qp.py`) tracks these references from the measured
 state; this module never sees the measured state except when it re-anchors its plan onto the
 measured stance foot (so that drift of the real robot does not accumulate against the plan).
 """
@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import placo
 
+from hybrid_cola.controllers.wbc.command_preview import CommandPreview
 from hybrid_cola.controllers.wbc.config import WBCConfig
 from hybrid_cola.controllers.wbc.footstep_edits import LEFT, RIGHT, keep_feet_apart, shift_swing_landing
 from hybrid_cola.controllers.wbc.support_polygon import depth_inside_m, double_support_hull_xy, lipm_omega_per_s
@@ -140,6 +141,8 @@ class WalkReference:
         self.swing_tracker = SwingLandingTracker(cfg.walk)
         self.plan_omega_per_s = lipm_omega_per_s(wc.com_height_m)  # the plan's capture points are at this omega
         self._step_cmd = np.zeros(3)
+        self.command_preview = CommandPreview(cfg.command_preview, (cfg.min_vx_mps, -cfg.max_vy_mps, -cfg.max_wz_radps),
+                                              (cfg.max_vx_mps, cfg.max_vy_mps, cfg.max_wz_radps))
         self.standing = False
         self._stand: dict | None = None  # frozen feet and the CoM blend while standing
         self._nonzero_command_s = -np.inf  # time of the last non-zero command (an episode starts standing)
@@ -160,7 +163,7 @@ class WalkReference:
         self._last_replan_s = self.t_s
 
     def _update_gait_timing(self, vx_mps: float) -> bool:
-        """Switch to the fast gait's single support at a forward command >= `walk.fast_vx_mps` and
+        """Switch to the fast gait's single support at a planned forward speed >= `walk.fast_vx_mps` and
         back below `walk.fast_vx_exit_mps`; True when the timing changed (the next replan plans
         with it: the step in progress keeps its own)."""
         wc = self.cfg.walk
@@ -327,7 +330,8 @@ class WalkReference:
     def advance(self, dt_s: float, vx_mps: float, vy_mps: float, wz_radps: float, com_z_offset_m: float = 0.0,
                 com_xy_offset_m: np.ndarray | None = None, T_world_feet_measured: dict | None = None,
                 dcm_world_xy: np.ndarray | None = None, pendulum_height_m: float | None = None) -> WalkTargets:
-        """Advance the plan by `dt_s` with the given command and return the references.
+        """Advance the plan by `dt_s` with the given command and return the references. The steps and
+        the gait timing are planned for the command's preview (`command_preview.py`).
 
         T_world_feet_measured: optional {"left": (4,4), "right": (4,4)} measured foot poses (or a
         function returning them, called only at a replan); at each replan the plan is shifted onto
@@ -341,7 +345,8 @@ class WalkReference:
             computed for (the commanded one: a crouched walk has a faster pendulum); None: the
             walk's `com_height_m`. The CoM reference height itself is com_height_m + com_z_offset_m.
         """
-        new_generator = self._update_gait_timing(vx_mps)
+        planned_cmd = self.command_preview.update(np.array([vx_mps, vy_mps, wz_radps]), dt_s)
+        new_generator = self._update_gait_timing(float(planned_cmd[0]))
         if pendulum_height_m is not None and abs(pendulum_height_m - self.params.walk_com_height) > 0.01:
             self.params.walk_com_height = float(pendulum_height_m)
             new_generator = True
@@ -350,7 +355,7 @@ class WalkReference:
             self.walk = placo.WalkPatternGenerator(self.robot, self.params)
         self.t_s += dt_s
         t = self.t_s
-        step_cmd = self.step_command(vx_mps, vy_mps, wz_radps)
+        step_cmd = self.step_command(*planned_cmd)
         zero = self.is_zero_command(vx_mps, vy_mps, wz_radps)
         if not zero:
             self._nonzero_command_s = t

@@ -80,22 +80,16 @@ def _patch(parts: frozenset[str]) -> None:
         wbc_controller.capture_point_xy = planner_capture_point
 
 
-def _with_overrides(config, overrides: dict):
-    """`config` (a dataclass) with `overrides`; a dict for a dataclass field overrides its fields."""
-    values = {name: (_with_overrides(getattr(config, name), value) if isinstance(value, dict) else value)
-              for name, value in overrides.items()}
-    return replace(config, **values)
-
-
 def _episode(args: tuple) -> tuple:
     scenario, seed, parts, gains, kf, state, est, wbc_over = args
     from hybrid_cola.controllers.estimation.base_kf import BaseKFConfig
     from hybrid_cola.controllers.estimation.state_estimator import StateEstimatorConfig
     from hybrid_cola.controllers.wbc.config import WBCConfig
+    from hybrid_cola.overrides import with_overrides
     from hybrid_cola.sim.episode import EpisodeConfig, run_episode
     if parts:
         _patch(frozenset(parts))
-    wbc = _with_overrides(WBCConfig(), wbc_over)
+    wbc = with_overrides(WBCConfig(), wbc_over)
     wbc = replace(wbc, gains=replace(wbc.gains, **gains))
     cfg = EpisodeConfig(controller="wbc", scenario=scenario, object=None, seed=seed, duration_s=20.0, suite=scenario,
                         state=state, estimator=StateEstimatorConfig(kf=BaseKFConfig(**kf), **est), wbc=wbc)

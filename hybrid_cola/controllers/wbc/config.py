@@ -16,7 +16,7 @@ class WalkConfig:
     """PlaCo walk pattern generator parameters (values that walk the G1; see docs/method.md section 9)."""
 
     single_support_duration_s: float = 0.35
-    # a shorter single support while the commanded forward speed is at least `fast_vx_mps` (back
+    # a shorter single support while the planned forward speed is at least `fast_vx_mps` (back
     # to the normal one below `fast_vx_exit_mps`): 0.35 s falls forward above ~0.8 m/s, 0.30 s
     # everywhere falls more walking backwards and sideways (docs/wbc-balance.md "Fast gait")
     fast_single_support_duration_s: float = 0.30

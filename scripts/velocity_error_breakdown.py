@@ -34,7 +34,7 @@ def episode(args: tuple) -> dict | None:
     suite, seed, state, wbc_overrides = args
     from hybrid_cola.bench.suites import make_suite
     from hybrid_cola.sim.episode import EpisodeSim
-    from hybrid_cola.sim.scoring import moving_average
+    from hybrid_cola.sim.scoring import gait_window_samples, moving_average
 
     cfg = make_suite(suite, controllers=["wbc"], episodes=1, seed=seed)[0]
     cfg = replace(cfg, state=state, wbc=with_overrides(cfg.wbc, wbc_overrides))
@@ -42,7 +42,7 @@ def episode(args: tuple) -> dict | None:
     if result.fell:
         return None
     log = result.log
-    window = max(1, int(round(cfg.velocity_window_s / cfg.log_dt_s)))
+    window = gait_window_samples(cfg.velocity_window_s, cfg.log_dt_s)
     v_robot = moving_average(log["vel_robot_xy_world_mps"], window)
     v_ref = moving_average(log["vel_ref_xy_world_mps"], window)
     cmd = log["cmd_heading"][:, :3]

@@ -37,7 +37,7 @@ from hybrid_cola.sim.follower_partner import FollowerPartner
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.partner import PartnerController
 from hybrid_cola.sim.scenarios import SCENARIOS, WALK_COMMAND_RANGES, make_command_schedule, make_scenario, oracle_command
-from hybrid_cola.sim.scoring import METRIC_NAMES, moving_average, root_height_drift_m, score
+from hybrid_cola.sim.scoring import METRIC_NAMES, gait_window_samples, moving_average, root_height_drift_m, score
 from hybrid_cola.sim.sensors import RobotSensors
 from hybrid_cola.sim.state_source import EstimatedStateSource, StateSource, TrueStateSource
 from hybrid_cola.sim.termination import CheckedStepper, fall_reason
@@ -318,7 +318,7 @@ class EpisodeSim:
         wall = time.perf_counter() - self.wall0
         log = self.log.arrays()
         if "vel_robot_xy_world_mps" in log:  # horizontal pelvis speed, gait-cycle averaged as in `score`
-            window = max(1, int(round(cfg.velocity_window_s / cfg.log_dt_s)))
+            window = gait_window_samples(cfg.velocity_window_s, cfg.log_dt_s)
             log["base_speed_mps"] = np.linalg.norm(moving_average(log["vel_robot_xy_world_mps"], window), axis=1)
         try:
             metrics = score(log, cfg.settle_s, cfg.log_dt_s, cfg.velocity_window_s)

@@ -169,6 +169,11 @@ def root_height_drift_m(root_height_m: np.ndarray, dt_s: float, settle_s: float 
     return float(abs(np.mean(h_m[-k:]) - np.mean(h_m[start:start + k])))
 
 
+def gait_window_samples(velocity_window_s: float, log_dt_s: float) -> int:
+    """The number of log samples (>= 1) of the gait-cycle window the velocities are averaged over."""
+    return max(1, int(round(velocity_window_s / log_dt_s)))
+
+
 def score(log: dict[str, np.ndarray], settle_s: float, log_dt_s: float,
           velocity_window_s: float) -> dict[str, float | None]:
     """Table III metrics of an episode log, velocities averaged over `velocity_window_s` (one gait
@@ -179,7 +184,7 @@ def score(log: dict[str, np.ndarray], settle_s: float, log_dt_s: float,
     start = int(np.ceil(settle_s / log_dt_s))
     if n <= start + 1:
         return empty
-    window = max(1, int(round(velocity_window_s / log_dt_s)))
+    window = gait_window_samples(velocity_window_s, log_dt_s)
     smoothed = dict(log)
     for key in ("vel_robot_xy_world_mps", "vel_ref_xy_world_mps", "yaw_rate_robot_radps", "yaw_rate_ref_radps"):
         smoothed[key] = moving_average(log[key], window)

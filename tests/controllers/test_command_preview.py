@@ -74,6 +74,8 @@ def test_a_zero_lead_returns_the_command():
     ({"rate_max": (1.0, 0.0, 1.0)}, "rate_max"),
     ({"lead_max": (0.1, 0.1)}, "lead_max"),
     ({"lead_max": "abc"}, "lead_max"),
+    ({"lead_max": "123"}, "lead_max"),  # three characters are not three numbers
+    ({"lead_s": True}, "lead_s"),
 ])
 def test_bad_preview_configs_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):

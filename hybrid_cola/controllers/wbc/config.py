@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from hybrid_cola.controllers.wbc.hand_load import HAND_LOAD_SPLITS
 from hybrid_cola.types import CONTROL_DT_S, NOMINAL_ROOT_HEIGHT_M
+from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive
 
 STEP_CLIPS = ("conic", "box")  # WalkConfig.step_clip
 
@@ -239,18 +240,14 @@ class CommandPreviewConfig:
     def __post_init__(self) -> None:
         for name in ("lead_s", "filter_s"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
+            if not is_finite_nonnegative(value):
                 raise ValueError(f"wbc.command_preview.{name} must be finite and >= 0, got {value!r}")
-        for name, positive in (("rate_max", True), ("lead_max", False)):
+        for name, check, bound in (("rate_max", is_finite_positive, "> 0"), ("lead_max", is_finite_nonnegative, ">= 0")):
             value = getattr(self, name)
-            try:
-                values = tuple(float(v) for v in value)
-            except (TypeError, ValueError):
-                values = ()
-            if len(values) != 3 or not all(math.isfinite(v) and (v > 0.0 if positive else v >= 0.0) for v in values):
-                bound = "> 0" if positive else ">= 0"
+            values = tuple(value) if isinstance(value, (tuple, list)) else ()
+            if len(values) != 3 or not all(check(v) for v in values):
                 raise ValueError(f"wbc.command_preview.{name} must be 3 finite values {bound} (vx, vy, wz), got {value!r}")
-            object.__setattr__(self, name, values)
+            object.__setattr__(self, name, tuple(float(v) for v in values))
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,10 @@
 """Kinematic walk reference: PlaCo's walk pattern generator + a kinematic IK, run open loop.
 
 It turns the velocity command (its preview, `command_preview.py`) into footsteps (one replan per
-step), a CoM / ZMP trajectory and a whole-body posture. The torque QP (`dynamics_qp.py`) tracks these references from the measured
-state; this module never sees the measured state except when it re-anchors its plan onto the
-measured stance foot (so that drift of the real robot does not accumulate against the plan).
+step), a CoM / ZMP trajectory and a whole-body posture. The torque QP (`dynamics_qp.py`) tracks
+these references from the measured state; this module never sees the measured state except when
+it re-anchors its plan onto the measured stance foot (so that drift of the real robot does not
+accumulate against the plan).
 """
 
 from __future__ import annotations
@@ -140,7 +141,6 @@ class WalkReference:
         self._last_replan_s = 0.0
         self.swing_tracker = SwingLandingTracker(cfg.walk)
         self.plan_omega_per_s = lipm_omega_per_s(wc.com_height_m)  # the plan's capture points are at this omega
-        self._step_cmd = np.zeros(3)
         self.command_preview = CommandPreview(cfg.command_preview, (cfg.min_vx_mps, -cfg.max_vy_mps, -cfg.max_wz_radps),
                                               (cfg.max_vx_mps, cfg.max_vy_mps, cfg.max_wz_radps))
         self.standing = False

@@ -44,8 +44,9 @@ EPISODE_METRICS = ("length_s", "fell", "partner_force_N", "lin_vel_err_mps", "he
 # the groups an env computes (critic = teacher: the vector env shares the array). "expert": the privileged
 # expert's action (33,) for the current state, the label of the teacher's behaviour-cloning start (train.py)
 WIRE_GROUPS = ("student", "teacher", "expert")
-# layout of the scalars at the end of a worker row (wire_layout): [reward, terminated, time_out, has_episode, terms..., metrics...]
-STEP_SCALARS = 4 + len(REWARD_TERMS) + len(EPISODE_METRICS)
+# layout of the scalars at the end of a worker row (wire_layout):
+# [reward, terminated, time_out, has_episode, command_replanned, terms..., metrics...]
+STEP_SCALARS = 5 + len(REWARD_TERMS) + len(EPISODE_METRICS)
 
 __all__ = ["CollabEnvConfig", "CollabEnv", "StepResult", "episode_config", "role_schedule", "role_at", "reward_inputs", "safe_total_reward",
            "default_num_envs", "REWARD_TERMS", "EPISODE_METRICS", "WIRE_GROUPS", "STEP_SCALARS"]
@@ -206,7 +207,9 @@ class StepResult:
     """One policy step of one env. obs: WIRE_GROUPS -> flat observation (of the NEW episode after a done).
 
     terms: (len(REWARD_TERMS),) weighted reward terms. episode: (len(EPISODE_METRICS),) metrics of
-    the episode that ended at this step, or None.
+    the episode that ended at this step, or None. command_replanned: the walk reference planned
+    footsteps from the velocity command during this step (about once per gait step: the steps at
+    which the action's vx / vy / wz correction decides where the next foot lands).
     """
 
     obs: dict[str, np.ndarray]
@@ -215,11 +218,14 @@ class StepResult:
     time_out: bool
     terms: np.ndarray
     episode: np.ndarray | None
+    command_replanned: bool = False
 
     def scalars(self) -> np.ndarray:
-        """The scalars of a worker row: [reward, terminated, time_out, has_episode, terms..., metrics...] (STEP_SCALARS,)."""
+        """The scalars of a worker row: [reward, terminated, time_out, has_episode, command_replanned,
+        terms..., metrics...] (STEP_SCALARS,)."""
         ep = self.episode if self.episode is not None else np.zeros(len(EPISODE_METRICS))
-        return np.concatenate([[self.reward, self.terminated, self.time_out, self.episode is not None], self.terms, ep])
+        return np.concatenate([[self.reward, self.terminated, self.time_out, self.episode is not None,
+                                self.command_replanned], self.terms, ep])
 
 
 class CollabEnv:
@@ -308,6 +314,7 @@ class CollabEnv:
         """
         a = self.controller.set_action(action)
         sim = self.sim
+        plans_before = sim.wbc.walk.plans_made
         self.controller.role = role_at(self.roles, sim.t_s)  # the role the observation was made in
         for _ in range(self._physics_per_policy):
             if sim.physics_step():
@@ -328,11 +335,12 @@ class CollabEnv:
             self._sums += step_metrics
             self._steps += 1
         terms_array = np.array([terms[k] for k in REWARD_TERMS])
+        replanned = sim.wbc.walk.plans_made != plans_before
         if not sim.done:
-            return StepResult(self._observe(), reward, False, False, terms_array, None)
+            return StepResult(self._observe(), reward, False, False, terms_array, None, replanned)
         episode = np.concatenate([[sim.t_s, float(fell)], self._sums / max(self._steps, 1)])
         obs = self.reset() if auto_reset else self.final_observation()
-        return StepResult(obs, reward, fell, not fell, terms_array, episode)
+        return StepResult(obs, reward, fell, not fell, terms_array, episode, replanned)
 
     def final_observation(self) -> dict[str, np.ndarray]:
         """The observation of the current state of a finished episode; where that state is not

@@ -15,7 +15,8 @@ action (33,) in [-1, 1] (`learning.residual`); the observation is the flat histo
 (proprioception, 25 x 107 = 2675 numbers) or of the teacher (with the privileged object and partner
 state, 10 x 129 = 1290), float32. `terminated`: a fall or a dropped object (the reward then holds
 the termination penalty); `truncated`: the episode's `duration_s` ran out. `info["reward_terms"]`:
-the weighted reward terms (`learning.env.REWARD_TERMS`); at the end of an episode,
+the weighted reward terms (`learning.env.REWARD_TERMS`); `info["command_replanned"]`: the walk
+reference planned footsteps from the command during the step; at the end of an episode,
 `info["episode"]`: its `EPISODE_METRICS`. The same seed gives the same episode.
 """
 
@@ -93,7 +94,8 @@ class CollabCarryEnv(gym.Env):
         if self._needs_reset:
             raise RuntimeError("CollabCarryEnv.step: call reset() first (at the start and after an episode ends)")
         r = self.env.step(np.asarray(action, dtype=float), auto_reset=False)
-        info: dict[str, Any] = {"reward_terms": dict(zip(REWARD_TERMS, r.terms.tolist()))}
+        info: dict[str, Any] = {"reward_terms": dict(zip(REWARD_TERMS, r.terms.tolist())),
+                                "command_replanned": bool(r.command_replanned)}
         if r.episode is not None:
             info["episode"] = dict(zip(EPISODE_METRICS, r.episode.tolist()))
             self._needs_reset = True

@@ -18,7 +18,8 @@ their blocks and so every observation and reward are the same as with local work
 Observation groups (float32): `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the
 same tensor), `expert` (N, 33: the privileged expert's action, the label of the teacher's
 behaviour-cloning start). rewards (N,) float32, dones (N,) long (fall or timeout),
-extras["time_outs"] (N,) bool (timeouts, for PPO's bootstrap), extras["log"]: "/reward/<term>"
+extras["time_outs"] (N,) bool (timeouts, for PPO's bootstrap), extras["command_replanned"] (N,) bool
+(the walk reference planned footsteps from the command during this step), extras["log"]: "/reward/<term>"
 (N,) the weighted terms of this step, and for the episodes that ended at this step
 "/episode/<metric>" (env.EPISODE_METRICS). A Python exception in a worker (a failed QP or a fall
 is NOT one: it ends the episode) or a worker that died closes the env and raises `WorkerError` (a
@@ -292,13 +293,14 @@ class CollabVecEnv(VecEnv):
         self.episode_length_buf += 1
         self.episode_length_buf[torch.from_numpy(done).to(self.device)] = 0
         n_terms = len(REWARD_TERMS)
-        terms = torch.from_numpy(scalars[:, 4:4 + n_terms].copy())  # not a view of the observations
+        terms = torch.from_numpy(scalars[:, 5:5 + n_terms].copy())  # not a view of the observations
         log = {f"/reward/{k}": terms[:, j] for j, k in enumerate(REWARD_TERMS)}
         ended = scalars[:, 3] > 0.5
         if ended.any():
             for j, k in enumerate(EPISODE_METRICS):
-                log[f"/episode/{k}"] = torch.tensor(scalars[ended, 4 + n_terms + j], dtype=torch.float32)
-        extras = {"time_outs": torch.tensor(time_outs, device=self.device), "log": log}
+                log[f"/episode/{k}"] = torch.tensor(scalars[ended, 5 + n_terms + j], dtype=torch.float32)
+        extras = {"time_outs": torch.tensor(time_outs, device=self.device),
+                  "command_replanned": torch.tensor(scalars[:, 4] > 0.5, device=self.device), "log": log}
         return self._obs, rewards, dones, extras
 
     # -- resets and counters -----------------------------------------------------------------------

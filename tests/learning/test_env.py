@@ -152,6 +152,27 @@ def test_env_rewards_from_the_sim_and_timeout(short_env):
     assert env.counters().tolist() == [0, 2, env.episodes_total]  # auto-reset started episode 2 of epoch 0
 
 
+def test_env_flags_the_steps_at_which_the_walk_reference_plans_footsteps():
+    """`command_replanned` is True exactly at the policy steps during which the walk reference made a
+    footstep plan (its `plans_made` counter moved): about once per gait step of a walking episode
+    (the expert's actions: a follower's goal is to stand, its residual makes it walk)."""
+    env = CollabEnv(CollabEnvConfig(duration_s=4.0), env_index=0)
+    obs = env.reset(0)
+    flags, moved = [], []
+    for _ in range(190):
+        before = env.sim.wbc.walk.plans_made
+        r = env.step(obs["expert"].astype(float))
+        obs = r.obs
+        if r.episode is not None:
+            break
+        flags.append(r.command_replanned)
+        moved.append(env.sim.wbc.walk.plans_made != before)
+        assert r.scalars()[4] == float(r.command_replanned)
+    assert flags == moved
+    steps = len(flags) * env.cfg.policy_dt_s
+    assert 0.5 * steps / 0.8 <= sum(flags) <= steps / 0.3 + 1  # a gait step (two supports) of 0.3-0.8 s
+
+
 def test_env_fall_is_a_termination_with_penalty(short_env, monkeypatch):
     env = short_env
     env.reset(0)

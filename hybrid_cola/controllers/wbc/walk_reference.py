@@ -139,6 +139,7 @@ class WalkReference:
         self.planner = placo.FootstepsPlannerRepetitive(p)
         self.t_s = 0.0
         self._last_replan_s = 0.0
+        self.plans_made = 0  # footstep plans made from the command: the first, each replan, each leaving of standing
         self.swing_tracker = SwingLandingTracker(cfg.walk)
         self.plan_omega_per_s = lipm_omega_per_s(wc.com_height_m)  # the plan's capture points are at this omega
         self.command_preview = CommandPreview(cfg.command_preview, (cfg.min_vx_mps, -cfg.max_vy_mps, -cfg.max_wz_radps),
@@ -161,6 +162,7 @@ class WalkReference:
         com = self.robot.com_world() if com_world_m is None else np.asarray(com_world_m, dtype=float)
         self.trajectory = self.walk.plan(supports, com, self.t_s)
         self._last_replan_s = self.t_s
+        self.plans_made += 1
 
     def _update_gait_timing(self, vx_mps: float) -> bool:
         """Switch to the fast gait's single support at a planned forward speed >= `walk.fast_vx_mps` and
@@ -392,6 +394,7 @@ class WalkReference:
             keep_feet_apart(supports, self.cfg.walk)
             self.trajectory = self.walk.replan(supports, self.trajectory, t)
             self._last_replan_s = t
+            self.plans_made += 1
         traj = self.trajectory
         self.tasks.update_tasks_from_trajectory(traj, t)
         both = bool(traj.support_is_both(t))

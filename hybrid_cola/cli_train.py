@@ -75,6 +75,9 @@ def add_train_parsers(sub) -> None:
                            help="first N PPO iterations fit only the critic (default 0)")
             p.add_argument("--joint-action-std", type=positive_float, default=None, metavar="STD",
                            help="initial action std of the 29 joint-target dims (small: PPO explores the command channel only)")
+            p.add_argument("--replan-masked-exploration", action="store_true", default=None,
+                           help="PPO: the vx / vy / wz correction counts in the likelihood only at the steps at which "
+                                "the walk reference plans footsteps (docs/learning.md)")
             p.add_argument("--actor-group", choices=("teacher", "student"), default=None,
                            help="what the actor observes: teacher (privileged, default) or student (proprioceptive: "
                                 "the Vanilla MLP baseline, PPO alone, needs --bc-iterations 0)")
@@ -133,6 +136,8 @@ def train_config_from_args(args: argparse.Namespace):
         top["critic_warmup_iterations"] = args.critic_warmup_iterations
     if getattr(args, "joint_action_std", None) is not None:
         top["joint_action_std"] = args.joint_action_std
+    if getattr(args, "replan_masked_exploration", None):
+        top["replan_masked_exploration"] = True
     if getattr(args, "actor_group", None) is not None:
         top["actor_group"] = args.actor_group
     if getattr(args, "init_from", None) is not None:

@@ -77,6 +77,7 @@ from hybrid_cola.learning.checkpoints import (
 )
 from hybrid_cola.learning.dataset import AggregateDataset
 from hybrid_cola.learning.policy import CheckpointError, load_plain_file, save_policy_file
+from hybrid_cola.learning.replan_masked_actor import REPLAN_GROUP
 from hybrid_cola.learning.residual import ACTION_DIM
 from hybrid_cola.learning.run_checks import check_resumable, check_teacher, init_from_checkpoint
 from hybrid_cola.learning.run_files import naming_run_files, open_train_log
@@ -269,6 +270,7 @@ class _Run(UpdateRules):
         if self.kind == "teacher":  # BC and PPO share the optimiser; PPO's own schedule sets its lr from here on
             for group in alg.optimizer.param_groups:
                 group["lr"] = self.cfg.bc.learning_rate if bc else alg.learning_rate
+        masked = self.kind == "teacher" and self.cfg.replan_masked_exploration
         t0 = time.time()
         with torch.inference_mode():
             for _ in range(self.cfg.num_steps_per_env):
@@ -281,6 +283,8 @@ class _Run(UpdateRules):
                 if self.curriculum.enabled and "/episode/fell" in extras["log"]:
                     self.segment_fell.extend(bool(f > 0.5) for f in extras["log"]["/episode/fell"].tolist())
                 alg.process_env_step(obs, rewards, dones, extras)
+                if masked:  # the transition's flag: did ITS step replan (the new observation's group)
+                    alg.storage.observations[REPLAN_GROUP][alg.storage.step - 1] = obs[REPLAN_GROUP]
                 logger.process_env_step(rewards, dones, extras, None)
             collect_s = time.time() - t0
             alg.compute_returns(obs)
@@ -294,6 +298,8 @@ class _Run(UpdateRules):
         else:
             weight = self.cfg.bc.regularisation_weight(self.cfg.ppo_update_index(it)) if self._regularised else 0.0
             expert_obs = alg.storage.observations.flatten(0, 1).clone() if weight > 0.0 else None
+            if masked:
+                self._recompute_masked_log_probs()
             losses = alg.update()
             if expert_obs is not None:
                 self.dataset.add(expert_obs["teacher"], expert_obs["expert"])

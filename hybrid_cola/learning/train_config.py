@@ -14,6 +14,7 @@ from hybrid_cola.learning.dataset import DatasetConfig
 from hybrid_cola.learning.env import CollabEnvConfig, default_num_envs
 from hybrid_cola.learning.networks import NETWORK_KINDS, TRANSFORMER_CLASS, TransformerSizes
 from hybrid_cola.learning.policy import PolicyMeta
+from hybrid_cola.learning.replan_masked_actor import CLASS_PATH as REPLAN_MASKED_ACTOR_CLASS
 from hybrid_cola.validation import is_finite_nonnegative, is_finite_positive, is_int
 
 KINDS = ("teacher", "student")
@@ -240,6 +241,9 @@ class TeacherTrainConfig(_RunConfig):
     (after `init_from`; the command dims keep `actor.init_std` or the loaded std): a small value
     makes PPO explore in the command channel only (joint noise of std 0.1 x 0.05 rad makes the
     clone fall in training much more often, docs/learning.md). None: every dim as loaded / init_std.
+    replan_masked_exploration: the actor's vx / vy / wz correction counts in PPO's likelihood only
+    at the steps in which the walk reference planned footsteps (`replan_masked_actor`; its noise at
+    the other steps moves nothing), which takes its score-function noise out of the gradient.
     """
 
     iterations: int = 500
@@ -253,6 +257,7 @@ class TeacherTrainConfig(_RunConfig):
     critic_warmup_iterations: int = 0
     joint_action_std: float | None = None
     actor_group: str = "teacher"
+    replan_masked_exploration: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -267,6 +272,8 @@ class TeacherTrainConfig(_RunConfig):
                 raise ValueError(f"TeacherTrainConfig.{name} must be an integer >= 0, got {value!r}")
         if self.joint_action_std is not None and not is_finite_positive(self.joint_action_std):
             raise ValueError(f"TeacherTrainConfig.joint_action_std must be finite and > 0, got {self.joint_action_std!r}")
+        if not isinstance(self.replan_masked_exploration, bool):
+            raise ValueError(f"TeacherTrainConfig.replan_masked_exploration must be a bool, got {self.replan_masked_exploration!r}")
         for name in ("actor", "critic"):
             if getattr(self, name).kind != "mlp":
                 raise ValueError(f"TeacherTrainConfig.{name}.kind must be 'mlp' (the transformer is a student "
@@ -348,12 +355,15 @@ def config_from_dict(cls, data: dict, name: str | None = None):
 # -- rsl_rl dicts ------------------------------------------------------------------------------------
 def ppo_runner_cfg(cfg: TeacherTrainConfig) -> dict:
     """The rsl_rl `OnPolicyRunner` train_cfg of a teacher config."""
+    actor = cfg.actor.rsl_rl(stochastic=True)
+    if cfg.replan_masked_exploration:  # the same network and parameters, the masked likelihood
+        actor["class_name"] = REPLAN_MASKED_ACTOR_CLASS
     return {
         "num_steps_per_env": cfg.num_steps_per_env,
         "save_interval": cfg.iterations + 1,  # unused: this module checkpoints
         "obs_groups": {"actor": [cfg.actor_group], "critic": ["critic"]},
         "algorithm": {"class_name": "PPO", **asdict(cfg.ppo), "rnd_cfg": None, "symmetry_cfg": None},
-        "actor": cfg.actor.rsl_rl(stochastic=True),
+        "actor": actor,
         "critic": cfg.critic.rsl_rl(stochastic=False),
         "check_for_nan": True,
         "logger": "tensorboard",

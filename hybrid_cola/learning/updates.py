@@ -98,6 +98,17 @@ class UpdateRules:
         st.clear()
         return {"value": total / steps}
 
+    def _recompute_masked_log_probs(self) -> None:
+        """Before a PPO update with `replan_masked_exploration`: the rollout's old log-probabilities
+        from the stored flags (`replan_masked_actor`; at act time the actor saw the previous step's)."""
+        import torch
+
+        alg = self.alg
+        st = alg.storage
+        with torch.no_grad():
+            log_prob = alg.actor.log_prob_of(st.observations.flatten(0, 1), st.actions.flatten(0, 1))
+        st.actions_log_prob.copy_(log_prob.view_as(st.actions_log_prob))
+
     def _student_update(self) -> dict[str, float]:
         """The student's DAgger step: aggregate (student observation, teacher action) of the rollout, fit."""
         alg = self.alg

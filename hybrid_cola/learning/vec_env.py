@@ -17,7 +17,8 @@ cluster of this machine alone they are pinned one per core as the local workers 
 their blocks and so every observation and reward are the same as with local workers.
 Observation groups (float32): `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the
 same tensor), `expert` (N, 33: the privileged expert's action, the label of the teacher's
-behaviour-cloning start). rewards (N,) float32, dones (N,) long (fall or timeout),
+behaviour-cloning start), `command_replanned` (N, 1: 1 where the walk reference planned footsteps
+during the step that led to this observation, 0 after a reset; `replan_masked_actor`). rewards (N,) float32, dones (N,) long (fall or timeout),
 extras["time_outs"] (N,) bool (timeouts, for PPO's bootstrap), extras["command_replanned"] (N,) bool
 (the walk reference planned footsteps from the command during this step), extras["log"]: "/reward/<term>"
 (N,) the weighted terms of this step, and for the episodes that ended at this step
@@ -41,6 +42,7 @@ from tensordict import TensorDict
 
 from hybrid_cola.learning.env import EPISODE_METRICS, REWARD_TERMS, WIRE_GROUPS, CollabEnvConfig, default_num_envs
 from hybrid_cola.learning.env_worker import EnvBlockActor, split_envs, wire_dims, wire_layout, wire_width, worker_main
+from hybrid_cola.learning.replan_masked_actor import REPLAN_GROUP
 from hybrid_cola.learning.residual import ACTION_DIM
 from hybrid_cola.parallel import ray_backend
 from hybrid_cola.procenv import single_threaded_env
@@ -267,11 +269,14 @@ class CollabVecEnv(VecEnv):
         groups = {g: rows[:, self._layout[g]].to(self.device) for g in WIRE_GROUPS}
         groups["critic"] = groups["teacher"]
         scalars = rows[:, self._layout["scalars"]].numpy()  # float32, as the rewards and logs are
+        groups[REPLAN_GROUP] = torch.from_numpy((scalars[:, 4:5] > 0.5).astype(np.float32)).to(self.device)
         return TensorDict(groups, batch_size=[self.num_envs], device=self.device), scalars
 
     def _reset_all_workers(self, epoch: int) -> TensorDict:
         self._request([("reset", int(epoch))] * self.num_workers)
-        return self._gather()[0]
+        obs = self._gather()[0]
+        obs[REPLAN_GROUP].zero_()
+        return obs
 
     # -- VecEnv ------------------------------------------------------------------------------------
     def get_observations(self) -> TensorDict:

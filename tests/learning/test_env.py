@@ -228,13 +228,17 @@ def test_vec_env_contract_shapes_dones_and_counters(vec_env):
     obs = env.reset_all(0)
     assert obs.batch_size == torch.Size([2])
     assert {k: tuple(v.shape) for k, v in obs.items()} == {"student": (2, 2675), "teacher": (2, 1290),
-                                                           "expert": (2, 33), "critic": (2, 1290)}
+                                                           "expert": (2, 33), "critic": (2, 1290),
+                                                           "command_replanned": (2, 1)}
+    assert obs["command_replanned"].tolist() == [[0.0], [0.0]]  # after a reset
     assert obs["student"].dtype == torch.float32 and torch.equal(obs["critic"], obs["teacher"])
     torch.testing.assert_close(env.get_observations()["student"], obs["student"])
     for k in range(10):
         obs, rewards, dones, extras = env.step(torch.zeros(2, 33))
         assert rewards.shape == (2,) and rewards.dtype == torch.float32 and torch.isfinite(rewards).all()
         assert dones.dtype == torch.long and extras["time_outs"].dtype == torch.bool
+        assert extras["command_replanned"].dtype == torch.bool
+        assert obs["command_replanned"].flatten().tolist() == extras["command_replanned"].float().tolist()
         assert set(extras["log"]) >= {f"/reward/{t}" for t in env_mod.REWARD_TERMS}
         if k < 9:
             assert dones.tolist() == [0, 0] and env.episode_length_buf.tolist() == [k + 1, k + 1]

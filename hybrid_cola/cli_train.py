@@ -78,6 +78,8 @@ def add_train_parsers(sub) -> None:
             p.add_argument("--replan-masked-exploration", action="store_true", default=None,
                            help="PPO: the vx / vy / wz correction counts in the likelihood only at the steps at which "
                                 "the walk reference plans footsteps (docs/learning.md)")
+            p.add_argument("--freeze-actor-normaliser", action="store_true", default=None,
+                           help="with --init-from: the actor's observation normaliser keeps the loaded statistics")
             p.add_argument("--actor-group", choices=("teacher", "student"), default=None,
                            help="what the actor observes: teacher (privileged, default) or student (proprioceptive: "
                                 "the Vanilla MLP baseline, PPO alone, needs --bc-iterations 0)")
@@ -138,6 +140,8 @@ def train_config_from_args(args: argparse.Namespace):
         top["joint_action_std"] = args.joint_action_std
     if getattr(args, "replan_masked_exploration", None):
         top["replan_masked_exploration"] = True
+    if getattr(args, "freeze_actor_normaliser", None):
+        top["freeze_actor_normaliser"] = True
     if getattr(args, "actor_group", None) is not None:
         top["actor_group"] = args.actor_group
     if getattr(args, "init_from", None) is not None:

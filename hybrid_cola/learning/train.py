@@ -369,6 +369,8 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
                     start_it = 0
                 else:
                     start_it = run.restore(path, ckpt)
+                if run.kind == "teacher" and cfg.freeze_actor_normaliser:
+                    run.alg.actor.obs_normalizer.until = 0  # rsl_rl's EmpiricalNormalization: no update once count >= until
                     if not run.is_boundary(start_it):
                         print(f"hybrid-cola: warning: {path} is not at a segment boundary (restart_every_iterations "
                               f"{cfg.restart_every_iterations}): the envs restart at iteration {start_it}, so this run "

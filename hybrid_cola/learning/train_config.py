@@ -244,6 +244,10 @@ class TeacherTrainConfig(_RunConfig):
     replan_masked_exploration: the actor's vx / vy / wz correction counts in PPO's likelihood only
     at the steps in which the walk reference planned footsteps (`replan_masked_actor`; its noise at
     the other steps moves nothing), which takes its score-function noise out of the gradient.
+    freeze_actor_normaliser: the actor's observation normaliser keeps the statistics loaded with
+    `init_from` (rsl_rl's PPO otherwise updates them with every rollout: from the shipped clone, 4
+    updates of 32 768 samples moved them enough to change its command output by ~9 % RMS with
+    no gradient step, docs/learning.md). Needs init_from.
     """
 
     iterations: int = 500
@@ -258,6 +262,7 @@ class TeacherTrainConfig(_RunConfig):
     joint_action_std: float | None = None
     actor_group: str = "teacher"
     replan_masked_exploration: bool = False
+    freeze_actor_normaliser: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -272,8 +277,12 @@ class TeacherTrainConfig(_RunConfig):
                 raise ValueError(f"TeacherTrainConfig.{name} must be an integer >= 0, got {value!r}")
         if self.joint_action_std is not None and not is_finite_positive(self.joint_action_std):
             raise ValueError(f"TeacherTrainConfig.joint_action_std must be finite and > 0, got {self.joint_action_std!r}")
-        if not isinstance(self.replan_masked_exploration, bool):
-            raise ValueError(f"TeacherTrainConfig.replan_masked_exploration must be a bool, got {self.replan_masked_exploration!r}")
+        for name in ("replan_masked_exploration", "freeze_actor_normaliser"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"TeacherTrainConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        if self.freeze_actor_normaliser and not self.init_from:
+            raise ValueError("TeacherTrainConfig.freeze_actor_normaliser (--freeze-actor-normaliser) keeps the "
+                             "statistics of init_from (--init-from): give one")
         for name in ("actor", "critic"):
             if getattr(self, name).kind != "mlp":
                 raise ValueError(f"TeacherTrainConfig.{name}.kind must be 'mlp' (the transformer is a student "

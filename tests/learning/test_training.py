@@ -276,6 +276,26 @@ def test_init_from_a_teacher_checkpoint_and_a_critic_warmup_leave_the_actor_as_l
         replace(TEACHER, critic_warmup_iterations=-1)
 
 
+def test_a_frozen_actor_normaliser_keeps_the_loaded_statistics_through_ppo(vec_env, teacher_run, tmp_path):
+    run_dir, _ = teacher_run
+    source = run_dir / "checkpoints" / "model_000003.pt"
+    start = ck.load_training_checkpoint(source)["runner"]["actor_state_dict"]
+    cfg = replace(TEACHER, iterations=2, init_from=str(source), restart_every_iterations=1)
+    frozen = tr.train(replace(cfg, freeze_actor_normaliser=True), tmp_path / "frozen", env=vec_env, progress=False,
+                      store_code_state=False)
+    free = tr.train(cfg, tmp_path / "free", env=vec_env, progress=False, store_code_state=False)
+    for summary in (frozen, free):
+        assert all("surrogate" in losses for losses in summary.losses.values())
+    after = {name: torch.load(tmp_path / name / "checkpoints" / "model_000002.pt", weights_only=True)["runner"][
+        "actor_state_dict"] for name in ("frozen", "free")}
+    for k in ("obs_normalizer._mean", "obs_normalizer._var", "obs_normalizer.count"):
+        assert torch.equal(after["frozen"][k], start[k]), k
+    assert int(after["free"]["obs_normalizer.count"]) == int(start["obs_normalizer.count"]) + 2 * 2 * 4
+    assert not torch.equal(after["frozen"]["mlp.0.weight"], start["mlp.0.weight"])  # the weights still learn
+    with pytest.raises(ValueError, match="freeze_actor_normaliser"):
+        replace(TEACHER, freeze_actor_normaliser=True)
+
+
 # -- distillation ------------------------------------------------------------------------------------
 def test_two_iteration_distillation_clones_the_teacher(vec_env, teacher_run, tmp_path):
     run_dir, _ = teacher_run

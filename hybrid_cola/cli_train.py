@@ -78,6 +78,12 @@ def add_train_parsers(sub) -> None:
             p.add_argument("--replan-masked-exploration", action="store_true", default=None,
                            help="PPO: the vx / vy / wz correction counts in the likelihood only at the steps at which "
                                 "the walk reference plans footsteps (docs/learning.md)")
+            p.add_argument("--ppo-learning-rate", type=positive_float, default=None, metavar="LR",
+                           help="PPO's (fixed) learning rate (default 3e-5)")
+            p.add_argument("--ppo-epochs", type=int_in(1, 100), default=None, metavar="N",
+                           help="PPO's epochs over each rollout (default 3)")
+            p.add_argument("--ppo-mini-batches", type=int_in(1, 1024), default=None, metavar="N",
+                           help="PPO's mini-batches per epoch (default 4)")
             p.add_argument("--freeze-actor-normaliser", action="store_true", default=None,
                            help="with --init-from: the actor's observation normaliser keeps the loaded statistics")
             p.add_argument("--actor-group", choices=("teacher", "student"), default=None,
@@ -153,6 +159,9 @@ def train_config_from_args(args: argparse.Namespace):
     bc_fields = {k: v for k, v in (("ppo_regularisation", getattr(args, "ppo_regularisation", None)),
                                    ("ppo_regularisation_decay_iterations",
                                     getattr(args, "ppo_regularisation_decay", None))) if v is not None}
+    ppo_fields = {k: v for k, v in (("learning_rate", getattr(args, "ppo_learning_rate", None)),
+                                    ("num_learning_epochs", getattr(args, "ppo_epochs", None)),
+                                    ("num_mini_batches", getattr(args, "ppo_mini_batches", None))) if v is not None}
     thresholds = {k: v for k, v in (("promote_above", getattr(args, "curriculum_promote", None)),
                                     ("demote_below", getattr(args, "curriculum_demote", None))) if v is not None}
     if thresholds and not getattr(args, "curriculum", None):
@@ -182,6 +191,8 @@ def train_config_from_args(args: argparse.Namespace):
             raise UsageError(f"--resume: training checkpoint {path}: bad config: {exc}") from None
         if bc_fields:
             top["bc"] = replace(base.bc, **bc_fields)
+        if ppo_fields:
+            top["ppo"] = replace(base.ppo, **ppo_fields)
         if network is not None:  # a changed kind is refused by train()'s resume check, naming student.kind
             top["student"] = replace(base.student, kind=network)
         if reward_overrides:
@@ -189,6 +200,8 @@ def train_config_from_args(args: argparse.Namespace):
         return replace(base, **top, env=replace(base.env, **env_fields))
     if bc_fields:
         top["bc"] = train.BCConfig(**bc_fields)
+    if ppo_fields:
+        top["ppo"] = replace(train.TeacherTrainConfig().ppo, **ppo_fields)
     if args.kind == "student":
         if teacher is None:
             raise UsageError("train student: --teacher is required (unless --resume)")

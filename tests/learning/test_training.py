@@ -447,6 +447,18 @@ def test_cli_train_configs_and_resume_overrides(teacher_run, tmp_path):
     assert (cfg.init_from, cfg.critic_warmup_iterations, cfg.bc_iterations) == (str(ckpt), 20, 0)
     args = parser.parse_args(["train", "teacher", "--joint-action-std", "0.005", "--run-dir", str(tmp_path)])
     assert cli.train_config_from_args(args).joint_action_std == 0.005
+    args = parser.parse_args(["train", "teacher", "--ppo-learning-rate", "1e-4", "--ppo-epochs", "2", "--ppo-mini-batches",
+                              "1", "--replan-masked-exploration", "--run-dir", str(tmp_path)])
+    cfg = cli.train_config_from_args(args)
+    assert (cfg.ppo.learning_rate, cfg.ppo.num_learning_epochs, cfg.ppo.num_mini_batches) == (1e-4, 2, 1)
+    assert cfg.ppo.schedule == "fixed" and cfg.ppo.clip_param == 0.2 and cfg.replan_masked_exploration
+    args = parser.parse_args(["train", "teacher", "--init-from", str(run_dir / "checkpoints" / "model_000003.pt"),
+                              "--freeze-actor-normaliser", "--run-dir", str(tmp_path)])
+    assert cli.train_config_from_args(args).freeze_actor_normaliser
+    args = parser.parse_args(["train", "teacher", "--freeze-actor-normaliser", "--run-dir", str(tmp_path)])
+    with pytest.raises(ValueError, match="freeze_actor_normaliser"):
+        cli.train_config_from_args(args)
+    assert cli.main(["train", "teacher", "--ppo-epochs", "0", "--run-dir", str(tmp_path)]) == cli.EXIT_USAGE
     args = parser.parse_args(["train", "teacher", "--init-from", str(tmp_path / "none.pt"), "--run-dir", str(tmp_path)])
     with pytest.raises(cli.UsageError, match="none.pt.*not found"):
         cli.train_config_from_args(args)

@@ -138,6 +138,10 @@ class _Run(UpdateRules):
             for warning in caught:  # e.g. rsl_rl's note on gradient_length: in the log, not on stderr
                 print(f"warning: {warning.category.__name__}: {warning.message}")
         self.alg = self.runner.alg
+        if self.kind == "teacher" and cfg.freeze_actor_normaliser:
+            # rsl_rl's EmpiricalNormalization stops updating once count >= until; not in the state dict,
+            # so loading the init_from or resume checkpoint leaves it set
+            self.alg.actor.obs_normalizer.until = 0
         self.curriculum = cfg.env.curriculum
         self.curriculum_level = self.curriculum.start_level
         self.segment_fell: list[bool] = []  # falls of the episodes that ended in the current segment
@@ -369,8 +373,6 @@ def train(cfg: TrainConfig, run_dir: str | Path, *, resume: bool = False, env=No
                     start_it = 0
                 else:
                     start_it = run.restore(path, ckpt)
-                if run.kind == "teacher" and cfg.freeze_actor_normaliser:
-                    run.alg.actor.obs_normalizer.until = 0  # rsl_rl's EmpiricalNormalization: no update once count >= until
                     if not run.is_boundary(start_it):
                         print(f"hybrid-cola: warning: {path} is not at a segment boundary (restart_every_iterations "
                               f"{cfg.restart_every_iterations}): the envs restart at iteration {start_it}, so this run "

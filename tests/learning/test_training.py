@@ -276,6 +276,17 @@ def test_init_from_a_teacher_checkpoint_and_a_critic_warmup_leave_the_actor_as_l
         replace(TEACHER, critic_warmup_iterations=-1)
 
 
+def test_resuming_off_a_segment_boundary_warns(vec_env, teacher_run, tmp_path, capsys):
+    """The teacher run's last checkpoint (iteration 3, segments of 2) is no boundary: extending it says so."""
+    import shutil
+
+    run_dir, _ = teacher_run
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy, ignore=shutil.ignore_patterns(".lock"))
+    tr.train(replace(TEACHER, iterations=4), copy, resume=True, env=vec_env, progress=False, store_code_state=False)
+    assert "is not at a segment boundary" in capsys.readouterr().err
+
+
 def test_a_frozen_actor_normaliser_keeps_the_loaded_statistics_through_ppo(vec_env, teacher_run, tmp_path):
     run_dir, _ = teacher_run
     source = run_dir / "checkpoints" / "model_000003.pt"

@@ -44,12 +44,13 @@ EPISODE_METRICS = ("length_s", "fell", "partner_force_N", "lin_vel_err_mps", "he
 # the groups an env computes (critic = teacher: the vector env shares the array). "expert": the privileged
 # expert's action (33,) for the current state, the label of the teacher's behaviour-cloning start (train.py)
 WIRE_GROUPS = ("student", "teacher", "expert")
-# layout of the scalars at the end of a worker row (wire_layout):
-# [reward, terminated, time_out, has_episode, command_replanned, terms..., metrics...]
-STEP_SCALARS = 5 + len(REWARD_TERMS) + len(EPISODE_METRICS)
+# layout of the scalars at the end of a worker row (wire_layout): STEP_SCALAR_HEAD, then the reward
+# terms (REWARD_TERMS), then the ended episode's metrics (EPISODE_METRICS)
+STEP_SCALAR_HEAD = ("reward", "terminated", "time_out", "has_episode", "command_replanned")
+STEP_SCALARS = len(STEP_SCALAR_HEAD) + len(REWARD_TERMS) + len(EPISODE_METRICS)
 
 __all__ = ["CollabEnvConfig", "CollabEnv", "StepResult", "episode_config", "role_schedule", "role_at", "reward_inputs", "safe_total_reward",
-           "default_num_envs", "REWARD_TERMS", "EPISODE_METRICS", "WIRE_GROUPS", "STEP_SCALARS"]
+           "default_num_envs", "REWARD_TERMS", "EPISODE_METRICS", "WIRE_GROUPS", "STEP_SCALAR_HEAD", "STEP_SCALARS"]
 
 
 @dataclass(frozen=True)
@@ -221,8 +222,7 @@ class StepResult:
     command_replanned: bool = False
 
     def scalars(self) -> np.ndarray:
-        """The scalars of a worker row: [reward, terminated, time_out, has_episode, command_replanned,
-        terms..., metrics...] (STEP_SCALARS,)."""
+        """The scalars of a worker row (STEP_SCALARS,): STEP_SCALAR_HEAD, terms, episode metrics (zeros if none)."""
         ep = self.episode if self.episode is not None else np.zeros(len(EPISODE_METRICS))
         return np.concatenate([[self.reward, self.terminated, self.time_out, self.episode is not None,
                                 self.command_replanned], self.terms, ep])

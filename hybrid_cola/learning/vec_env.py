@@ -40,7 +40,14 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from hybrid_cola.learning.env import EPISODE_METRICS, REWARD_TERMS, WIRE_GROUPS, CollabEnvConfig, default_num_envs
+from hybrid_cola.learning.env import (
+    EPISODE_METRICS,
+    REWARD_TERMS,
+    STEP_SCALAR_HEAD,
+    WIRE_GROUPS,
+    CollabEnvConfig,
+    default_num_envs,
+)
 from hybrid_cola.learning.env_worker import EnvBlockActor, split_envs, wire_dims, wire_layout, wire_width, worker_main
 from hybrid_cola.learning.replan_masked_actor import REPLAN_GROUP
 from hybrid_cola.learning.residual import ACTION_DIM
@@ -48,6 +55,9 @@ from hybrid_cola.parallel import ray_backend
 from hybrid_cola.procenv import single_threaded_env
 
 __all__ = ["CollabVecEnv", "WorkerError"]
+
+_COL = {name: j for j, name in enumerate(STEP_SCALAR_HEAD)}  # column of each head scalar in a row's scalars
+_TERMS = len(STEP_SCALAR_HEAD)  # first reward-term column; the episode metrics follow the terms
 
 
 class WorkerError(RuntimeError):
@@ -269,7 +279,8 @@ class CollabVecEnv(VecEnv):
         groups = {g: rows[:, self._layout[g]].to(self.device) for g in WIRE_GROUPS}
         groups["critic"] = groups["teacher"]
         scalars = rows[:, self._layout["scalars"]].numpy()  # float32, as the rewards and logs are
-        groups[REPLAN_GROUP] = torch.from_numpy((scalars[:, 4:5] > 0.5).astype(np.float32)).to(self.device)
+        replanned = scalars[:, _COL["command_replanned"], None] > 0.5
+        groups[REPLAN_GROUP] = torch.from_numpy(replanned.astype(np.float32)).to(self.device)
         return TensorDict(groups, batch_size=[self.num_envs], device=self.device), scalars
 
     def _reset_all_workers(self, epoch: int) -> TensorDict:
@@ -291,21 +302,22 @@ class CollabVecEnv(VecEnv):
         self._actions[:] = a
         self._request([("step", None)] * self.num_workers)
         self._obs, scalars = self._gather()
-        rewards = torch.tensor(scalars[:, 0], dtype=torch.float32, device=self.device)
-        terminated, time_outs = scalars[:, 1] > 0.5, scalars[:, 2] > 0.5
+        rewards = torch.tensor(scalars[:, _COL["reward"]], dtype=torch.float32, device=self.device)
+        terminated, time_outs = scalars[:, _COL["terminated"]] > 0.5, scalars[:, _COL["time_out"]] > 0.5
         done = terminated | time_outs
         dones = torch.tensor(done, dtype=torch.long, device=self.device)
         self.episode_length_buf += 1
         self.episode_length_buf[torch.from_numpy(done).to(self.device)] = 0
         n_terms = len(REWARD_TERMS)
-        terms = torch.from_numpy(scalars[:, 5:5 + n_terms].copy())  # not a view of the observations
+        terms = torch.from_numpy(scalars[:, _TERMS:_TERMS + n_terms].copy())  # not a view of the observations
         log = {f"/reward/{k}": terms[:, j] for j, k in enumerate(REWARD_TERMS)}
-        ended = scalars[:, 3] > 0.5
+        ended = scalars[:, _COL["has_episode"]] > 0.5
         if ended.any():
             for j, k in enumerate(EPISODE_METRICS):
-                log[f"/episode/{k}"] = torch.tensor(scalars[ended, 5 + n_terms + j], dtype=torch.float32)
+                log[f"/episode/{k}"] = torch.tensor(scalars[ended, _TERMS + n_terms + j], dtype=torch.float32)
         extras = {"time_outs": torch.tensor(time_outs, device=self.device),
-                  "command_replanned": torch.tensor(scalars[:, 4] > 0.5, device=self.device), "log": log}
+                  "command_replanned": torch.tensor(scalars[:, _COL["command_replanned"]] > 0.5, device=self.device),
+                  "log": log}
         return self._obs, rewards, dones, extras
 
     # -- resets and counters -----------------------------------------------------------------------

@@ -167,7 +167,7 @@ def test_env_flags_the_steps_at_which_the_walk_reference_plans_footsteps():
             break
         flags.append(r.command_replanned)
         moved.append(env.sim.wbc.walk.plans_made != before)
-        assert r.scalars()[4] == float(r.command_replanned)
+        assert r.scalars()[env_mod.STEP_SCALAR_HEAD.index("command_replanned")] == float(r.command_replanned)
     assert flags == moved
     steps = len(flags) * env.cfg.policy_dt_s
     assert 0.5 * steps / 0.8 <= sum(flags) <= steps / 0.3 + 1  # a gait step (two supports) of 0.3-0.8 s

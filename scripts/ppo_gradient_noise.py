@@ -38,43 +38,11 @@ from hybrid_cola.learning.vec_env import CollabVecEnv
 from hybrid_cola.robots.g1 import NUM_JOINTS
 
 
-def repeat_step(env, actions, repeat: int, gamma: float):
-    """Step `env` `repeat` times with the same actions: (obs, rewards, dones, extras, fell). rewards:
-    sum_i gamma^i r_i up to and including each env's first done; dones / extras["time_outs"]: that
-    done (an env that is done keeps stepping its next episode until the repeat ends); fell: the
-    ended episodes' falls (bools)."""
-    total = alive = done_any = timeouts = None
-    fell: list[bool] = []
-    for i in range(repeat):
-        obs, rewards, dones, extras = env.step(actions)
-        if "/episode/fell" in extras["log"]:
-            fell.extend(bool(f > 0.5) for f in extras["log"]["/episode/fell"].tolist())
-        d = dones > 0
-        t = extras.get("time_outs", torch.zeros_like(rewards)) > 0
-        if total is None:
-            total, alive = torch.zeros_like(rewards), torch.ones_like(d)
-            done_any, timeouts, replanned = torch.zeros_like(d), torch.zeros_like(d), torch.zeros_like(d)
-        replanned |= alive & (extras["command_replanned"] > 0)
-        total += (gamma ** i) * rewards * alive
-        newly = d & alive
-        timeouts |= newly & t
-        done_any |= newly
-        alive &= ~d
-    extras_out = {"time_outs": timeouts.to(rewards.dtype), "command_replanned": replanned, "log": {}}
-    return obs, total, done_any.to(rewards.dtype), extras_out, fell
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", type=Path, required=True, help="a teacher training checkpoint (model_*.pt)")
     p.add_argument("--rollouts", type=int, default=32, help="K rollouts (default 32)")
     p.add_argument("--command-std", type=float, default=None, help="set the command dims' action std (default: the checkpoint's)")
-    p.add_argument("--action-repeat", type=int, default=1,
-                   help="hold each action for H env steps (rewards summed with the per-step discount; PPO's "
-                        "gamma and lambda raised to the H-th power); default 1")
-    p.add_argument("--critic-warmup", type=int, default=0,
-                   help="critic-only updates on this many rollouts before the measured ones (after a change of "
-                        "--action-repeat or --command-std); default 0")
     p.add_argument("--json", type=Path, default=None, help="write the results here")
     args = p.parse_args(argv)
     ckpt = torch.load(args.checkpoint, weights_only=True)
@@ -101,26 +69,18 @@ def main(argv: list[str] | None = None) -> int:
         falls = episodes = 0
         expl_var, returns_mean = [], []
         n = cfg.num_envs * cfg.num_steps_per_env
-        gamma_step = alg.gamma
-        alg.gamma, alg.lam = alg.gamma ** args.action_repeat, alg.lam ** args.action_repeat
-        for group in alg.optimizer.param_groups:
-            group["lr"] = 1e-4
-        for k in range(-args.critic_warmup, args.rollouts):
+        for k in range(args.rollouts):
             replan_flags = []
             with torch.inference_mode():
                 for _ in range(cfg.num_steps_per_env):
                     actions = alg.act(obs)
-                    obs, rewards, dones, extras, fell = repeat_step(env, actions, args.action_repeat, gamma_step)
+                    obs, rewards, dones, extras = env.step(actions)
                     replan_flags.append(extras["command_replanned"].float())
-                    if k >= 0:
-                        falls, episodes = falls + sum(fell), episodes + len(fell)
+                    fell = extras["log"].get("/episode/fell")
+                    if fell is not None:
+                        falls, episodes = falls + int((fell > 0.5).sum()), episodes + len(fell)
                     alg.process_env_step(obs, rewards, dones, extras)
                 alg.compute_returns(obs)
-            if k < 0:
-                value_loss = run._critic_update()["value"]
-                print(f"critic warm-up {k + args.critic_warmup + 1}/{args.critic_warmup}: value loss {value_loss:.4g}",
-                      file=sys.stderr, flush=True)
-                continue
             st = alg.storage
             ret, val = st.returns.flatten(), st.values.flatten()
             expl_var.append(float(1.0 - torch.var(ret - val) / torch.var(ret)))
@@ -154,8 +114,7 @@ def main(argv: list[str] | None = None) -> int:
             st.clear()
             print(f"rollout {k + 1}/{args.rollouts}: |g| {np.linalg.norm(grads_all[-1]):.4g}, "
                   f"explained variance {expl_var[-1]:.3f}", file=sys.stderr, flush=True)
-        result = {"checkpoint": str(args.checkpoint), "iteration": start, "action_repeat": args.action_repeat,
-                  "command_std": args.command_std, "critic_warmup": args.critic_warmup,
+        result = {"checkpoint": str(args.checkpoint), "iteration": start, "command_std": args.command_std,
                   "all_actor_parameters": asdict(noise_scale(np.array(grads_all), n)),
                   "mean_network": asdict(noise_scale(np.array(grads_mean_net), n)),
                   **{f"mean_network_{part}_log_prob": asdict(noise_scale(np.array(g), n)) for part, g in grads_part.items()},

@@ -18,11 +18,11 @@ their blocks and so every observation and reward are the same as with local work
 Observation groups (float32): `student` (N, 25 x 107), `teacher` and `critic` (N, 10 x 129; the
 same tensor), `expert` (N, 33: the privileged expert's action, the label of the teacher's
 behaviour-cloning start), `command_replanned` (N, 1: 1 where the walk reference planned footsteps
-during the step that led to this observation, 0 after a reset; `replan_masked_actor`). rewards (N,) float32, dones (N,) long (fall or timeout),
-extras["time_outs"] (N,) bool (timeouts, for PPO's bootstrap), extras["command_replanned"] (N,) bool
-(the walk reference planned footsteps from the command during this step), extras["log"]: "/reward/<term>"
-(N,) the weighted terms of this step, and for the episodes that ended at this step
-"/episode/<metric>" (env.EPISODE_METRICS). A Python exception in a worker (a failed QP or a fall
+during the step that led to this observation, 0 after a reset; `replan_masked_actor`). rewards
+(N,) float32, dones (N,) long (fall or timeout), extras["time_outs"] (N,) bool (timeouts, for
+PPO's bootstrap), extras["command_replanned"] (N,) bool (the walk reference planned footsteps from
+the command during this step), extras["log"]: "/reward/<term>" (N,) the weighted terms of this
+step, and for the episodes that ended at this step "/episode/<metric>" (env.EPISODE_METRICS). A Python exception in a worker (a failed QP or a fall
 is NOT one: it ends the episode) or a worker that died closes the env and raises `WorkerError` (a
 RuntimeError, one line) naming the env index and the exception or the exit code. The local workers
 end quietly (no traceback) when the pipe to the parent ends or the parent process is gone

@@ -78,6 +78,9 @@ def add_train_parsers(sub) -> None:
             p.add_argument("--replan-masked-exploration", action="store_true", default=None,
                            help="PPO: the vx / vy / wz correction counts in the likelihood only at the steps at which "
                                 "the walk reference plans footsteps (docs/learning.md)")
+            p.add_argument("--expert-hand-assist", type=nonnegative_float, default=None, metavar="FRACTION",
+                           help="the expert's joint channel: the hands push the object with FRACTION x the "
+                                "partner's horizontal force (default 0: joint correction zero; docs/learning.md)")
             p.add_argument("--ppo-learning-rate", type=positive_float, default=None, metavar="LR",
                            help="PPO's (fixed) learning rate (default 3e-5)")
             p.add_argument("--ppo-epochs", type=int_in(1, 100), default=None, metavar="N",
@@ -175,11 +178,17 @@ def train_config_from_args(args: argparse.Namespace):
         top["teacher"] = str(teacher)
     if getattr(args, "restart_every", None) is not None:
         top["restart_every_iterations"] = args.restart_every
+    from hybrid_cola.learning.expert import ExpertConfig
+
+    assist = getattr(args, "expert_hand_assist", None)
     if getattr(args, "action", None) == "goal":  # Explicit Goal Estimation: clone the oracle command alone
-        from hybrid_cola.learning.expert import ExpertConfig
         from hybrid_cola.learning.residual import goal_action_config
 
+        if assist:
+            raise UsageError("--expert-hand-assist: the goal action (--action goal) has no joint channel")
         env_fields.update(action=goal_action_config(), expert=ExpertConfig(force_gain=0.0))
+    elif assist is not None and not args.resume:
+        env_fields["expert"] = ExpertConfig(hand_assist_fraction=assist)
     if args.resume:  # the newest intact checkpoint (train() warns about skipped ones); CheckpointError otherwise
         path, ckpt = checkpoints.resume_checkpoint(args.run_dir, warn=False)
         if ckpt.get("kind") != args.kind:
@@ -197,6 +206,8 @@ def train_config_from_args(args: argparse.Namespace):
             top["student"] = replace(base.student, kind=network)
         if reward_overrides:
             env_fields["rewards"] = replace(base.env.rewards, **reward_overrides)
+        if assist is not None:  # a changed value is refused by train()'s resume check
+            env_fields["expert"] = replace(base.env.expert, hand_assist_fraction=assist)
         return replace(base, **top, env=replace(base.env, **env_fields))
     if bc_fields:
         top["bc"] = train.BCConfig(**bc_fields)

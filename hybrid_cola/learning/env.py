@@ -33,6 +33,7 @@ from hybrid_cola.sim.episode import EpisodeConfig, EpisodeSim
 from hybrid_cola.sim.episode_log import reference_velocity_world_mps
 from hybrid_cola.sim.objects import OBJECTS
 from hybrid_cola.sim.scenarios import COLLAB_SCENARIOS, SCENARIOS, SETTLE_S
+from hybrid_cola.sim.scene_state import hand_jacobians_world
 from hybrid_cola.types import POLICY_DT_S
 from hybrid_cola.validation import is_finite_positive, is_int
 
@@ -240,6 +241,7 @@ class CollabEnv:
         self.cfg, self.env_index = cfg, int(env_index)
         g1 = load_g1()
         self.joint_lower_rad, self.joint_upper_rad = g1.lower_limits_rad, g1.upper_limits_rad
+        self.arm_joint_mask = g1.arm_joint_mask
         self.roles: tuple[str, float | None] = role_schedule(cfg, self.env_index, 0, 0)
         self.controller = ResidualPolicyController(role_at(self.roles, 0.0), cfg.action)
         self.observer = PolicyObserver(g1.nominal_joint_pos_rad(), cfg.student_history, cfg.teacher_history,
@@ -300,9 +302,13 @@ class CollabEnv:
         proprio = sim.proprioception(t)
         obs = self.observer.observe(proprio, sim.privileged(ref), self.previous_action, goal.as_array(),
                                     self.controller.last_estimate_world)
+        assist = {}
+        if self.cfg.expert.hand_assist_fraction > 0.0:
+            assist = dict(hand_jacobians_world=hand_jacobians_world(sim.scene), arm_joint_mask=self.arm_joint_mask,
+                          residual_stiffness_Nm_per_rad=sim.wbc.K_residual)
         obs["expert"] = self.expert.action(goal, oracle, sim.last_partner_force[:2],
                                            heading_yaw_rad(proprio.quat_world_root_wxyz),
-                                           self.cfg.policy_dt_s).astype(np.float32)
+                                           self.cfg.policy_dt_s, **assist).astype(np.float32)
         self._last_obs = obs
         return obs
 

@@ -16,8 +16,9 @@ walks faster while it is pulled). Measured (box, straight / backward / turn, 0.2
 8 s): partner force 9.95 N for the oracle alone, 5.4 N with force_gain 0.02 (m/s)/N; an integral
 gain of 0.02 (m/s)/(N s) made it worse (10.3 N: it fights the partner's own integrator), so the
 default is proportional only. While the oracle turns, the force term is bounded to 0.05 m/s per
-axis (unbounded, it makes long turns fall: `ExpertConfig`). Its joint correction is zero. The
-teacher is first cloned from it (DAgger); PPO may then fine-tune it on the Table I rewards
+axis (unbounded, it makes long turns fall: `ExpertConfig`). Its joint correction is the hand
+assist (`hand_assist.py`: the hands push the object with hand_assist_fraction x the partner's
+force; zero by default). The teacher is first cloned from it (DAgger); PPO may then fine-tune it on the Table I rewards
 (`TeacherTrainConfig`: off by default).
 """
 
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_cola.learning.hand_assist import hand_assist_joint_correction_rad
 from hybrid_cola.learning.residual import ACTION_DIM, ResidualActionConfig
 from hybrid_cola.mathutil import clip_array, yaw_rotation_2d
 from hybrid_cola.robots.g1 import NUM_JOINTS
@@ -46,7 +48,9 @@ class ExpertConfig:
     only) are the shipped recipe. Unbounded (None, None) the term makes the expert fall in long
     turns (3 of 16 20 s `turn` / `squat` episodes, and the policies
     cloned from it fall in 4 of 8 20 s turns); bounded at 0.05 m/s always, 0 of 16 for 0.3 N more
-    partner force on the collab suite; in turns only, 0 of 16 for 0.15 N more (docs/learning.md)."""
+    partner force on the collab suite; in turns only, 0 of 16 for 0.15 N more (docs/learning.md).
+    hand_assist_fraction: the share of the partner's horizontal force that the hands add to the
+    object through the joint channel (`hand_assist.py`; 0: joint correction zero)."""
 
     force_integral_gain: float = 0.0
     integral_limit_mps: float = 0.2
@@ -54,9 +58,10 @@ class ExpertConfig:
     force_velocity_limit_mps: float | None = None
     turning_force_velocity_limit_mps: float | None = 0.05
     turning_yaw_rate_radps: float = 0.05
+    hand_assist_fraction: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("force_integral_gain", "integral_limit_mps", "force_gain"):
+        for name in ("force_integral_gain", "integral_limit_mps", "force_gain", "hand_assist_fraction"):
             value = getattr(self, name)
             if not is_finite_nonnegative(value):
                 raise ValueError(f"ExpertConfig.{name} must be finite and >= 0, got {value}")
@@ -92,11 +97,15 @@ class PrivilegedExpert:
         self.integral_mps = np.zeros(2)
 
     def action(self, policy_goal: RobotCommand, oracle: RobotCommand, force_partner_xy_world_N: np.ndarray,
-               root_yaw_rad: float, dt_s: float) -> np.ndarray:
+               root_yaw_rad: float, dt_s: float, hand_jacobians_world: np.ndarray | None = None,
+               arm_joint_mask: np.ndarray | None = None,
+               residual_stiffness_Nm_per_rad: np.ndarray | None = None) -> np.ndarray:
         """Advance the integral by dt_s (s) and return the expert's residual action (33,).
 
         oracle: the oracle leader's command now; force_partner_xy_world_N: (2,) the partner's
         horizontal force on the object (world frame, N); root_yaw_rad: the robot's heading.
+        hand_jacobians_world (2, 3, 29), arm_joint_mask (29,) and residual_stiffness_Nm_per_rad (29,):
+        what the hand assist needs (`hand_assist.py`); required when cfg.hand_assist_fraction > 0.
         """
         f_heading = yaw_rotation_2d(root_yaw_rad).T @ np.asarray(force_partner_xy_world_N, dtype=float)
         if not np.isfinite(f_heading).all():
@@ -110,4 +119,15 @@ class PrivilegedExpert:
         if turning_limit is not None and abs(oracle.wz_radps) > self.cfg.turning_yaw_rate_radps:
             v = clip_array(v, -turning_limit, turning_limit)
         target = RobotCommand(oracle.vx_mps + v[0], oracle.vy_mps + v[1], oracle.wz_radps, oracle.root_height_m)
-        return expert_command_action(policy_goal, target, self.action_cfg)
+        a = expert_command_action(policy_goal, target, self.action_cfg)
+        if self.cfg.hand_assist_fraction > 0.0:
+            if hand_jacobians_world is None or arm_joint_mask is None or residual_stiffness_Nm_per_rad is None:
+                raise ValueError("PrivilegedExpert.action: hand_assist_fraction > 0 needs the hand Jacobians, "
+                                 "the arm joint mask and the residual stiffness")
+            dq = hand_assist_joint_correction_rad(hand_jacobians_world, force_partner_xy_world_N,
+                                                  self.cfg.hand_assist_fraction, arm_joint_mask,
+                                                  residual_stiffness_Nm_per_rad)
+            scale = self.action_cfg.joint_scale_rad
+            joint = dq / scale if scale > 0 else np.zeros(NUM_JOINTS)
+            a[:NUM_JOINTS] = clip_array(joint, -self.action_cfg.clip, self.action_cfg.clip)
+        return a

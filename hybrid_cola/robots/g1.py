@@ -33,6 +33,7 @@ NQ = BASE_NQ + NUM_JOINTS  # 36: the robot's generalised coordinates (MuJoCo qpo
 NV = BASE_NV + NUM_JOINTS  # 35: the robot's generalised velocities (MuJoCo qvel, Pinocchio v)
 JOINT_QPOS = slice(BASE_NQ, NQ)  # the joint angles within the robot's qpos
 JOINT_QVEL = slice(BASE_NV, NV)  # the joint velocities within the robot's qvel
+ARM_JOINT_PARTS = ("shoulder", "elbow", "wrist")  # a joint whose name holds one of these moves a hand only
 
 
 class RobotDescriptionError(RuntimeError):
@@ -130,6 +131,11 @@ class G1Description:
     @property
     def armature_kgm2(self) -> np.ndarray:
         return np.array([j.armature_kgm2 for j in self.joints])
+
+    @property
+    def arm_joint_mask(self) -> np.ndarray:
+        """(29,) bool: the arm joints (shoulder, elbow, wrist of both sides), in joint order."""
+        return np.array([any(part in n for part in ARM_JOINT_PARTS) for n in self.joint_names])
 
     def nominal_joint_pos_rad(self) -> np.ndarray:
         """Nominal carrying posture, shape (29,), in joint order."""

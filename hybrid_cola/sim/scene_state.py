@@ -6,8 +6,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
+from hybrid_cola.robots.g1 import JOINT_QVEL, NUM_JOINTS
 from hybrid_cola.sim.partner import PartnerState
 from hybrid_cola.sim.scene import Scene, terrain_height_m
 
@@ -121,3 +123,16 @@ def grasp_error_m(scene: Scene) -> np.ndarray:
     d = scene.data
     diff = d.site_xpos[list(scene.hand_site_ids)] - d.site_xpos[list(ids.grasp_site_ids)]  # (2, 3)
     return np.sqrt(np.einsum("ij,ij->i", diff, diff))
+
+
+def hand_jacobians_world(scene: Scene) -> np.ndarray:
+    """The hand points' translational Jacobians with respect to the joint velocities, (2, 3, 29), world
+    frame, in `SIDES` order: d p_world_hand / d qdot_joints (m/rad), at the configuration of the last
+    `mj_kinematics` (the start of the last physics step)."""
+    m, d = scene.model, scene.data
+    out = np.empty((len(scene.hand_site_ids), 3, NUM_JOINTS))
+    jacp = np.zeros((3, m.nv))
+    for k, site_id in enumerate(scene.hand_site_ids):
+        mujoco.mj_jacSite(m, d, jacp, None, site_id)
+        out[k] = jacp[:, JOINT_QVEL]
+    return out

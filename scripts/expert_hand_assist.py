@@ -7,6 +7,8 @@ fraction, the falls and the partner force (mean over each episode's policy steps
 episodes), and the paired change against the first fraction over the episodes both finish.
 
     python scripts/expert_hand_assist.py --fractions 0 0.3 0.5 1 2 --episodes 12 --seed 777 --json out.json
+    python scripts/expert_hand_assist.py --fractions 0 1 --scenarios backward   # carry scenarios only, no `random`
+    python scripts/expert_hand_assist.py --fractions 0 1 --backward-fraction 0   # no pulling in (`ExpertConfig`)
 """
 
 from __future__ import annotations
@@ -21,9 +23,13 @@ from hybrid_cola.learning.env import EPISODE_METRICS, CollabEnv, CollabEnvConfig
 from hybrid_cola.learning.expert import ExpertConfig
 
 
-def run(fraction: float, episodes: int, seed: int) -> list[dict[str, float]]:
-    """Per-episode EPISODE_METRICS of the expert with `fraction` (env 0, epoch 0, episodes 0..N-1)."""
-    env = CollabEnv(CollabEnvConfig(seed=seed, expert=ExpertConfig(hand_assist_fraction=fraction)), env_index=0)
+def run(fraction: float, episodes: int, seed: int, scenarios: tuple[str, ...] = (),
+        backward_fraction: float | None = None) -> list[dict[str, float]]:
+    """Per-episode EPISODE_METRICS of the expert with `fraction` (env 0, epoch 0, episodes 0..N-1);
+    `scenarios`: draw only these carry scenarios (no `random` partner); empty: the training mix."""
+    fields = dict(carry_scenarios=scenarios, random_fraction=0.0) if scenarios else {}
+    expert = ExpertConfig(hand_assist_fraction=fraction, hand_assist_backward_fraction=backward_fraction)
+    env = CollabEnv(CollabEnvConfig(seed=seed, expert=expert, **fields), env_index=0)
     obs = env.reset(epoch=0)
     out: list[dict[str, float]] = []
     while len(out) < episodes:
@@ -48,9 +54,13 @@ def main() -> None:
     p.add_argument("--fractions", type=float, nargs="+", default=[0.0, 1.0])
     p.add_argument("--episodes", type=int, default=12)
     p.add_argument("--seed", type=int, default=777)
+    p.add_argument("--scenarios", nargs="+", default=[], help="carry scenarios only (default: the training mix)")
+    p.add_argument("--backward-fraction", type=float, default=None,
+                   help="ExpertConfig.hand_assist_backward_fraction (default: unset, the same share backwards)")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
-    results = {f: run(f, args.episodes, args.seed) for f in args.fractions}
+    results = {f: run(f, args.episodes, args.seed, tuple(args.scenarios), args.backward_fraction)
+               for f in args.fractions}
     base = results[args.fractions[0]]
     rows = []
     for f, eps in results.items():
@@ -62,7 +72,8 @@ def main() -> None:
         print(f"fraction {f:.2f}: falls {rows[-1]['falls']}/{len(eps)}, partner force {force.mean():.2f} N, "
               f"paired change {change:+.2f} +- {ci:.2f} N over {n}", flush=True)
     if args.json is not None:
-        args.json.write_text(json.dumps({"seed": args.seed, "rows": rows}, indent=1))
+        args.json.write_text(json.dumps({"seed": args.seed, "scenarios": args.scenarios,
+                                          "backward_fraction": args.backward_fraction, "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

@@ -50,7 +50,10 @@ class ExpertConfig:
     cloned from it fall in 4 of 8 20 s turns); bounded at 0.05 m/s always, 0 of 16 for 0.3 N more
     partner force on the collab suite; in turns only, 0 of 16 for 0.15 N more (docs/learning.md).
     hand_assist_fraction: the share of the partner's horizontal force that the hands add to the
-    object through the joint channel (`hand_assist.py`; 0: joint correction zero)."""
+    object through the joint channel (`hand_assist.py`; 0: joint correction zero).
+    hand_assist_backward_fraction: if set, the share used instead for the force's component along
+    the robot's heading when that component points backwards (the partner pushes the object towards
+    the robot, as when the robot walks backwards: the assist would pull the object in)."""
 
     force_integral_gain: float = 0.0
     integral_limit_mps: float = 0.2
@@ -59,12 +62,16 @@ class ExpertConfig:
     turning_force_velocity_limit_mps: float | None = 0.05
     turning_yaw_rate_radps: float = 0.05
     hand_assist_fraction: float = 0.0
+    hand_assist_backward_fraction: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("force_integral_gain", "integral_limit_mps", "force_gain", "hand_assist_fraction"):
             value = getattr(self, name)
             if not is_finite_nonnegative(value):
                 raise ValueError(f"ExpertConfig.{name} must be finite and >= 0, got {value}")
+        backward = self.hand_assist_backward_fraction
+        if backward is not None and not is_finite_nonnegative(backward):
+            raise ValueError(f"ExpertConfig.hand_assist_backward_fraction must be finite and >= 0, got {backward}")
         for name in ("force_velocity_limit_mps", "turning_force_velocity_limit_mps"):
             limit = getattr(self, name)
             if limit is not None and not is_finite_positive(limit):
@@ -124,8 +131,12 @@ class PrivilegedExpert:
             if hand_jacobians_world is None or arm_joint_mask is None or residual_stiffness_Nm_per_rad is None:
                 raise ValueError("PrivilegedExpert.action: hand_assist_fraction > 0 needs the hand Jacobians, "
                                  "the arm joint mask and the residual stiffness")
-            dq = hand_assist_joint_correction_rad(hand_jacobians_world, force_partner_xy_world_N,
-                                                  self.cfg.hand_assist_fraction, arm_joint_mask,
+            force_N, share = np.asarray(force_partner_xy_world_N, dtype=float), self.cfg.hand_assist_fraction
+            backward = self.cfg.hand_assist_backward_fraction
+            if backward is not None and f_heading[0] < 0.0:  # the backward component gets its own share
+                force_N = yaw_rotation_2d(root_yaw_rad) @ (np.array([backward, share]) * f_heading)
+                share = 1.0
+            dq = hand_assist_joint_correction_rad(hand_jacobians_world, force_N, share, arm_joint_mask,
                                                   residual_stiffness_Nm_per_rad)
             scale = self.action_cfg.joint_scale_rad
             joint = dq / scale if scale > 0 else np.zeros(NUM_JOINTS)

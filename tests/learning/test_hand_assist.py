@@ -142,3 +142,23 @@ def test_training_env_expert_assists_through_the_arm_joints_only():
         if r.episode is not None:
             break
     assert checked > 10
+
+
+def test_backward_share_applies_to_the_backward_heading_component_only():
+    goal, oracle = RobotCommand(), RobotCommand()
+    jac = np.zeros((2, 3, NUM_JOINTS))
+    jac[:, 0, 0] = 0.2  # joint 0 moves both hands along world x
+    jac[:, 1, 1] = 0.2  # joint 1 along world y
+    inputs = dict(hand_jacobians_world=jac, arm_joint_mask=np.ones(NUM_JOINTS, dtype=bool),
+                  residual_stiffness_Nm_per_rad=np.full(NUM_JOINTS, 100.0))
+    action_cfg = ResidualActionConfig(joint_scale_rad=0.05)
+    expert = PrivilegedExpert(ExpertConfig(hand_assist_fraction=1.0, hand_assist_backward_fraction=0.25), action_cfg)
+    # heading +y (yaw pi/2): a world -y force (4 N) points backwards, a world +x force (2 N) to the right
+    a = expert.action(goal, oracle, np.array([2.0, -4.0]), np.pi / 2, 0.02, **inputs)
+    # torques: joint 0 = 2 hands x 0.2 x (1.0 x 2 N / 2) = 0.4 N m; joint 1 = 2 x 0.2 x (0.25 x -4 N / 2) = -0.2 N m
+    np.testing.assert_allclose(a[:2] * 0.05 * 100.0, [0.4, -0.2], atol=1e-12)
+    # pointing forwards, the full share
+    a = expert.action(goal, oracle, np.array([2.0, 4.0]), np.pi / 2, 0.02, **inputs)
+    np.testing.assert_allclose(a[:2] * 0.05 * 100.0, [0.4, 0.8], atol=1e-12)
+    with pytest.raises(ValueError, match="hand_assist_backward_fraction"):
+        ExpertConfig(hand_assist_backward_fraction=float("nan"))

@@ -81,6 +81,9 @@ def add_train_parsers(sub) -> None:
             p.add_argument("--expert-hand-assist", type=nonnegative_float, default=None, metavar="FRACTION",
                            help="the expert's joint channel: the hands push the object with FRACTION x the "
                                 "partner's horizontal force (default 0: joint correction zero; docs/learning.md)")
+            p.add_argument("--expert-hand-assist-backward", type=nonnegative_float, default=None, metavar="FRACTION",
+                           help="with --expert-hand-assist: the share for the force's backward component along the "
+                                "robot's heading (default: the same share; 0: the hands never pull the object in)")
             p.add_argument("--ppo-learning-rate", type=positive_float, default=None, metavar="LR",
                            help="PPO's (fixed) learning rate (default 3e-5)")
             p.add_argument("--ppo-epochs", type=int_in(1, 100), default=None, metavar="N",
@@ -181,6 +184,9 @@ def train_config_from_args(args: argparse.Namespace):
     from hybrid_cola.learning.expert import ExpertConfig
 
     assist = getattr(args, "expert_hand_assist", None)
+    assist_backward = getattr(args, "expert_hand_assist_backward", None)
+    if assist_backward is not None and assist is None:
+        raise UsageError("--expert-hand-assist-backward needs --expert-hand-assist")
     if getattr(args, "action", None) == "goal":  # Explicit Goal Estimation: clone the oracle command alone
         from hybrid_cola.learning.residual import goal_action_config
 
@@ -188,7 +194,7 @@ def train_config_from_args(args: argparse.Namespace):
             raise UsageError("--expert-hand-assist: the goal action (--action goal) has no joint channel")
         env_fields.update(action=goal_action_config(), expert=ExpertConfig(force_gain=0.0))
     elif assist is not None and not args.resume:
-        env_fields["expert"] = ExpertConfig(hand_assist_fraction=assist)
+        env_fields["expert"] = ExpertConfig(hand_assist_fraction=assist, hand_assist_backward_fraction=assist_backward)
     if args.resume:  # the newest intact checkpoint (train() warns about skipped ones); CheckpointError otherwise
         path, ckpt = checkpoints.resume_checkpoint(args.run_dir, warn=False)
         if ckpt.get("kind") != args.kind:
@@ -207,7 +213,8 @@ def train_config_from_args(args: argparse.Namespace):
         if reward_overrides:
             env_fields["rewards"] = replace(base.env.rewards, **reward_overrides)
         if assist is not None:  # a changed value is refused by train()'s resume check
-            env_fields["expert"] = replace(base.env.expert, hand_assist_fraction=assist)
+            env_fields["expert"] = replace(base.env.expert, hand_assist_fraction=assist,
+                                           hand_assist_backward_fraction=assist_backward)
         return replace(base, **top, env=replace(base.env, **env_fields))
     if bc_fields:
         top["bc"] = train.BCConfig(**bc_fields)

@@ -114,6 +114,13 @@ def test_cli_expert_hand_assist_sets_the_expert_and_refuses_the_goal_action(tmp_
     with pytest.raises(cli.UsageError, match="--expert-hand-assist"):
         cli.train_config_from_args(args)
     assert cli.main(["train", "teacher", "--expert-hand-assist", "-1", "--run-dir", str(tmp_path)]) == cli.EXIT_USAGE
+    args = parser.parse_args(["train", "teacher", "--expert-hand-assist", "1", "--expert-hand-assist-backward", "0",
+                              "--run-dir", str(tmp_path)])
+    assert cli.train_config_from_args(args).env.expert == ExpertConfig(hand_assist_fraction=1.0,
+                                                                       hand_assist_backward_fraction=0.0)
+    args = parser.parse_args(["train", "teacher", "--expert-hand-assist-backward", "0", "--run-dir", str(tmp_path)])
+    with pytest.raises(cli.UsageError, match="needs --expert-hand-assist"):
+        cli.train_config_from_args(args)
 
 
 def test_training_env_expert_assists_through_the_arm_joints_only():

@@ -316,8 +316,7 @@ class CollabVecEnv(VecEnv):
             for j, k in enumerate(EPISODE_METRICS):
                 log[f"/episode/{k}"] = torch.tensor(scalars[ended, _TERMS + n_terms + j], dtype=torch.float32)
         extras = {"time_outs": torch.tensor(time_outs, device=self.device),
-                  "command_replanned": torch.tensor(scalars[:, _COL["command_replanned"]] > 0.5, device=self.device),
-                  "log": log}
+                  "command_replanned": self._obs[REPLAN_GROUP][:, 0] > 0.5, "log": log}
         return self._obs, rewards, dones, extras
 
     # -- resets and counters -----------------------------------------------------------------------

@@ -90,7 +90,8 @@ def test_reset_sets_state_and_covariance():
     np.testing.assert_array_equal(kf.v_world_base_mps, [-0.4, 0.5, -0.6])
     np.testing.assert_array_equal(kf.p_world_foot_m("left"), [1.0, 2.0, 3.0])
     np.testing.assert_array_equal(kf.p_world_foot_m("right"), [4.0, 5.0, 6.0])
-    np.testing.assert_allclose(kf.P, np.diag([1e-4] * 3 + [0.04] * 3 + [1e-4] * 6), rtol=1e-12)
+    b0 = kf.cfg.accel_bias_init_mps2 ** 2
+    np.testing.assert_allclose(kf.P, np.diag([1e-4] * 3 + [0.04] * 3 + [1e-4] * 6 + [b0] * 3), rtol=1e-12)
     # the accessors give copies
     kf.p_world_base_m[0] = 99.0
     assert kf.x[0] == 0.1
@@ -253,10 +254,13 @@ def test_stance_switch_leaves_the_base_alone():
     assert trusted["base_vel"] > 0.1
 
 
-def test_covariance_stays_symmetric_positive_definite():
+@pytest.mark.parametrize("cfg", [BaseKFConfig(accel_bias_walk_mps2=0.0, accel_bias_init_mps2=0.0),
+                                 BaseKFConfig(accel_bias_walk_mps2=0.005, accel_bias_init_mps2=0.05)])
+def test_covariance_stays_symmetric_positive_definite(cfg):
     rng = np.random.default_rng(0)
     p, v = np.array([0.0, 0.0, 0.75]), np.array([0.3, 0.0, 0.0])
-    kf = started(p, v)
+    kf = started(p, v, cfg=cfg)
+    n = 15 if cfg.accel_bias_init_mps2 > 0 else 12  # without the bias state its block stays 0
     for k in range(5000):
         trust = {"left": float((k // 40) % 2 == 0), "right": float((k // 40) % 2 == 1 or (k // 20) % 2 == 0)}
         R = rot_z(0.01 * k) @ rot_x(0.1 * np.sin(0.05 * k))
@@ -269,13 +273,75 @@ def test_covariance_stays_symmetric_positive_definite():
         if k % 500 == 499:
             P = kf.P
             np.testing.assert_allclose(P, P.T, rtol=0, atol=1e-12 * np.abs(P).max())
-            assert np.linalg.eigvalsh(0.5 * (P + P.T)).min() > 0.0
+            assert np.linalg.eigvalsh(0.5 * (P + P.T)[:n, :n]).min() > 0.0
             assert np.all(np.diag(P)[3:6] < 1e-3)  # the velocity is observed: its variance stays small
+            if n == 12:  # no bias state: its block and b stay exactly 0
+                assert not P[12:, :].any() and not P[:, 12:].any() and not kf.x[12:].any()
     assert np.linalg.norm(kf.v_world_base_mps - v) < 0.1
+
+
+BIAS_FIELDS = ("accel_bias_walk_mps2", "accel_bias_init_mps2")  # 0 allowed: no bias state
 
 
 @pytest.mark.parametrize("name", [f.name for f in dataclasses.fields(BaseKFConfig)])
 @pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf")])
 def test_config_rejects_nonpositive_or_nonfinite(name, value):
+    if value == 0.0 and name in BIAS_FIELDS:
+        BaseKFConfig(**{name: value})
+        return
     with pytest.raises(ValueError, match=f"BaseKFConfig.{name}"):
         BaseKFConfig(**{name: value})
+
+
+def test_predict_subtracts_the_bias_hand_computed():
+    # b = [0.5, 0, -1] set in the state: a - b = [1.5, 0, -3]; dt = 0.1, v0 = [0.5, -1, 0]:
+    # p = p0 + v0 dt + (a - b) dt^2 / 2 = [1.05 + 0.0075, 1.9, 2.985], v = [0.65, -1, -0.3]; b unchanged
+    kf = started(np.array([1.0, 2.0, 3.0]), np.array([0.5, -1.0, 0.0]))
+    kf.x[12:15] = [0.5, 0.0, -1.0]
+    kf.predict(np.array([2.0, 0.0, -4.0]), 0.1, BOTH_DOWN)
+    np.testing.assert_allclose(kf.p_world_base_m, [1.0575, 1.9, 2.985], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kf.v_world_base_mps, [0.65, -1.0, -0.3], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(kf.accel_bias_world_mps2, [0.5, 0.0, -1.0])
+
+
+def test_predict_covariance_with_the_bias_hand_computed():
+    # F = [[I, dt, -dt^2/2], [0, I, -dt], [0, 0, I]] on (p, v, b), P0 = diag(sp^2, sv^2, sb^2):
+    # P_pp = sp^2 + dt^2 sv^2 + dt^4 / 4 sb^2 + q_p, P_pv = dt sv^2 + dt^3 / 2 sb^2, P_pb = -dt^2 / 2 sb^2,
+    # P_vv = sv^2 + dt^2 sb^2 + (sa dt)^2, P_vb = -dt sb^2, P_bb = sb^2 + q_b
+    cfg = BaseKFConfig(accel_noise_mps2=0.5, base_pos_noise_m=0.01, accel_bias_walk_mps2=0.1, accel_bias_init_mps2=2.0)
+    kf = BaseStateKF(cfg)
+    kf.reset(np.zeros(3), np.zeros(3), {s: np.zeros(3) for s in SIDES}, std_pos_m=0.1, std_vel_mps=0.2)
+    dt, sp2, sv2, sb2 = 0.1, 0.01, 0.04, 4.0
+    kf.predict(np.zeros(3), dt, BOTH_DOWN)
+    P = kf.P
+    diag = {(0, 0): sp2 + dt ** 2 * sv2 + dt ** 4 / 4 * sb2 + 1e-4, (0, 3): dt * sv2 + dt ** 3 / 2 * sb2,
+            (0, 12): -dt ** 2 / 2 * sb2, (3, 3): sv2 + dt ** 2 * sb2 + 0.05 ** 2, (3, 12): -dt * sb2,
+            (12, 12): sb2 + 0.01}
+    for (i, j), value in diag.items():
+        for k in range(3):
+            np.testing.assert_allclose(P[i + k, j + k], value, rtol=1e-12)
+            np.testing.assert_allclose(P[j + k, i + k], value, rtol=1e-12)
+
+
+def _standing_velocity_error(cfg: BaseKFConfig, bias_world_mps2: np.ndarray, steps: int) -> tuple[np.ndarray, BaseStateKF]:
+    """A pelvis standing still on both feet, the accelerometer off by bias_world_mps2: the filter's
+    velocity error (3,) after `steps` ticks of 10 ms, and the filter."""
+    R, p = np.eye(3), np.array([0.0, 0.0, 0.75])
+    kf = started(p, np.zeros(3), cfg=cfg)
+    r, vel = kinematics(R, p, np.zeros(3), FEET_WORLD_M)
+    for _ in range(steps):
+        kf.predict(bias_world_mps2, DT_S, BOTH_DOWN)
+        kf.correct(R, r, vel, BOTH_DOWN)
+    return kf.v_world_base_mps, kf
+
+
+def test_a_constant_accelerometer_bias_is_estimated_and_leaves_no_velocity_error():
+    # gravity leaking through a 5 mrad roll error: 0.049 m/s^2 sideways. Without the bias state the
+    # filter settles at a steady velocity error (the kinematics pull v back only as fast as the leak
+    # pushes it); with it, b converges to the leak and the velocity error to 0.
+    bias = np.array([0.0, 9.81 * 0.005, 0.03])
+    v_plain, _ = _standing_velocity_error(BaseKFConfig(), bias, 1000)
+    assert abs(v_plain[1]) > 1e-3 and abs(v_plain[2]) > 5e-4
+    v_bias, kf = _standing_velocity_error(BaseKFConfig(accel_bias_walk_mps2=0.005, accel_bias_init_mps2=0.05), bias, 1000)
+    np.testing.assert_allclose(v_bias, 0.0, atol=1e-5)
+    np.testing.assert_allclose(kf.accel_bias_world_mps2, bias, atol=1e-4)

@@ -3,11 +3,12 @@
 The filter of legged robots' state estimation (Bloesch et al., RSS 2012; the linear form of MIT
 Cheetah 3 and legged_control): with the orientation R_world_base given (the IMU's), the state
 
-    x = [p_world_base (3), v_world_base (3), p_world_foot_left (3), p_world_foot_right (3)]  (12,)
+    x = [p_world_base (3), v_world_base (3), p_world_foot_left (3), p_world_foot_right (3),
+         b_world_accel (3)]  (15,)
 
-evolves linearly under the measured acceleration a = R f_imu + g_world:
+evolves linearly under the measured acceleration a = R f_imu + g_world less its bias b:
 
-    p += v dt + a dt^2 / 2,    v += a dt,    feet constant (random walk),
+    p += v dt + (a - b) dt^2 / 2,    v += (a - b) dt,    feet and b constant (random walks).
 
 and each foot's kinematics give two linear measurements, in the world axes:
 
@@ -18,6 +19,12 @@ r_base_foot and v_base_foot (the foot's velocity relative to the pelvis, `omega 
 from the joint encoders and the gyro. A foot's trust (its contact probability, 0..1) scales its
 noises: a swinging foot (trust 0) has its process and measurement noises raised by
 `1 + swing_noise_factor`, so it follows the kinematics and leaves the pelvis estimate alone.
+
+b is what the accelerometer's reading is off by in the world axes: its own bias, and gravity leaking
+through the IMU's roll and pitch error (g x 5 mrad = 0.05 m/s^2), which a filter without it turns
+into a steady velocity error (~0.02 m/s). The stance feet's zero-velocity measurements make it
+observable. Off by default (`BaseKFConfig.accel_bias_walk_mps2` = `accel_bias_init_mps2` = 0: b and
+its covariance stay exactly 0, the 12-state filter); docs/state-estimation.md has the measurements.
 
 The absolute position is not observable (no map, no ground truth): it is odometry, and the filter's
 world frame is the one it was reset in.
@@ -32,9 +39,10 @@ import numpy as np
 from hybrid_cola.robots.g1 import SIDES
 from hybrid_cola.types import GRAVITY_MPS2
 
-STATE_DIM = 12
+STATE_DIM = 15
 P_SLICE, V_SLICE = slice(0, 3), slice(3, 6)
 FOOT_SLICES = {side: slice(6 + 3 * i, 9 + 3 * i) for i, side in enumerate(SIDES)}
+B_SLICE = slice(12, 15)
 GRAVITY_WORLD_MPS2 = np.array([0.0, 0.0, -GRAVITY_MPS2])
 
 
@@ -51,6 +59,9 @@ class BaseKFConfig:
     kin_vel_noise_mps: the stance foot's zero-velocity measurement (foot roll, impacts).
     swing_noise_factor: a swinging foot's noises are multiplied by 1 + this (1e8 with foot_noise_m
         1e-6: a swinging foot's random walk is 1 cm per step, it follows its kinematics).
+    accel_bias_walk_mps2: random walk of the acceleration bias b per step (0: b stays at 0, the
+        filter without it).
+    accel_bias_init_mps2: std of b at the reset (0 with a zero walk: no bias state).
     """
 
     accel_noise_mps2: float = 0.1
@@ -59,6 +70,8 @@ class BaseKFConfig:
     kin_pos_noise_m: float = 0.003
     kin_vel_noise_mps: float = 0.02
     swing_noise_factor: float = 1e8
+    accel_bias_walk_mps2: float = 0.0
+    accel_bias_init_mps2: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("accel_noise_mps2", "base_pos_noise_m", "foot_noise_m", "kin_pos_noise_m",
@@ -66,6 +79,10 @@ class BaseKFConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0.0):
                 raise ValueError(f"BaseKFConfig.{name} must be finite and > 0, got {value!r}")
+        for name in ("accel_bias_walk_mps2", "accel_bias_init_mps2"):  # 0: no bias state
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0.0):
+                raise ValueError(f"BaseKFConfig.{name} must be finite and >= 0, got {value!r}")
 
 
 class BaseStateKF:
@@ -94,7 +111,10 @@ class BaseStateKF:
         self.x[V_SLICE] = v_world_base_mps
         for side in SIDES:
             self.x[FOOT_SLICES[side]] = p_world_foot_m[side]
-        self.P = np.diag([std_pos_m ** 2] * 3 + [std_vel_mps ** 2] * 3 + [std_pos_m ** 2] * 3 * len(SIDES))
+        self.x[B_SLICE] = 0.0
+        self.P = np.diag([std_pos_m ** 2] * 3 + [std_vel_mps ** 2] * 3 + [std_pos_m ** 2] * 3 * len(SIDES)
+                         + [self.cfg.accel_bias_init_mps2 ** 2] * 3)
+
 
     @property
     def p_world_base_m(self) -> np.ndarray:
@@ -107,24 +127,33 @@ class BaseStateKF:
     def p_world_foot_m(self, side: str) -> np.ndarray:
         return self.x[FOOT_SLICES[side]].copy()
 
+    @property
+    def accel_bias_world_mps2(self) -> np.ndarray:
+        """b (3,): the estimated error of the world acceleration R f_imu + g (m/s^2)."""
+        return self.x[B_SLICE].copy()
+
     def predict(self, accel_world_mps2: np.ndarray, dt_s: float, trust: dict[str, float]) -> None:
         """Propagate by dt_s under the world acceleration (3,) (gravity included: R f_imu + g).
 
         trust: side -> contact probability 0..1 (scales the feet's random walk).
         """
         c, x = self.cfg, self.x
-        a = np.asarray(accel_world_mps2, dtype=float)
+        a = np.asarray(accel_world_mps2, dtype=float) - x[B_SLICE]
         x[P_SLICE] += x[V_SLICE] * dt_s + 0.5 * dt_s * dt_s * a
         x[V_SLICE] += a * dt_s
-        # P <- F P F^T with F = I + dt E_pv (E_pv: the p <- v block)
-        P = self.P
-        P[P_SLICE, :] += dt_s * P[V_SLICE, :]
-        P[:, P_SLICE] += dt_s * P[:, V_SLICE]
+        # P <- F P F^T, F = I + dt E_pv - dt^2 / 2 E_pb - dt E_vb (E_pv: the p <- v block, ...):
+        # rows first (F P, the p rows before the v rows they read), then columns ((F P) F^T)
+        P, half_dt2 = self.P, 0.5 * dt_s * dt_s
+        P[P_SLICE, :] += dt_s * P[V_SLICE, :] - half_dt2 * P[B_SLICE, :]
+        P[V_SLICE, :] -= dt_s * P[B_SLICE, :]
+        P[:, P_SLICE] += dt_s * P[:, V_SLICE] - half_dt2 * P[:, B_SLICE]
+        P[:, V_SLICE] -= dt_s * P[:, B_SLICE]
         q = self._q
         q[P_SLICE] = c.base_pos_noise_m ** 2
         q[V_SLICE] = (c.accel_noise_mps2 * dt_s) ** 2
         for side in SIDES:
             q[FOOT_SLICES[side]] = (1.0 + (1.0 - trust[side]) * c.swing_noise_factor) * c.foot_noise_m ** 2
+        q[B_SLICE] = c.accel_bias_walk_mps2 ** 2
         P.flat[::STATE_DIM + 1] += q  # the diagonal
 
     def correct(self, R_world_base: np.ndarray, r_base_foot_m: dict[str, np.ndarray],

@@ -90,8 +90,12 @@ def test_reset_sets_state_and_covariance():
     np.testing.assert_array_equal(kf.v_world_base_mps, [-0.4, 0.5, -0.6])
     np.testing.assert_array_equal(kf.p_world_foot_m("left"), [1.0, 2.0, 3.0])
     np.testing.assert_array_equal(kf.p_world_foot_m("right"), [4.0, 5.0, 6.0])
-    b0 = kf.cfg.accel_bias_init_mps2 ** 2
-    np.testing.assert_allclose(kf.P, np.diag([1e-4] * 3 + [0.04] * 3 + [1e-4] * 6 + [b0] * 3), rtol=1e-12)
+    np.testing.assert_allclose(kf.P, np.diag([1e-4] * 3 + [0.04] * 3 + [1e-4] * 6), rtol=1e-12)
+    with_bias = BaseStateKF(BaseKFConfig(accel_bias_init_mps2=0.05))
+    with_bias.x[:] = 7.0
+    with_bias.reset(np.zeros(3), np.zeros(3), feet, std_pos_m=0.01, std_vel_mps=0.2)
+    np.testing.assert_array_equal(with_bias.accel_bias_world_mps2, 0.0)
+    np.testing.assert_allclose(with_bias.P, np.diag([1e-4] * 3 + [0.04] * 3 + [1e-4] * 6 + [0.0025] * 3), rtol=1e-12)
     # the accessors give copies
     kf.p_world_base_m[0] = 99.0
     assert kf.x[0] == 0.1
@@ -260,7 +264,7 @@ def test_covariance_stays_symmetric_positive_definite(cfg):
     rng = np.random.default_rng(0)
     p, v = np.array([0.0, 0.0, 0.75]), np.array([0.3, 0.0, 0.0])
     kf = started(p, v, cfg=cfg)
-    n = 15 if cfg.accel_bias_init_mps2 > 0 else 12  # without the bias state its block stays 0
+    n = 15 if cfg.has_accel_bias else 12
     for k in range(5000):
         trust = {"left": float((k // 40) % 2 == 0), "right": float((k // 40) % 2 == 1 or (k // 20) % 2 == 0)}
         R = rot_z(0.01 * k) @ rot_x(0.1 * np.sin(0.05 * k))
@@ -275,8 +279,7 @@ def test_covariance_stays_symmetric_positive_definite(cfg):
             np.testing.assert_allclose(P, P.T, rtol=0, atol=1e-12 * np.abs(P).max())
             assert np.linalg.eigvalsh(0.5 * (P + P.T)[:n, :n]).min() > 0.0
             assert np.all(np.diag(P)[3:6] < 1e-3)  # the velocity is observed: its variance stays small
-            if n == 12:  # no bias state: its block and b stay exactly 0
-                assert not P[12:, :].any() and not P[:, 12:].any() and not kf.x[12:].any()
+            assert P.shape == (n, n) and kf.x.shape == (n,)  # no bias state: the 12-state filter
     assert np.linalg.norm(kf.v_world_base_mps - v) < 0.1
 
 
@@ -296,7 +299,7 @@ def test_config_rejects_nonpositive_or_nonfinite(name, value):
 def test_predict_subtracts_the_bias_hand_computed():
     # b = [0.5, 0, -1] set in the state: a - b = [1.5, 0, -3]; dt = 0.1, v0 = [0.5, -1, 0]:
     # p = p0 + v0 dt + (a - b) dt^2 / 2 = [1.05 + 0.0075, 1.9, 2.985], v = [0.65, -1, -0.3]; b unchanged
-    kf = started(np.array([1.0, 2.0, 3.0]), np.array([0.5, -1.0, 0.0]))
+    kf = started(np.array([1.0, 2.0, 3.0]), np.array([0.5, -1.0, 0.0]), cfg=BaseKFConfig(accel_bias_init_mps2=0.05))
     kf.x[12:15] = [0.5, 0.0, -1.0]
     kf.predict(np.array([2.0, 0.0, -4.0]), 0.1, BOTH_DOWN)
     np.testing.assert_allclose(kf.p_world_base_m, [1.0575, 1.9, 2.985], rtol=0, atol=1e-12)
@@ -340,8 +343,9 @@ def test_a_constant_accelerometer_bias_is_estimated_and_leaves_no_velocity_error
     # filter settles at a steady velocity error (the kinematics pull v back only as fast as the leak
     # pushes it); with it, b converges to the leak and the velocity error to 0.
     bias = np.array([0.0, 9.81 * 0.005, 0.03])
-    v_plain, _ = _standing_velocity_error(BaseKFConfig(), bias, 1000)
+    v_plain, plain = _standing_velocity_error(BaseKFConfig(), bias, 1000)
     assert abs(v_plain[1]) > 1e-3 and abs(v_plain[2]) > 5e-4
+    np.testing.assert_array_equal(plain.accel_bias_world_mps2, 0.0)
     v_bias, kf = _standing_velocity_error(BaseKFConfig(accel_bias_walk_mps2=0.005, accel_bias_init_mps2=0.05), bias, 1000)
     np.testing.assert_allclose(v_bias, 0.0, atol=1e-5)
     np.testing.assert_allclose(kf.accel_bias_world_mps2, bias, atol=1e-4)

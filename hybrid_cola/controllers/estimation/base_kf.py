@@ -3,8 +3,8 @@
 The filter of legged robots' state estimation (Bloesch et al., RSS 2012; the linear form of MIT
 Cheetah 3 and legged_control): with the orientation R_world_base given (the IMU's), the state
 
-    x = [p_world_base (3), v_world_base (3), p_world_foot_left (3), p_world_foot_right (3),
-         b_world_accel (3)]  (15,)
+    x = [p_world_base (3), v_world_base (3), p_world_foot_left (3), p_world_foot_right (3)
+         (, b_world_accel (3))]  (12,) or, with the bias state, (15,)
 
 evolves linearly under the measured acceleration a = R f_imu + g_world less its bias b:
 
@@ -23,8 +23,8 @@ noises: a swinging foot (trust 0) has its process and measurement noises raised 
 b is what the accelerometer's reading is off by in the world axes: its own bias, and gravity leaking
 through the IMU's roll and pitch error (g x 5 mrad = 0.05 m/s^2), which a filter without it turns
 into a steady velocity error (~0.02 m/s). The stance feet's zero-velocity measurements make it
-observable. Off by default (`BaseKFConfig.accel_bias_walk_mps2` = `accel_bias_init_mps2` = 0: b and
-its covariance stay exactly 0, the 12-state filter); docs/state-estimation.md has the measurements.
+observable. Off by default (`BaseKFConfig.accel_bias_walk_mps2` = `accel_bias_init_mps2` = 0: the
+12-state filter, b = 0); docs/state-estimation.md has the measurements.
 
 The absolute position is not observable (no map, no ground truth): it is odometry, and the filter's
 world frame is the one it was reset in.
@@ -39,10 +39,10 @@ import numpy as np
 from hybrid_cola.robots.g1 import SIDES
 from hybrid_cola.types import GRAVITY_MPS2
 
-STATE_DIM = 15
+STATE_DIM = 12  # without the bias state
 P_SLICE, V_SLICE = slice(0, 3), slice(3, 6)
 FOOT_SLICES = {side: slice(6 + 3 * i, 9 + 3 * i) for i, side in enumerate(SIDES)}
-B_SLICE = slice(12, 15)
+B_SLICE = slice(12, 15)  # the bias state, when there is one
 GRAVITY_WORLD_MPS2 = np.array([0.0, 0.0, -GRAVITY_MPS2])
 
 
@@ -84,20 +84,27 @@ class BaseKFConfig:
             if not (np.isfinite(value) and value >= 0.0):
                 raise ValueError(f"BaseKFConfig.{name} must be finite and >= 0, got {value!r}")
 
+    @property
+    def has_accel_bias(self) -> bool:
+        """Whether the filter carries the bias state b (either of its noises > 0)."""
+        return self.accel_bias_walk_mps2 > 0.0 or self.accel_bias_init_mps2 > 0.0
+
 
 class BaseStateKF:
     """The linear KF of the module docstring; `reset` before the first `predict`."""
 
     def __init__(self, cfg: BaseKFConfig = BaseKFConfig()):
         self.cfg = cfg
-        self.x = np.zeros(STATE_DIM)
-        self.P = np.eye(STATE_DIM)
+        self.has_bias = cfg.has_accel_bias
+        n = STATE_DIM + 3 * self.has_bias
+        self.x = np.zeros(n)
+        self.P = np.eye(n)
         n_meas = 6 * len(SIDES)
-        self._I = np.eye(STATE_DIM)
-        self._q = np.empty(STATE_DIM)
+        self._I = np.eye(n)
+        self._q = np.empty(n)
         self._z = np.empty(n_meas)
         self._r_diag = np.empty(n_meas)
-        self._H = np.zeros((n_meas, STATE_DIM))
+        self._H = np.zeros((n_meas, n))
         for i, side in enumerate(SIDES):
             rows = slice(6 * i, 6 * i + 3)
             self._H[rows, P_SLICE] = -np.eye(3)
@@ -111,10 +118,10 @@ class BaseStateKF:
         self.x[V_SLICE] = v_world_base_mps
         for side in SIDES:
             self.x[FOOT_SLICES[side]] = p_world_foot_m[side]
-        self.x[B_SLICE] = 0.0
+        if self.has_bias:
+            self.x[B_SLICE] = 0.0
         self.P = np.diag([std_pos_m ** 2] * 3 + [std_vel_mps ** 2] * 3 + [std_pos_m ** 2] * 3 * len(SIDES)
-                         + [self.cfg.accel_bias_init_mps2 ** 2] * 3)
-
+                         + [self.cfg.accel_bias_init_mps2 ** 2] * 3 * self.has_bias)
 
     @property
     def p_world_base_m(self) -> np.ndarray:
@@ -129,32 +136,40 @@ class BaseStateKF:
 
     @property
     def accel_bias_world_mps2(self) -> np.ndarray:
-        """b (3,): the estimated error of the world acceleration R f_imu + g (m/s^2)."""
-        return self.x[B_SLICE].copy()
+        """b (3,): the estimated error of the world acceleration R f_imu + g (m/s^2); 0 without the
+        bias state."""
+        return self.x[B_SLICE].copy() if self.has_bias else np.zeros(3)
 
     def predict(self, accel_world_mps2: np.ndarray, dt_s: float, trust: dict[str, float]) -> None:
         """Propagate by dt_s under the world acceleration (3,) (gravity included: R f_imu + g).
 
         trust: side -> contact probability 0..1 (scales the feet's random walk).
         """
-        c, x = self.cfg, self.x
-        a = np.asarray(accel_world_mps2, dtype=float) - x[B_SLICE]
+        c, x, P = self.cfg, self.x, self.P
+        a = np.asarray(accel_world_mps2, dtype=float)
+        if self.has_bias:
+            a = a - x[B_SLICE]
         x[P_SLICE] += x[V_SLICE] * dt_s + 0.5 * dt_s * dt_s * a
         x[V_SLICE] += a * dt_s
-        # P <- F P F^T, F = I + dt E_pv - dt^2 / 2 E_pb - dt E_vb (E_pv: the p <- v block, ...):
-        # rows first (F P, the p rows before the v rows they read), then columns ((F P) F^T)
-        P, half_dt2 = self.P, 0.5 * dt_s * dt_s
-        P[P_SLICE, :] += dt_s * P[V_SLICE, :] - half_dt2 * P[B_SLICE, :]
-        P[V_SLICE, :] -= dt_s * P[B_SLICE, :]
-        P[:, P_SLICE] += dt_s * P[:, V_SLICE] - half_dt2 * P[:, B_SLICE]
-        P[:, V_SLICE] -= dt_s * P[:, B_SLICE]
+        # P <- F P F^T, F = I + dt E_pv (- dt^2 / 2 E_pb - dt E_vb with the bias; E_pv: the p <- v
+        # block, ...): rows first (F P, the p rows before the v rows they read), then columns
+        if self.has_bias:
+            half_dt2 = 0.5 * dt_s * dt_s
+            P[P_SLICE, :] += dt_s * P[V_SLICE, :] - half_dt2 * P[B_SLICE, :]
+            P[V_SLICE, :] -= dt_s * P[B_SLICE, :]
+            P[:, P_SLICE] += dt_s * P[:, V_SLICE] - half_dt2 * P[:, B_SLICE]
+            P[:, V_SLICE] -= dt_s * P[:, B_SLICE]
+        else:
+            P[P_SLICE, :] += dt_s * P[V_SLICE, :]
+            P[:, P_SLICE] += dt_s * P[:, V_SLICE]
         q = self._q
         q[P_SLICE] = c.base_pos_noise_m ** 2
         q[V_SLICE] = (c.accel_noise_mps2 * dt_s) ** 2
         for side in SIDES:
             q[FOOT_SLICES[side]] = (1.0 + (1.0 - trust[side]) * c.swing_noise_factor) * c.foot_noise_m ** 2
-        q[B_SLICE] = c.accel_bias_walk_mps2 ** 2
-        P.flat[::STATE_DIM + 1] += q  # the diagonal
+        if self.has_bias:
+            q[B_SLICE] = c.accel_bias_walk_mps2 ** 2
+        P.flat[::len(q) + 1] += q  # the diagonal
 
     def correct(self, R_world_base: np.ndarray, r_base_foot_m: dict[str, np.ndarray],
                 v_base_foot_mps: dict[str, np.ndarray], trust: dict[str, float],
